@@ -1,0 +1,36 @@
+"""otd_gym: learned vs optimal torque distribution on a four-in-wheel-motor EV.
+
+Importing the package registers the environments (idempotent)::
+
+    otd_gym/EVCycle-v0        drive-cycle energy task
+    otd_gym/EVLaneChange-v0   lane-change yaw-tracking task
+"""
+
+from __future__ import annotations
+
+from gymnasium.envs.registration import register, registry
+
+__version__ = "0.1.0"
+
+_ENVS = {
+    "otd_gym/EVCycle-v0": ("make_cycle", "make_cycle_vec"),
+    "otd_gym/EVLaneChange-v0": ("make_lane_change", "make_lane_change_vec"),
+}
+
+
+def register_envs() -> None:
+    """Register the ids with Gymnasium; a second call changes nothing."""
+    for env_id, (single, vector) in _ENVS.items():
+        if env_id in registry:
+            continue
+        register(
+            id=env_id,
+            entry_point=f"otd_gym.envs.registration:{single}",
+            vector_entry_point=f"otd_gym.envs.registration:{vector}",
+            disable_env_checker=False,
+        )
+
+
+register_envs()
+
+__all__ = ["__version__", "register_envs"]

@@ -1,0 +1,152 @@
+"""Linear 2-DOF (single-track) reference model and the gain-scheduled LQR yaw-moment
+controller: the upper layer of the paper's Fig. 1, shared by the env and the baselines.
+
+Linear bicycle with axle cornering stiffnesses ``Cf``, ``Cr`` [N/rad] (two tyres each,
+from the tyre model at the static loads; they do not depend on mu, see
+:class:`otd_gym.params.TyreParams`)::
+
+    beta' = -(Cf + Cr)/(m u) beta + ((b Cr - a Cf)/(m u^2) - 1) r + Cf/(m u) delta
+    r'    = (b Cr - a Cf)/Iz beta - (a^2 Cf + b^2 Cr)/(Iz u) r + a Cf/Iz delta + M/Iz
+
+Desired yaw rate: the steady state ``r_d = u delta / (l + K u^2)`` with the understeer
+gradient ``K = m (b/Cf - a/Cr) / l`` [rad s^2/m], saturated at ``mu g / u``. Desired
+sideslip: the model's steady state at ``r_d`` (consistent with the saturation).
+
+Yaw moment: ``M = M_ff + K_beta (beta_d - beta) + K_r (r_d - r)`` where ``M_ff`` is the
+moment that makes ``r_d`` the linear model's steady state (zero unless ``r_d`` is
+saturated) and ``(K_beta, K_r)`` is the LQR gain of the error dynamics for
+``Q = diag(q_beta, q_r)``, ``R = r_m``, solved on a speed grid and interpolated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numba import njit
+
+from otd_gym.params import G, TyreParams, VehicleParams, _check
+
+U_MIN_CONTROL = 3.0  # [m/s] below this speed the yaw-moment controller is off
+_U_GRID = np.linspace(1.0, 61.0, 61)  # [m/s] LQR scheduling grid
+
+
+@dataclass(frozen=True)
+class YawControlParams:
+    """Weights of the LQR yaw-moment controller (tuning: see docs/tuning in issue 3)."""
+
+    q_beta: float = 1.0 / 0.02**2  # [1/rad^2] weight on sideslip error
+    q_r: float = 1.0 / 0.02**2  # [1/(rad/s)^2] weight on yaw-rate error
+    r_m: float = 1.0 / 1500.0**2  # [1/(N m)^2] weight on the yaw moment
+
+    def __post_init__(self) -> None:
+        _check(self, "q_beta", 0.0, 1e12)
+        _check(self, "q_r", 0.0, 1e12, lo_open=True)
+        _check(self, "r_m", 0.0, 1e3, lo_open=True)
+
+
+def axle_cornering_stiffness(vehicle: VehicleParams, tyre: TyreParams) -> tuple[float, float]:
+    """(Cf, Cr) [N/rad]: two tyres per axle at the static loads."""
+    fz = vehicle.static_loads
+    c = tyre.cornering_stiffness_per_load
+    return 2.0 * c * fz[0], 2.0 * c * fz[2]
+
+
+def reference_vector(vehicle: VehicleParams, tyre: TyreParams) -> np.ndarray:
+    """Pack ``m, Iz, a, b, Cf, Cr`` for the compiled reference functions."""
+    cf, cr = axle_cornering_stiffness(vehicle, tyre)
+    return np.array([vehicle.mass, vehicle.yaw_inertia, vehicle.a, vehicle.b, cf, cr])
+
+
+def bicycle_matrices(ref: np.ndarray, u: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A (2x2), B_delta (2,), B_M (2,) of the linear model at speed u [m/s]."""
+    m, iz, a, b, cf, cr = ref
+    A = np.array([
+        [-(cf + cr) / (m * u), (b * cr - a * cf) / (m * u * u) - 1.0],
+        [(b * cr - a * cf) / iz, -(a * a * cf + b * b * cr) / (iz * u)],
+    ])
+    return A, np.array([cf / (m * u), a * cf / iz]), np.array([0.0, 1.0 / iz])
+
+
+@lru_cache(maxsize=16)
+def _lqr_table_cached(ref_key: tuple[float, ...], q_beta: float, q_r: float, r_m: float) -> np.ndarray:
+    from scipy.linalg import solve_continuous_are
+
+    ref = np.asarray(ref_key)
+    out = np.empty((_U_GRID.size, 2))
+    Q = np.diag([q_beta, q_r])
+    R = np.array([[r_m]])
+    for j, u in enumerate(_U_GRID):
+        A, _, bm = bicycle_matrices(ref, float(u))
+        Bm = bm.reshape(2, 1)
+        P = solve_continuous_are(A, Bm, Q, R)
+        out[j] = (Bm.T @ P / r_m).ravel()
+    out.setflags(write=False)
+    return out
+
+
+def lqr_gain_table(ref: np.ndarray, ctrl: YawControlParams) -> np.ndarray:
+    """LQR gains ``(K_beta, K_r)`` [N m/rad, N m s/rad] on the grid 1..61 m/s (step 1)."""
+    return _lqr_table_cached(tuple(float(x) for x in ref), ctrl.q_beta, ctrl.q_r, ctrl.r_m)
+
+
+@njit(cache=True)
+def desired_motion(ref: np.ndarray, u: float, delta: float, mu: float) -> tuple[float, float]:
+    """Desired yaw rate [rad/s] and sideslip [rad] (steady state, r_d saturated at mu g/u)."""
+    m, iz, a, b, cf, cr = ref[0], ref[1], ref[2], ref[3], ref[4], ref[5]
+    l = a + b
+    us = max(u, 1.0)
+    k_us = m * (b / cf - a / cr) / l
+    r_d = us * delta / (l + k_us * us * us)
+    r_lim = mu * G / us
+    if r_d > r_lim:
+        r_d = r_lim
+    elif r_d < -r_lim:
+        r_d = -r_lim
+    # steady-state sideslip of the linear model at yaw rate r_d (from beta' = 0)
+    beta_d = ((((b * cr - a * cf) / (m * us * us) - 1.0) * r_d + cf * delta / (m * us))
+              * (m * us) / (cf + cr))
+    if u < 1.0:  # standstill: nothing to track
+        return r_d * u, beta_d * u
+    return r_d, beta_d
+
+
+@njit(cache=True)
+def yaw_moment_demand(
+    ref: np.ndarray, gains: np.ndarray, u: float, delta: float,
+    beta: float, r: float, r_d: float, beta_d: float,
+) -> float:
+    """Direct yaw moment [N m] from feedforward + scheduled LQR feedback (unsaturated)."""
+    if u < U_MIN_CONTROL:
+        return 0.0
+    m, iz, a, b, cf, cr = ref[0], ref[1], ref[2], ref[3], ref[4], ref[5]
+    # moment that holds r_d, beta_d as the linear model's steady state (r' = 0)
+    m_ff = -((b * cr - a * cf) * beta_d - (a * a * cf + b * b * cr) * r_d / u + a * cf * delta)
+    f = min(max(u - 1.0, 0.0), gains.shape[0] - 1.000001)
+    j = int(f)
+    w = f - j
+    kb = (1 - w) * gains[j, 0] + w * gains[j + 1, 0]
+    kr = (1 - w) * gains[j, 1] + w * gains[j + 1, 1]
+    return m_ff + kb * (beta_d - beta) + kr * (r_d - r)
+
+
+def steady_state_gain(ref: np.ndarray, u: float) -> float:
+    """Yaw-rate gain r/delta [1/s] of the linear model at speed u (unsaturated)."""
+    m, iz, a, b, cf, cr = ref
+    l = a + b
+    return u / (l + m * (b / cf - a / cr) / l * u * u)
+
+
+__all__ = [
+    "U_MIN_CONTROL",
+    "YawControlParams",
+    "axle_cornering_stiffness",
+    "bicycle_matrices",
+    "desired_motion",
+    "lqr_gain_table",
+    "reference_vector",
+    "steady_state_gain",
+    "yaw_moment_demand",
+]
+

@@ -1,0 +1,286 @@
+"""The 7-DOF vehicle: body (u, v, r), four wheel spins, path (X, Y, psi).
+
+One compiled kernel, :func:`integrate`, advances a batch of cars over one control step by
+``n_sub`` fixed substeps. It knows nothing of Gymnasium, draws no random numbers and writes
+only into the arrays it is given. Equations (spec §3, paper eqs. 1-14):
+
+* (1) ``m a_x = sum Fx_i - 1/2 rho C_D A_f u|u|``
+* (2) ``m a_y = sum Fy_i``
+* (3) ``Iz r' = (-Fx_FL - Fx_RL + Fx_FR + Fx_RR) B/2 + (Fy_FL + Fy_FR) a - (Fy_RL + Fy_RR) b``
+  (body-frame forces: the front tyre forces are rotated by the steer angle delta)
+* (4) ``u' = a_x + v r``, ``v' = a_y - u r``
+* (5) wheel-centre velocities ``u -/+ r B/2`` (left/right), ``v + r a`` (front), ``v - r b`` (rear)
+* (6) ``Jw w_i' = T_wheel,i - Fx_i r_w - Fz_i d`` (rolling-resistance lever arm d)
+* (7-10) slip angles from the wheel-frame velocities (front wheels steered by delta)
+* (11-14) quasi-static load transfer from the accelerations of the previous substep;
+  a load that would go negative is held at 0 (wheel lift).
+
+Numerics (the car must be stable from standstill to 135 km/h):
+
+* slip ratio ``kappa = (w r_w - vx_w) / max(|vx_w|, v_low)`` and ``tan(alpha) = -vy_w /
+  max(|vx_w|, v_low)``: below ``v_low`` the tyre acts as a stiff damper, which brings a
+  car to rest without reversing it;
+* the wheel spin is integrated implicitly in the tyre force, linearised about the substep
+  start (``Fx(w') = Fx + dFx/dw (w' - w)``, slope clipped at >= 0), which is stable for any
+  substep however stiff the tyre is at low speed; the same linearised force drives the body;
+* the friction brake and the rolling-resistance moment act like Coulomb friction: they
+  oppose the wheel's rotation and can stop it but never reverse it (``w`` sticks at 0);
+* the body is integrated explicitly (the low-speed damper rate ``4 C_kappa/(m v_low)``
+  times the substep stays well below 1).
+
+Energy bookkeeping (per car, in J, accumulated over substeps with mid-step speeds):
+battery, motor loss, reducer loss, friction-brake loss, rolling loss, tyre-slip loss,
+aerodynamic loss. ``battery = dKE + sum(losses)`` closes to the discretisation error.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from otd_gym.params import G, SimParams, TyreParams, VehicleParams
+from otd_gym.physics.motor import envelope_lookup, loss_lookup
+from otd_gym.physics.tyre import combined_forces
+
+# ---- state columns -------------------------------------------------------------------
+S_U, S_V, S_R = 0, 1, 2
+S_OMEGA = 3  # 3..6 wheel spins FL, FR, RL, RR [rad/s]
+S_X, S_Y, S_PSI = 7, 8, 9
+S_AX, S_AY = 10, 11
+N_PLANT = 12
+# energy accumulators [J]
+S_E_BATT, S_E_MOTOR, S_E_GEAR, S_E_BRAKE, S_E_ROLL, S_E_SLIP, S_E_AERO = 12, 13, 14, 15, 16, 17, 18
+# per-step diagnostics, overwritten each call
+S_FZ = 19  # 19..22 [N]
+S_KAPPA = 23  # 23..26 [-]
+S_ALPHA = 27  # 27..30 [rad]
+S_TQ_MEAN = 31  # 31..34 mean motor torque over the step [N m] (braking as motor-equivalent)
+S_TMAX = 35  # 35..38 motoring envelope at the step end [N m]
+S_TGEN = 39  # 39..42 generating envelope at the step end [N m]
+S_P_BATT = 43  # mean battery power over the step [W]
+S_FX = 44  # 44..47 longitudinal tyre forces (wheel frame) [N]
+S_FY = 48  # 48..51 lateral tyre forces (wheel frame) [N]
+N_STATE = 52
+
+ENERGY_TERMS = ("battery", "motor", "reducer", "friction_brake", "rolling", "tyre_slip", "aero")
+
+# ---- parameter vector ----------------------------------------------------------------
+(P_M, P_IZ, P_A, P_B, P_TRACK, P_CDA, P_GEAR, P_ETA_G, P_RW, P_H, P_JW, P_D,
+ P_BX, P_CX, P_EX, P_BY, P_CY, P_EY, P_VLOW) = range(19)
+N_PARAMS = 19
+
+
+def pack_params(vehicle: VehicleParams, tyre: TyreParams, sim: SimParams) -> np.ndarray:
+    """Flatten the parameter dataclasses into the kernel's parameter vector."""
+    p = np.empty(N_PARAMS)
+    p[P_M] = vehicle.mass
+    p[P_IZ] = vehicle.yaw_inertia
+    p[P_A] = vehicle.a
+    p[P_B] = vehicle.b
+    p[P_TRACK] = vehicle.track
+    p[P_CDA] = 0.5 * vehicle.air_density * vehicle.drag_coefficient * vehicle.frontal_area
+    p[P_GEAR] = vehicle.gear_ratio
+    p[P_ETA_G] = vehicle.gear_efficiency
+    p[P_RW] = vehicle.wheel_radius
+    p[P_H] = vehicle.cog_height
+    p[P_JW] = vehicle.wheel_inertia
+    p[P_D] = vehicle.rolling_lever_arm
+    p[P_BX], p[P_CX], p[P_EX] = tyre.bx, tyre.cx, tyre.ex
+    p[P_BY], p[P_CY], p[P_EY] = tyre.by, tyre.cy, tyre.ey
+    p[P_VLOW] = sim.v_low
+    return p
+
+
+@njit(cache=True)
+def wheel_loads(p: np.ndarray, ax: float, ay: float, out: np.ndarray) -> None:
+    """Quasi-static loads FL, FR, RL, RR [N], eqs. (11)-(14); negative loads held at 0."""
+    m, a, b, h, tr = p[P_M], p[P_A], p[P_B], p[P_H], p[P_TRACK]
+    l = a + b
+    front = m * G * b / (2 * l) - m * ax * h / (2 * l)
+    rear = m * G * a / (2 * l) + m * ax * h / (2 * l)
+    lat_f = m * ay * h * b / (tr * l)
+    lat_r = m * ay * h * a / (tr * l)
+    out[0] = max(front - lat_f, 0.0)
+    out[1] = max(front + lat_f, 0.0)
+    out[2] = max(rear - lat_r, 0.0)
+    out[3] = max(rear + lat_r, 0.0)
+
+
+@njit(cache=True)
+def kinetic_energy(p: np.ndarray, st: np.ndarray) -> float:
+    """Kinetic energy of body (translation, yaw) and the four wheels [J]."""
+    ke = 0.5 * p[P_M] * (st[S_U] ** 2 + st[S_V] ** 2) + 0.5 * p[P_IZ] * st[S_R] ** 2
+    for i in range(4):
+        ke += 0.5 * p[P_JW] * st[S_OMEGA + i] ** 2
+    return ke
+
+
+@njit(cache=True)
+def integrate(
+    state: np.ndarray,
+    action: np.ndarray,
+    delta: np.ndarray,
+    mu: np.ndarray,
+    regen: bool,
+    p: np.ndarray,
+    envelope: np.ndarray,
+    loss: np.ndarray,
+    speed_max: float,
+    torque_max: float,
+    n_sub: int,
+    h: float,
+) -> None:
+    """Advance every car ``state[k]`` by ``n_sub`` substeps of ``h`` seconds.
+
+    ``action[k, i]`` in [-1, 1] (already validated): ``a >= 0`` asks motor i for
+    ``a T_max(w)``; ``a < 0`` asks for a braking wheel torque ``|a| T_gen,max(w) beta_g /
+    eta_g``, delivered by the motor as a generator when ``regen`` (the motor then sees
+    ``|a| T_gen,max``) or by the friction brake otherwise. ``delta[k]`` is the front-wheel
+    steer angle [rad], ``mu[k, i]`` the road friction under each wheel.
+    """
+    n = state.shape[0]
+    m, iz, a, b, tr = p[P_M], p[P_IZ], p[P_A], p[P_B], p[P_TRACK]
+    cda, gear, eta_g, rw, jw, dlev = p[P_CDA], p[P_GEAR], p[P_ETA_G], p[P_RW], p[P_JW], p[P_D]
+    bx0, cx, ex, by0, cy, ey, vlow = p[P_BX], p[P_CX], p[P_EX], p[P_BY], p[P_CY], p[P_EY], p[P_VLOW]
+    half = 0.5 * tr
+    fz = np.empty(4)
+    xw = np.empty(4)  # wheel positions: longitudinal
+    yw = np.empty(4)  # lateral (left positive)
+    xw[0], xw[1], xw[2], xw[3] = a, a, -b, -b
+    yw[0], yw[1], yw[2], yw[3] = half, -half, half, -half
+    fx_app = np.empty(4)
+    fy_t = np.empty(4)
+    om_mid = np.empty(4)
+    for k in range(n):
+        st = state[k]
+        cd = math.cos(delta[k])
+        sd = math.sin(delta[k])
+        e_batt = 0.0
+        tq_sum = np.zeros(4)
+        for _ in range(n_sub):
+            u, v, r = st[S_U], st[S_V], st[S_R]
+            wheel_loads(p, st[S_AX], st[S_AY], fz)
+            sum_fx = 0.0
+            sum_fy = 0.0
+            mz = 0.0
+            p_tyre_in = 0.0
+            for i in range(4):
+                cs = cd if i < 2 else 1.0
+                sn = sd if i < 2 else 0.0
+                vxb = u - r * yw[i]
+                vyb = v + r * xw[i]
+                vx = vxb * cs + vyb * sn
+                vy = -vxb * sn + vyb * cs
+                den = max(abs(vx), vlow)
+                om = st[S_OMEGA + i]
+                kappa = (om * rw - vx) / den
+                tan_a = -vy / den
+                fx0, fy, dfx = combined_forces(kappa, tan_a, fz[i], mu[k, i], bx0, cx, ex, by0, cy, ey)
+                kw = max(dfx, 0.0) * rw / den  # dFx/dw >= 0
+                jeff = jw + h * rw * kw
+                wm = gear * abs(om)  # motor speed magnitude
+                act = action[k, i]
+                t_drive = 0.0
+                t_brake = 0.0
+                tm = 0.0
+                if act >= 0.0:
+                    tm = act * envelope_lookup(envelope, speed_max, wm, 0)
+                    t_drive = tm * gear * eta_g
+                else:
+                    t_brake = -act * envelope_lookup(envelope, speed_max, wm, 1) * gear / eta_g
+                t_roll = fz[i] * dlev
+                t_res = t_brake + t_roll
+                om1 = om + h * (t_drive - rw * fx0) / jeff
+                dec = h * t_res / jeff
+                if abs(om1) > dec:
+                    om_new = om1 - math.copysign(dec, om1)
+                    t_res_app = math.copysign(t_res, om1)
+                else:
+                    om_new = 0.0
+                    t_res_app = om1 * jeff / h
+                fxa = fx0 + kw * (om_new - om)
+                omm = 0.5 * (om + om_new)
+                st[S_OMEGA + i] = om_new
+                om_mid[i] = omm
+                fx_app[i] = fxa
+                fy_t[i] = fy
+                # share of the resisting torque taken by the brake and by rolling resistance
+                if t_res > 0.0:
+                    t_brake_app = t_res_app * (t_brake / t_res)
+                    t_roll_app = t_res_app * (t_roll / t_res)
+                else:
+                    t_brake_app = 0.0
+                    t_roll_app = 0.0
+                # power bookkeeping over the substep [W]
+                p_motor = 0.0
+                if tm != 0.0:
+                    pm = tm * gear * omm
+                    lm = loss_lookup(loss, speed_max, torque_max, tm, gear * omm)
+                    p_motor = pm + lm
+                    st[S_E_MOTOR] += h * lm
+                    st[S_E_GEAR] += h * pm * (1.0 - eta_g)
+                    tq_sum[i] += tm
+                if t_brake_app != 0.0:
+                    pb = t_brake_app * omm  # power absorbed at the wheel, >= 0
+                    if regen:
+                        tg = -abs(t_brake_app) * eta_g / gear  # generator torque
+                        pm = tg * gear * abs(omm)
+                        lm = loss_lookup(loss, speed_max, torque_max, tg, gear * abs(omm))
+                        p_motor += pm + lm
+                        st[S_E_MOTOR] += h * lm
+                        st[S_E_GEAR] += h * pb * (1.0 - eta_g)
+                    else:
+                        st[S_E_BRAKE] += h * pb
+                if act < 0.0:
+                    tq_sum[i] += act * envelope_lookup(envelope, speed_max, wm, 1)
+                st[S_E_ROLL] += h * t_roll_app * omm
+                e_batt += h * p_motor
+                p_tyre_in += fxa * rw * omm
+                # body-frame force and moment
+                fxb = fxa * cs - fy * sn
+                fyb = fxa * sn + fy * cs
+                sum_fx += fxb
+                sum_fy += fyb
+                mz += xw[i] * fyb - yw[i] * fxb
+            drag = cda * u * abs(u)
+            ax = (sum_fx - drag) / m
+            ay = sum_fy / m
+            u_new = u + h * (ax + v * r)
+            v_new = v + h * (ay - u * r)
+            r_new = r + h * mz / iz
+            um = 0.5 * (u + u_new)
+            vm = 0.5 * (v + v_new)
+            rm = 0.5 * (r + r_new)
+            st[S_E_AERO] += h * drag * um
+            st[S_E_SLIP] += h * (p_tyre_in - (sum_fx * um + sum_fy * vm + mz * rm))
+            psi = st[S_PSI]
+            st[S_X] += h * (um * math.cos(psi) - vm * math.sin(psi))
+            st[S_Y] += h * (um * math.sin(psi) + vm * math.cos(psi))
+            st[S_PSI] = psi + h * rm
+            st[S_U], st[S_V], st[S_R] = u_new, v_new, r_new
+            st[S_AX], st[S_AY] = ax, ay
+        st[S_E_BATT] += e_batt
+        st[S_P_BATT] = e_batt / (h * n_sub) if n_sub > 0 else 0.0
+        # diagnostics at the step end
+        wheel_loads(p, st[S_AX], st[S_AY], fz)
+        u, v, r = st[S_U], st[S_V], st[S_R]
+        for i in range(4):
+            cs = cd if i < 2 else 1.0
+            sn = sd if i < 2 else 0.0
+            vxb = u - r * yw[i]
+            vyb = v + r * xw[i]
+            vx = vxb * cs + vyb * sn
+            vy = -vxb * sn + vyb * cs
+            den = max(abs(vx), vlow)
+            om = st[S_OMEGA + i]
+            st[S_FZ + i] = fz[i]
+            st[S_KAPPA + i] = (om * rw - vx) / den
+            st[S_ALPHA + i] = math.atan2(-vy, den)
+            st[S_TQ_MEAN + i] = tq_sum[i] / n_sub if n_sub > 0 else 0.0
+            wm = gear * abs(om)
+            st[S_TMAX + i] = envelope_lookup(envelope, speed_max, wm, 0)
+            st[S_TGEN + i] = envelope_lookup(envelope, speed_max, wm, 1)
+            st[S_FX + i] = fx_app[i]
+            st[S_FY + i] = fy_t[i]
