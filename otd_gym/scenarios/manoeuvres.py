@@ -5,7 +5,7 @@ Single lane change (paper §5, Fig. 11): one period of a sinusoidal front-wheel 
 constant reference speed, in a 5 s episode. With ``A = 0.1 rad`` at 40 km/h the paper's
 yaw-rate peaks are about +-0.45 rad/s and the lateral offset about 4 m. The linear
 reference model gives a lateral offset ``Y ~ u G A T^2 / (2 pi)`` (G: yaw-rate gain), so
-the period ``T = 2.2 s`` (after ``t0 = 0.5 s``) puts the reference path's offset at about
+the period ``T = 2.3 s`` (after ``t0 = 0.5 s``) puts the reference path's offset at about
 4 m at 40 km/h; ``tests/scenarios`` checks it on the reference model.
 """
 
@@ -23,7 +23,7 @@ from otd_gym.params import _check
 class LaneChange:
     speed_kmh: float = 40.0  # [km/h] constant reference speed
     amplitude: float = 0.1  # [rad] front-wheel steer amplitude (paper Fig. 11)
-    period: float = 2.2  # [s] one full sine period [decision: ~4 m offset at 40 km/h]
+    period: float = 2.3  # [s] one full sine period [decision: 4.1 m reference offset at 40 km/h]
     start: float = 0.5  # [s] straight running before the steer
     duration: float = 5.0  # [s] episode length (paper Fig. 11)
     name: str = "lane_change"
