@@ -24,7 +24,9 @@ needs ``p |T_m| / 2 <= T_max`` and each rear one ``(1 - p) |T_m| / 2 <= T_max``,
 minimised over the feasible ``p`` interval: a dense scan (401 points, both ends
 included, so the discontinuity of ``Je`` at ``p = 1``, where the rear motors switch off,
 is seen) gives a global start, SLSQP (scipy) is run from that start and from both
-interval ends, and the best of all evaluated points is kept. Cells with no torque
+interval ends, and the best of all evaluated points is kept (ties, which occur because
+the loss map is piecewise linear in torque, go to the even split ``p = 0.5``, then to the
+upper end). Cells with no torque
 (``f = 0`` or ``T_max(n) = 0``) get ``p = 1`` by convention.
 
 Motoring (``T_m n >= 0``) and generating (``T_m n < 0``, regenerative braking) have separate
@@ -127,16 +129,30 @@ def _optimise_cell(model: MotorModel, tm: float, n: float, p_lo: float,
         return p_hi, axle_power(*args, p_hi, n)
     step = (p_hi - p_lo) / (N_SCAN - 1)
 
+    h = 0.1 * step
+
     def fun(x: np.ndarray) -> float:
         return axle_power(*args, min(max(float(x[0]), p_lo), p_hi), n)
 
+    def jac(x: np.ndarray) -> np.ndarray:  # one-sided differences kept inside the bounds
+        a = min(max(float(x[0]), p_lo), p_hi - h)
+        return np.array([(axle_power(*args, a + h, n) - axle_power(*args, a, n)) / h])
+
     for start in (best_p, p_lo, p_hi):
-        res = minimize(fun, np.array([start]), method="SLSQP", bounds=[(p_lo, p_hi)],
-                       options={"ftol": 1e-12, "maxiter": 50, "eps": 0.1 * step})
+        res = minimize(fun, np.array([start]), jac=jac, method="SLSQP", bounds=[(p_lo, p_hi)],
+                       options={"ftol": 1e-12, "maxiter": 50})
         p = min(max(float(res.x[0]), p_lo), p_hi)
         v = axle_power(*args, p, n)
         if v < best:
             best, best_p = v, p
+    # Ties: the loss map is linear in T between its torque nodes, so Je can be flat in p
+    # (both axle torques inside one segment). Among (near-)minimisers prefer the even
+    # split, then the upper end (rear off), so the table does not pick arbitrary points.
+    tol = 1e-9 * abs(best) + 1e-9
+    for p in (p_lo, p_hi):
+        v = axle_power(*args, p, n)
+        if v <= best + tol:
+            return p, v
     return best_p, best
 
 

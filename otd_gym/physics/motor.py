@@ -95,7 +95,7 @@ class MotorModel:
         bad = np.flatnonzero((eta <= 0.0) | (eta > 1.0))
         if bad.size:
             raise ValueError(
-                f"{path}: line {bad[0] + 2}: efficiency = {eta[bad[0]]!r}; allowed range (0, 1]"
+                f"{path}: line {bad[0] + 2}: efficiency = {float(eta[bad[0]])!r}; allowed range (0, 1]"
             )
         speeds = np.unique(spd)
         if envelope_path is None:
