@@ -138,7 +138,7 @@ def _optimise_cell(model: MotorModel, tm: float, n: float, p_lo: float,
         a = min(max(float(x[0]), p_lo), p_hi - h)
         return np.array([(axle_power(*args, a + h, n) - axle_power(*args, a, n)) / h])
 
-    for start in (best_p, p_lo, p_hi):
+    for start in dict.fromkeys((best_p, p_lo, p_hi)):  # distinct starts only
         res = minimize(fun, np.array([start]), jac=jac, method="SLSQP", bounds=[(p_lo, p_hi)],
                        options={"ftol": 1e-12, "maxiter": 50})
         p = min(max(float(res.x[0]), p_lo), p_hi)
@@ -181,6 +181,7 @@ def _build(model: MotorModel) -> EconomyTable:
 
 
 _CACHE: dict[int, tuple[MotorModel, EconomyTable]] = {}
+_CACHE_SIZE = 8
 
 
 def economy_split(model: MotorModel | None = None) -> EconomyTable:
@@ -190,8 +191,8 @@ def economy_split(model: MotorModel | None = None) -> EconomyTable:
     ----------
     model : MotorModel, optional
         The motor (default :meth:`MotorModel.from_params`). The table is cached on the
-        object's ``id`` (the model object is kept alive by the cache, so the id stays
-        unique); the default model is built and cached once.
+        object's ``id`` (the cache keeps the model object alive, so the id stays unique;
+        at most 8 models are kept); the default model is built and cached once.
 
     Returns
     -------
@@ -204,6 +205,8 @@ def economy_split(model: MotorModel | None = None) -> EconomyTable:
     if hit is not None and hit[0] is model:
         return hit[1]
     table = _build(model)
+    if len(_CACHE) >= _CACHE_SIZE:  # drop the oldest entry
+        _CACHE.pop(next(iter(_CACHE)))
     _CACHE[id(model)] = (model, table)
     return table
 

@@ -39,6 +39,9 @@ def _brute_force_je(model: MotorModel, tm: float, n: float) -> float:
 def test_p_in_range_everywhere(table):
     assert table.p.shape == (2, 41, 41)
     assert np.all(table.p >= 0.5) and np.all(table.p <= 1.0)
+    # front motors within the envelope at every node: p T_m / 2 <= T_max  <=>  p <= 1/(2 f)
+    f = table.frac[1:]
+    assert np.all(table.p[:, :-1, 1:] <= np.minimum(1.0, 0.5 / f) + 1e-12)
 
 
 def test_p_is_one_at_small_torque_and_half_near_the_limit(table, model):

@@ -1,0 +1,344 @@
+"""Evaluate an agent (a baseline or a trained model) on a registered env.
+
+The figures come from the env's own ``info["episode_metrics"]`` on the last step (see
+:mod:`otd_gym.metrics`), so every evaluation reports the same numbers. The result is a
+JSON-serialisable dict::
+
+    {"agent": ..., "env": ..., "env_kwargs": {...}, "seed": S,
+     "episodes": [{<METRIC_KEYS>..., "seed": s, "steps": n, "terminated": bool}, ...],
+     "mean": {<METRIC_KEYS>...}}
+
+Episode ``i`` is reset with seed ``seed + i``. Non-finite floats become ``None`` (strict
+JSON). With ``record=True`` the result also holds ``"traces"`` (one dict of numpy arrays
+per episode; not JSON, :func:`to_jsonable` drops it) for :func:`plot_trace`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import sys
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import otd_gym  # noqa: F401  (registers the env ids)
+from otd_gym.envs.ev_env import INFO_SCALARS, INFO_VECTORS
+from otd_gym.metrics import METRIC_KEYS, mean_metrics
+
+
+class ConfigError(ValueError):
+    """A bad evaluation setting (env id, env keyword, agent): a one-line message."""
+
+
+# -- argument helpers ----------------------------------------------------------------------
+def parse_env_kwargs(items: Iterable[str] | None) -> dict[str, Any]:
+    """``["k=v", ...]`` to a dict; each value is read as JSON where it parses (``0.55``,
+    ``false``, ``null``, ``[0.8, 0.8, 0.5, 0.5]``), else kept as a string. Only the first
+    ``=`` splits (``a=b=c`` gives ``{"a": "b=c"}``)."""
+    out: dict[str, Any] = {}
+    for item in items or ():
+        key, sep, raw = str(item).partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"env kwarg {item!r} is not of the form key=value")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        if isinstance(value, float) and not math.isfinite(value):  # "NaN"/"Infinity": keep the text
+            value = raw
+        out[key] = value
+    return out
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Numpy scalars/arrays and bools to plain Python; NaN/inf to None; drops ``traces``."""
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v) for k, v in obj.items() if k != "traces"}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if obj is None or isinstance(obj, str):
+        return obj
+    if isinstance(obj, Path):
+        return str(obj)
+    return repr(obj)
+
+
+def _metrics(raw: Mapping[str, Any]) -> dict[str, float | bool]:
+    out: dict[str, float | bool] = {}
+    for key in METRIC_KEYS:
+        v = raw[key]
+        out[key] = bool(v) if key == "trace_valid" else float(v)
+    return out
+
+
+# -- env and agent -------------------------------------------------------------------------
+def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> gym.Env:
+    """``gym.make(env_id, **env_kwargs)``; a bad id or keyword raises :class:`ConfigError`."""
+    kwargs = dict(env_kwargs or {})
+    try:
+        return gym.make(env_id, **kwargs)
+    except (TypeError, ValueError, gym.error.Error) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(f"env {env_id!r} with kwargs {kwargs}: {msg}") from exc
+
+
+def _make_agent(agent: Any, env: gym.Env) -> Any:
+    if hasattr(agent, "predict"):
+        return agent
+    from baselines import make_agent
+
+    try:
+        return make_agent(agent, env)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+
+
+# -- episodes ------------------------------------------------------------------------------
+def _progress(total: int | None, desc: str, enabled: bool | None):
+    from tqdm.auto import tqdm
+
+    # enabled=None: on only when stderr is a terminal (tqdm's own rule for disable=None)
+    return tqdm(total=total, desc=desc, unit="step", file=sys.stderr, leave=False,
+                disable=(None if enabled is None else not enabled), mininterval=0.5)
+
+
+def _episode_length(env: gym.Env) -> int | None:
+    try:
+        return int(env.unwrapped.core.length[0])
+    except (AttributeError, IndexError, TypeError):
+        return None
+
+
+def run_episode(agent: Any, env: gym.Env, seed: int | None, record: bool = False,
+                progress: bool | None = False, desc: str = "episode"
+                ) -> tuple[dict[str, float | bool], dict[str, np.ndarray] | None]:
+    """Run one episode (deterministic actions) from ``env.reset(seed=seed)``.
+
+    Returns the env's episode metrics (plain Python values, :data:`METRIC_KEYS`) and, with
+    ``record=True``, a trace: one numpy array per info key (``INFO_SCALARS`` as ``(n,)``,
+    ``INFO_VECTORS`` as ``(n, 4)``), plus ``action`` ``(n, 4)`` and ``reward`` ``(n,)``;
+    row 0 is the state at reset (action and reward NaN there), row j the state after step j.
+    ``trace["steps"]`` and ``trace["terminated"]`` are 0-d arrays.
+    """
+    metrics, trace, _, _ = _run_episode(agent, env, seed, record, progress, desc)
+    return metrics, trace
+
+
+def _run_episode(agent: Any, env: gym.Env, seed: int | None, record: bool, progress: bool | None,
+                 desc: str) -> tuple[dict[str, float | bool], dict[str, np.ndarray] | None, int, bool]:
+    obs, info = env.reset(seed=seed)
+    state = None
+    episode_start = np.ones(1, dtype=bool)
+    rows: list[dict[str, Any]] = []
+    actions: list[np.ndarray] = []
+    rewards: list[float] = []
+    if record:
+        rows.append(info)
+        actions.append(np.full(4, np.nan))
+        rewards.append(float("nan"))
+    steps = 0
+    bar = _progress(_episode_length(env), desc, progress)
+    try:
+        while True:
+            action, state = agent.predict(obs, state=state, episode_start=episode_start,
+                                          deterministic=True)
+            episode_start = np.zeros(1, dtype=bool)
+            obs, reward, terminated, truncated, info = env.step(action)
+            steps += 1
+            bar.update(1)
+            if record:
+                rows.append(info)
+                actions.append(np.asarray(action, dtype=float).reshape(4))
+                rewards.append(float(reward))
+            if terminated or truncated:
+                break
+    finally:
+        bar.close()
+    if "episode_metrics" not in info:
+        raise RuntimeError("the env's last step carries no info['episode_metrics']")
+    metrics = _metrics(info["episode_metrics"])
+    if not record:
+        return metrics, None, steps, bool(terminated)
+    trace: dict[str, np.ndarray] = {}
+    for name, _ in INFO_SCALARS:
+        trace[name] = np.array([r[name] for r in rows], dtype=float)
+    for name, _ in INFO_VECTORS:
+        trace[name] = np.array([np.asarray(r[name], dtype=float) for r in rows])
+    trace["action"] = np.array(actions)
+    trace["reward"] = np.array(rewards)
+    trace["steps"] = np.array(steps)
+    trace["terminated"] = np.array(bool(terminated))
+    return metrics, trace, steps, bool(terminated)
+
+
+def evaluate(agent_name: Any, env_id: str, env_kwargs: Mapping[str, Any] | None = None,
+             episodes: int = 1, seed: int = 0, record: bool = False,
+             progress: bool | None = False) -> dict[str, Any]:
+    """Evaluate ``agent_name`` (a baseline name, a model path or an object with
+    ``predict``) on ``env_id`` over ``episodes`` episodes seeded ``seed, seed + 1, ...``.
+
+    Returns the result dict of the module docstring (JSON-serialisable without
+    ``"traces"``). A bad env id, env keyword or agent raises :class:`ConfigError`.
+    """
+    if not (isinstance(episodes, int) and not isinstance(episodes, bool) and episodes >= 1):
+        raise ConfigError(f"episodes = {episodes!r}; allowed: an integer >= 1")
+    if not (isinstance(seed, int) and not isinstance(seed, bool)):
+        raise ConfigError(f"seed = {seed!r}; allowed: an integer")
+    kwargs = dict(env_kwargs or {})
+    env = make_env(env_id, kwargs)
+    try:
+        agent = _make_agent(agent_name, env)
+        rows: list[dict[str, Any]] = []
+        traces: list[dict[str, np.ndarray]] = []
+        for i in range(episodes):
+            s = seed + i
+            metrics, trace, steps, terminated = _run_episode(
+                agent, env, s, record, progress, f"episode {i + 1}/{episodes} (seed {s})")
+            rows.append({**metrics, "seed": s, "steps": steps, "terminated": terminated})
+            if trace is not None:
+                traces.append(trace)
+    finally:
+        env.close()
+    name = agent_name if isinstance(agent_name, (str, Path)) else getattr(agent_name, "name",
+                                                                           type(agent_name).__name__)
+    result: dict[str, Any] = {
+        "agent": str(name),
+        "env": env_id,
+        "env_kwargs": kwargs,
+        "seed": seed,
+        "episodes": rows,
+        "mean": mean_metrics(rows),
+    }
+    result = to_jsonable(result)
+    if record:
+        result["traces"] = traces
+    return result
+
+
+# -- reporting -----------------------------------------------------------------------------
+_COLUMNS = (
+    ("energy_kJ", "energy_kJ", "{:.2f}"), ("wh_per_km", "Wh/km", "{:.2f}"),
+    ("distance_km", "dist_km", "{:.4f}"), ("speed_rmse_kmh", "v_rmse_kmh", "{:.4f}"),
+    ("trace_valid", "valid", None), ("yaw_rate_rmse", "r_rmse_radps", "{:.5f}"),
+    ("max_abs_sideslip_rad", "max|beta|_rad", "{:.5f}"), ("path_rmse_m", "path_rmse_m", "{:.4f}"),
+)
+
+
+def _cell(value: Any, fmt: str | None, is_mean: bool) -> str:
+    if value is None:
+        return "nan"
+    if fmt is None:  # trace_valid: yes/no per episode, the valid fraction in the mean
+        return f"{float(value):.2f}" if is_mean else ("yes" if value else "no")
+    return fmt.format(float(value))
+
+
+def format_table(result: Mapping[str, Any]) -> str:
+    """A text table: one row per episode (by seed) and the mean."""
+    kw = " ".join(f"{k}={json.dumps(to_jsonable(v))}" for k, v in result.get("env_kwargs", {}).items())
+    lines = [f"agent: {result['agent']}   env: {result['env']}" + (f"   kwargs: {kw}" if kw else "")]
+    header = ["seed"] + [h for _, h, _ in _COLUMNS]
+    body = []
+    for row in result["episodes"]:
+        body.append([str(row.get("seed", ""))] + [_cell(row.get(k), f, False) for k, _, f in _COLUMNS])
+    body.append(["mean"] + [_cell(result["mean"].get(k), f, True) for k, _, f in _COLUMNS])
+    widths = [max(len(r[j]) for r in [header] + body) for j in range(len(header))]
+
+    def fmt(r: list[str]) -> str:
+        return "  ".join(c.rjust(w) for c, w in zip(r, widths))
+
+    rule = "-" * len(fmt(header))
+    lines += [fmt(header), rule] + [fmt(r) for r in body[:-1]] + [rule, fmt(body[-1])]
+    return "\n".join(lines)
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "trace"
+
+
+def plot_trace(trace: Mapping[str, np.ndarray], out_dir: str | Path, title: str) -> list[Path]:
+    """Write the time-series figure of one episode as ``out_dir/<title>.png``: speed and
+    reference, the four motor torques, battery power, yaw rate vs reference, sideslip and
+    the X-Y path vs the reference path. Returns the written paths (Agg backend, no
+    pyplot state touched)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t = np.asarray(trace["time_s"])
+    fig = Figure(figsize=(14, 11), layout="constrained")
+    FigureCanvasAgg(fig)
+    axs = fig.subplots(3, 2)
+    fig.suptitle(title)
+
+    ax = axs[0, 0]
+    ax.plot(t, np.asarray(trace["speed_ref_mps"]) * 3.6, "k--", lw=1, label="reference")
+    ax.plot(t, np.asarray(trace["speed_mps"]) * 3.6, lw=1, label="speed")
+    ax.set(xlabel="time [s]", ylabel="speed [km/h]", title="Speed")
+    ax.legend(loc="best")
+
+    ax = axs[0, 1]
+    tq = np.asarray(trace["motor_torque_Nm"])
+    for j, w in enumerate(("FL", "FR", "RL", "RR")):
+        ax.plot(t, tq[:, j], lw=1, label=w)
+    ax.set(xlabel="time [s]", ylabel="motor torque [N m]", title="Motor torques")
+    ax.legend(loc="best", ncols=4)
+
+    ax = axs[1, 0]
+    ax.plot(t, np.asarray(trace["battery_power_W"]) / 1000.0, lw=1)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set(xlabel="time [s]", ylabel="battery power [kW]", title="Battery power (+ = drawn)")
+
+    ax = axs[1, 1]
+    ax.plot(t, trace["yaw_rate_ref"], "k--", lw=1, label="reference")
+    ax.plot(t, trace["yaw_rate"], lw=1, label="yaw rate")
+    ax.set(xlabel="time [s]", ylabel="yaw rate [rad/s]", title="Yaw rate")
+    ax.legend(loc="best")
+
+    ax = axs[2, 0]
+    if "sideslip_ref" in trace:
+        ax.plot(t, trace["sideslip_ref"], "k--", lw=1, label="reference")
+    ax.plot(t, trace["sideslip"], lw=1, label="sideslip")
+    ax.set(xlabel="time [s]", ylabel="sideslip [rad]", title="Sideslip angle")
+    ax.legend(loc="best")
+
+    ax = axs[2, 1]
+    ax.plot(trace["x_ref_m"], trace["y_ref_m"], "k--", lw=1, label="reference path")
+    ax.plot(trace["x_m"], trace["y_m"], lw=1, label="path")
+    ax.set(xlabel="X [m]", ylabel="Y [m]", title="Path")
+    ax.legend(loc="best")
+
+    for a in axs.flat:
+        a.grid(True, lw=0.3)
+    path = out / f"{_slug(title)}.png"
+    fig.savefig(path, dpi=100)
+    return [path]
+
+
+def plot_result(result: Mapping[str, Any], out_dir: str | Path) -> list[Path]:
+    """Plot every recorded episode of an :func:`evaluate` result (``record=True``)."""
+    paths: list[Path] = []
+    agent = Path(str(result["agent"])).name
+    env = str(result["env"]).split("/")[-1]
+    for row, trace in zip(result["episodes"], result.get("traces", [])):
+        paths += plot_trace(trace, out_dir, f"{agent} {env} seed {row['seed']}")
+    return paths
+
+
+__all__ = ["ConfigError", "evaluate", "format_table", "make_env", "parse_env_kwargs", "plot_result",
+           "plot_trace", "run_episode", "to_jsonable"]
