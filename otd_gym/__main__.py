@@ -1,0 +1,122 @@
+"""Command line: ``python -m otd_gym <command> ...`` (installed as ``otd-gym``).
+
+Commands::
+
+    evaluate   run an agent (baseline name or trained-model path) on an env, print a
+               table, optionally write JSON (--json) and figures (--plot)
+
+Each command is a ``_add_<name>(subparsers)`` that registers its parser and sets
+``func``; add more (reproduce-paper, scenarios) the same way in :func:`build_parser`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} < 1; allowed: an integer >= 1")
+    return value
+
+
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+
+
+# -- evaluate ------------------------------------------------------------------------------
+def _add_evaluate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "evaluate", help="evaluate an agent on an env",
+        description="Run an agent on an env for some episodes; print the metrics table and "
+                    "optionally write JSON and time-series figures.",
+        epilog="example: python -m otd_gym evaluate --agent even --env otd_gym/EVLaneChange-v0 "
+               "--env-kwargs mu=0.55 --json out.json --plot figs",
+    )
+    p.add_argument("--agent", required=True,
+                   help="baseline name (even, fwd, rwd, ...) or the path of a trained model (.zip)")
+    p.add_argument("--env", required=True, metavar="ID",
+                   help="env id, e.g. otd_gym/EVCycle-v0 or otd_gym/EVLaneChange-v0")
+    p.add_argument("--env-kwargs", nargs="*", action="extend", default=[], metavar="K=V",
+                   help="env keywords; each value is read as JSON where it parses (0.55, false, "
+                        "null, [0.8,0.8,0.5,0.5]) and as a string otherwise")
+    p.add_argument("--episodes", type=_positive_int, default=1, metavar="N",
+                   help="number of episodes (default 1)")
+    p.add_argument("--seed", type=_int, default=0, metavar="S",
+                   help="seed of the first episode; episode i uses S + i (default 0)")
+    p.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the result as JSON")
+    p.add_argument("--plot", type=Path, default=None, metavar="DIR",
+                   help="write time-series figures (PNG) of every episode into DIR")
+    prog = p.add_mutually_exclusive_group()
+    prog.add_argument("--progress", dest="progress", action="store_const", const=True, default=None,
+                      help="always show the progress bar (default: only when stderr is a terminal)")
+    prog.add_argument("--no-progress", dest="progress", action="store_const", const=False,
+                      help="never show the progress bar")
+    p.set_defaults(func=_cmd_evaluate, parser=p)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from otd_gym.evaluate import (
+        ConfigError,
+        evaluate,
+        format_table,
+        parse_env_kwargs,
+        plot_result,
+        to_jsonable,
+    )
+
+    parser: argparse.ArgumentParser = args.parser
+    try:
+        env_kwargs = parse_env_kwargs(args.env_kwargs)
+    except ValueError as exc:
+        parser.error(f"--env-kwargs: {exc}")
+    try:
+        result = evaluate(args.agent, args.env, env_kwargs, episodes=args.episodes, seed=args.seed,
+                          record=args.plot is not None, progress=args.progress)
+    except ConfigError as exc:
+        parser.error(str(exc))
+    print(format_table(result))
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(to_jsonable(result), indent=2, allow_nan=False) + "\n")
+        print(f"wrote {args.json}")
+    if args.plot is not None:
+        paths = plot_result(result, args.plot)
+        print(f"wrote {len(paths)} figure(s) to {args.plot}")
+    return 0
+
+
+# -- entry point ---------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="otd-gym" if Path(sys.argv[0]).name == "otd-gym" else "python -m otd_gym",
+        description="Four-in-wheel-motor EV torque-distribution environments: tools.",
+    )
+    from otd_gym import __version__
+
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    _add_evaluate(sub)
+    # more commands: _add_reproduce_paper(sub), _add_scenarios(sub), ...
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
