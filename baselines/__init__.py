@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from baselines.base import Baseline
+from baselines.otd import OTD, OTDExact
 from baselines.simple import Even, FrontWheelDrive, RearWheelDrive
 
 # name -> class constructed as ``cls(env)``; add new baselines here (one entry each)
@@ -29,6 +30,8 @@ BASELINES: dict[str, type] = {
     "even": Even,
     "fwd": FrontWheelDrive,
     "rwd": RearWheelDrive,
+    "otd": OTD,
+    "otd-exact": OTDExact,
 }
 
 # stable-baselines3 algorithm names accepted in a model's config.json ("algo")

@@ -108,14 +108,15 @@ def main(argv=None):
             env.close()
             res[dt] = {"yaw_rate_rmse": em["yaw_rate_rmse"],
                        "max_abs_sideslip_rad": em["max_abs_sideslip_rad"],
-                       "path_rmse_m": em["path_rmse_m"], "steps": n, "terminated": term}
+                       "path_rmse_m": em["path_rmse_m"], "steps": n, "terminated": term,
+                       "audit_rel": audit["residual"] / audit["battery"]}
         fig["lane_change"][pol.name] = res
 
     # ---- tables ---------------------------------------------------------------------------
     print()
     print("NEDC, Even baseline, control_dt 0.02 s (change relative to physics_dt = 0.001 s)")
     print(f"{'physics_dt':>10} {'energy_kJ':>11} {'rel.change':>11} {'target':>8} {'result':>6}"
-          f"  {'audit res/batt':>14} {'speed_rmse':>10} {'valid':>5}")
+          f"  {'audit res [J]':>13} {'res/battery':>11} {'speed_rmse':>10} {'valid':>5}")
     e_ref = fig["nedc"][REF_DT]["energy_kJ"]
     for dt in DTS:
         r = fig["nedc"][dt]
@@ -124,17 +125,16 @@ def main(argv=None):
         tgt, res = ("", "")
         if dt == TEST_DT:
             tgt, res = "< 0.2%", ("PASS" if ch < 0.002 else "FAIL")
-        elif dt == REF_DT:
-            ch_s = "ref"
         ch_s = "ref" if dt == REF_DT else f"{100 * ch:.4f}%"
         print(f"{dt:>10.3f} {r['energy_kJ']:>11.3f} {ch_s:>11} {tgt:>8} {res:>6}"
-              f"  {100 * r['audit_rel']:>13.4f}% {r['speed_rmse_kmh']:>10.3f} "
+              f"  {r['audit_residual_J']:>13.3e} {r['audit_rel']:>11.2e} {r['speed_rmse_kmh']:>10.3f} "
               f"{str(r['trace_valid']):>5}")
     print()
     print("EVLaneChange-v0, mu 0.55, 40 km/h: yaw_rate_rmse [rad/s] "
           "(change relative to physics_dt = 0.001 s)")
     print(f"{'controller':<10} {'physics_dt':>10} {'yaw_rmse':>10} {'rel.change':>11} "
-          f"{'target':>7} {'result':>6} {'max|beta|':>10} {'path_rmse':>9} {'term':>5}")
+          f"{'target':>7} {'result':>6} {'max|beta|':>10} {'path_rmse':>9} {'term':>5} "
+          f"{'audit res/batt':>14}")
     for name, res in fig["lane_change"].items():
         y_ref = res[REF_DT]["yaw_rate_rmse"]
         for dt in DTS:
@@ -145,7 +145,7 @@ def main(argv=None):
             ch_s = "ref" if dt == REF_DT else f"{100 * ch:.4f}%"
             print(f"{name:<10} {dt:>10.3f} {r['yaw_rate_rmse']:>10.5f} {ch_s:>11} {tgt:>7} "
                   f"{ok:>6} {r['max_abs_sideslip_rad']:>10.4f} {r['path_rmse_m']:>9.4f} "
-                  f"{str(r['terminated']):>5}")
+                  f"{str(r['terminated']):>5} {r['audit_rel']:>14.2e}")
     print(f"\n(total wall time {time.perf_counter() - t_start:.1f} s)")
     if args.json:
         out = {k: {str(kk): vv for kk, vv in v.items()} for k, v in fig.items()}

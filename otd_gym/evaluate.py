@@ -94,6 +94,7 @@ def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> gym.En
         return gym.make(env_id, **kwargs)
     except (TypeError, ValueError, gym.error.Error) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        msg = msg.split(" was raised from the environment creator")[0]  # gymnasium's suffix
         raise ConfigError(f"env {env_id!r} with kwargs {kwargs}: {msg}") from exc
 
 
@@ -287,7 +288,7 @@ def plot_trace(trace: Mapping[str, np.ndarray], out_dir: str | Path, title: str)
     fig.suptitle(title)
 
     ax = axs[0, 0]
-    ax.plot(t, np.asarray(trace["speed_ref_mps"]) * 3.6, "k--", lw=1, label="reference")
+    ax.plot(t, np.asarray(trace["speed_ref_mps"]) * 3.6, "k--", lw=1, label="reference", zorder=3)
     ax.plot(t, np.asarray(trace["speed_mps"]) * 3.6, lw=1, label="speed")
     ax.set(xlabel="time [s]", ylabel="speed [km/h]", title="Speed")
     ax.legend(loc="best")
@@ -305,20 +306,20 @@ def plot_trace(trace: Mapping[str, np.ndarray], out_dir: str | Path, title: str)
     ax.set(xlabel="time [s]", ylabel="battery power [kW]", title="Battery power (+ = drawn)")
 
     ax = axs[1, 1]
-    ax.plot(t, trace["yaw_rate_ref"], "k--", lw=1, label="reference")
+    ax.plot(t, trace["yaw_rate_ref"], "k--", lw=1, label="reference", zorder=3)
     ax.plot(t, trace["yaw_rate"], lw=1, label="yaw rate")
     ax.set(xlabel="time [s]", ylabel="yaw rate [rad/s]", title="Yaw rate")
     ax.legend(loc="best")
 
     ax = axs[2, 0]
     if "sideslip_ref" in trace:
-        ax.plot(t, trace["sideslip_ref"], "k--", lw=1, label="reference")
+        ax.plot(t, trace["sideslip_ref"], "k--", lw=1, label="reference", zorder=3)
     ax.plot(t, trace["sideslip"], lw=1, label="sideslip")
     ax.set(xlabel="time [s]", ylabel="sideslip [rad]", title="Sideslip angle")
     ax.legend(loc="best")
 
     ax = axs[2, 1]
-    ax.plot(trace["x_ref_m"], trace["y_ref_m"], "k--", lw=1, label="reference path")
+    ax.plot(trace["x_ref_m"], trace["y_ref_m"], "k--", lw=1, label="reference path", zorder=3)
     ax.plot(trace["x_m"], trace["y_m"], lw=1, label="path")
     ax.set(xlabel="X [m]", ylabel="Y [m]", title="Path")
     ax.legend(loc="best")

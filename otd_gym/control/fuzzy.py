@@ -7,11 +7,17 @@ fuzzy controller:
   acceleration), with ``beta_max = 10 deg - 7 deg v^2 / (40 m/s)^2`` (eq. 27) and
   ``a_y,max = mu 8 m/s^2`` (eq. 28). Inputs beyond the normalised universe are clipped to
   ``[0, 1]`` (a car past its limit gets the same, maximal, stability weight as one at it);
-* five terms Z, PS, PM, PB, P on each input and on the output universe ``[0, 1]``:
-  evenly spaced triangles with centres 0, .25, .5, .75, 1 and half-width .25 (the end
-  terms are half triangles, since the universes stop at 0 and 1);
+* five terms Z, PS, PM, PB, P on each input: evenly spaced triangles with centres 0, .25,
+  .5, .75, 1 and half-width .25 (the end terms are half triangles: the inputs stop at 0 and
+  1). The output terms are full triangles with the same centres on the universe
+  ``[-0.25, 1.25]`` [decision], so that a rule centre gives exactly its term's centre and
+  ``w`` spans [0, 1]: ``w = 0`` (pure economy) when the car is far from its limits, as
+  the paper's "economy mode is only active when the vehicle is stable" asks, and ``w = 1``
+  at the limit. (With half triangles on [0, 1] centroid defuzzification would keep ``w``
+  in [1/12, 11/12], and 1/12 of stability weight makes the even split beat any economy
+  split on a straight road: the economy gain is ~1 % of Je, the stability cost ~2x Js.)
 * rules: Table 1 of the spec (rows ``x1``, columns ``x2``), AND = min, implication = min,
-  aggregation = max, centroid defuzzification on a 1001-point output universe.
+  aggregation = max, centroid defuzzification on a 1201-point output universe.
 
 The controller is built once with scikit-fuzzy into a 41 x 41 table on the grid
 ``x = 0, 0.025, ..., 1`` (:func:`fuzzy_table`, cached) whose nodes include the 25 rule
@@ -21,11 +27,8 @@ centres, made monotone in both inputs (a documented repair of Mamdani clipping d
 inference by < 0.01 (interpolation) plus the repair (<= 0.022).
 
 Values at the rule centres. At ``(x1, x2)`` on a centre pair exactly one rule fires, with
-strength 1, so ``w`` is the centroid of that rule's output term: Z -> 1/12 = 0.0833,
-PS -> 0.25, PM -> 0.5, PB -> 0.75, P -> 11/12 = 0.9167 (the end terms are half triangles,
-so centroid defuzzification never reaches exactly 0 or 1). Hence ``w`` ranges over
-``[1/12, 11/12]``: the economy objective always keeps at least 1/12 of the weight in the
-mix and vice versa; straight driving at low sideslip has ``w = 1/12``.
+strength 1, so ``w`` is the centroid of that rule's output term: Z -> 0, PS -> 0.25,
+PM -> 0.5, PB -> 0.75, P -> 1. Straight driving at low sideslip has ``w = 0``.
 """
 
 from __future__ import annotations
@@ -52,7 +55,7 @@ RULES: tuple[tuple[str, ...], ...] = (
 )
 
 N_GRID = 41  # table nodes per input; (N_GRID - 1) divisible by 4 puts nodes on the centres
-N_OUT = 1001  # points of the discretised output universe
+N_OUT = 1201  # points of the output universe (step 1/800: the term centres are nodes)
 
 BETA_MAX_0 = math.radians(10.0)  # [rad] eq. 27 at standstill
 BETA_MAX_SLOPE = math.radians(7.0)  # [rad] eq. 27 decrease at 40 m/s
@@ -69,8 +72,14 @@ def term_mf(universe: np.ndarray, k: int) -> np.ndarray:
 
 
 def output_universe() -> np.ndarray:
-    """Discretised output universe of ``w``: ``N_OUT`` points on [0, 1]."""
-    return np.linspace(0.0, 1.0, N_OUT)
+    """Discretised output universe of ``w``: ``N_OUT`` points on [-0.25, 1.25]."""
+    return np.linspace(-0.25, 1.25, N_OUT)
+
+
+def output_mf(universe: np.ndarray, k: int) -> np.ndarray:
+    """Membership of output term ``k``: a full triangle centred on ``CENTRES[k]``."""
+    c = CENTRES[k]
+    return fuzz.trimf(universe, [c - 0.25, c, c + 0.25])
 
 
 def _aggregate(m1: np.ndarray, m2: np.ndarray, out_mf: list[np.ndarray]) -> np.ndarray:
@@ -97,13 +106,13 @@ def mamdani_weight(x1: float, x2: float) -> float:
     Returns
     -------
     float
-        Centroid of the aggregated output set, in [1/12, 11/12].
+        Centroid of the aggregated output set, in [0, 1].
     """
     x1 = min(max(float(x1), 0.0), 1.0)
     x2 = min(max(float(x2), 0.0), 1.0)
     in_uni = np.linspace(0.0, 1.0, N_OUT)
     uni = output_universe()
-    out_mf = [term_mf(uni, k) for k in range(5)]
+    out_mf = [output_mf(uni, k) for k in range(5)]
     m1 = np.array([fuzz.interp_membership(in_uni, term_mf(in_uni, k), x1) for k in range(5)])
     m2 = np.array([fuzz.interp_membership(in_uni, term_mf(in_uni, k), x2) for k in range(5)])
     return float(fuzz.defuzz(uni, _aggregate(m1, m2, out_mf), "centroid"))
@@ -120,11 +129,11 @@ def fuzzy_table(monotone: bool = True) -> np.ndarray:
         defuzzification is not monotone: inside a block of cells whose rules all name
         the same term, clipping the (half-)triangles at partial strengths moves the
         centroid, which dips by up to 0.0093 between rule centres (e.g. to 0.903 in the
-        all-P block, whose rules say 11/12). The spec asks for a surface rising with both
+        all-P block, whose rules say 1). The spec asks for a surface rising with both
         inputs (Fig. 9), so [decision] the table is replaced by its running maximum along
         ``x1`` and then ``x2`` (the smallest table >= the raw one that is monotone in
         both). This changes no rule centre and lifts the dips by at most 0.022 (the all-P
-        block becomes exactly 11/12, as its rules say). ``monotone=False`` gives the raw
+        block becomes exactly 1, as its rules say). ``monotone=False`` gives the raw
         Mamdani table.
 
     Returns
@@ -135,7 +144,7 @@ def fuzzy_table(monotone: bool = True) -> np.ndarray:
     """
     grid = np.linspace(0.0, 1.0, N_GRID)
     uni = output_universe()
-    out_mf = [term_mf(uni, k) for k in range(5)]
+    out_mf = [output_mf(uni, k) for k in range(5)]
     mem = np.array([term_mf(grid, k) for k in range(5)]).T  # (N_GRID, 5), nodes exact
     table = np.empty((N_GRID, N_GRID))
     for a in range(N_GRID):
@@ -220,7 +229,7 @@ def fuzzy_weight(beta: float, ay: float, speed: float, mu: float) -> float:
     Returns
     -------
     float
-        ``w`` in [1/12, 11/12] (see the module docstring), rising with ``|beta|`` and ``|a_y|``.
+        ``w`` in [0, 1] (see the module docstring), rising with ``|beta|`` and ``|a_y|``.
     """
     return float(fuzzy_weight_nb(fuzzy_table(), float(beta), float(ay), float(speed),
                                  float(mu)))

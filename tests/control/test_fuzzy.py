@@ -31,9 +31,9 @@ CENTRE = {"Z": 0.0, "PS": 0.25, "PM": 0.5, "PB": 0.75, "P": 1.0}
 
 def _term_centroid(name: str) -> float:
     """Centroid of one output triangle alone, by skfuzzy.defuzz on a fine universe."""
-    uni = np.linspace(0.0, 1.0, 20001)
+    uni = np.linspace(-0.25, 1.25, 30001)
     c = CENTRE[name]
-    mf = fuzz.trimf(uni, [max(c - 0.25, 0.0), c, min(c + 0.25, 1.0)])
+    mf = fuzz.trimf(uni, [c - 0.25, c, c + 0.25])  # full output triangles
     return float(fuzz.defuzz(uni, mf, "centroid"))
 
 
@@ -46,9 +46,9 @@ def test_rule_centres_give_the_term_centroid(monotone):
             expect = _term_centroid(name)
             assert table[i * step, j * step] == pytest.approx(expect, abs=1e-6)
             assert fuzzy_weight_lookup(table, i / 4, j / 4) == pytest.approx(expect, abs=1e-6)
-    # the end terms are half triangles: w spans [1/12, 11/12]
-    assert table.min() == pytest.approx(1 / 12, abs=1e-6)
-    assert table.max() == pytest.approx(11 / 12, abs=1e-6)
+    # full output triangles: w spans [0, 1], 0 (pure economy) far from the limits
+    assert table.min() == pytest.approx(0.0, abs=1e-6)
+    assert table.max() == pytest.approx(1.0, abs=1e-6)
 
 
 def test_weight_rises_with_each_input():
@@ -102,4 +102,4 @@ def test_fuzzy_weight_uses_eqs_27_28():
     # the same sideslip is less critical at low speed, where beta_max is larger
     assert fuzzy_weight(math.radians(3.0), 0.0, 5.0, 1.0) < fuzzy_weight(
         math.radians(3.0), 0.0, 40.0, 1.0)
-    assert fuzzy_weight(0.0, 0.0, 30.0, 1.0) == pytest.approx(1 / 12, abs=1e-6)
+    assert fuzzy_weight(0.0, 0.0, 30.0, 1.0) == pytest.approx(0.0, abs=1e-6)
