@@ -133,6 +133,9 @@ def otd_allocate(
             cw[i] = lam * cs[i] / js_norm + (1.0 - lam) * ce + 1e-15
             t0[i] = (1.0 - lam) * ce * te[i] / cw[i]
         t, _ = solve_allocation(cw, t0, lo, hi, td, myaw, 1.0, track, rw)
+        for i in range(4):  # rounding dust would energise an idle motor (P_const, iron loss)
+            if abs(t[i]) < 1e-6:
+                t[i] = 0.0
         cost = blended_cost(t, w, cs, js_const, js_norm, je_norm, loss, speed_max, torque_max,
                             omega, gear, eta_g)
         if cost < best:
