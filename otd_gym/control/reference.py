@@ -34,11 +34,16 @@ _U_GRID = np.linspace(1.0, 61.0, 61)  # [m/s] LQR scheduling grid
 
 @dataclass(frozen=True)
 class YawControlParams:
-    """Weights of the LQR yaw-moment controller (tuning: see docs/tuning in issue 3)."""
+    """Weights of the LQR yaw-moment controller.
 
-    q_beta: float = 1.0 / 0.02**2  # [1/rad^2] weight on sideslip error
-    q_r: float = 1.0 / 0.02**2  # [1/(rad/s)^2] weight on yaw-rate error
-    r_m: float = 1.0 / 1500.0**2  # [1/(N m)^2] weight on the yaw moment
+    Tuned once on the dry lane change by ``python benchmarks/tune_yaw_controller.py`` (a
+    27-point grid ranked by yaw-rate RMSE with the path as tie-breaker, saturated
+    controllers excluded) and then fixed for every road, speed and scenario.
+    """
+
+    q_beta: float = 0.0  # [1/rad^2] weight on sideslip error (tuning: no gain from it)
+    q_r: float = 1.0 / 0.01**2  # [1/(rad/s)^2] weight on yaw-rate error
+    r_m: float = 1.0 / 4000.0**2  # [1/(N m)^2] weight on the yaw moment
 
     def __post_init__(self) -> None:
         _check(self, "q_beta", 0.0, 1e12)
