@@ -4,9 +4,11 @@ Commands::
 
     evaluate   run an agent (baseline name or trained-model path) on an env, print a
                table, optionally write JSON (--json) and figures (--plot)
+    reproduce-paper
+               the paper's Table 3 and figures into --out DIR (default docs/paper)
 
 Each command is a ``_add_<name>(subparsers)`` that registers its parser and sets
-``func``; add more (reproduce-paper, scenarios) the same way in :func:`build_parser`.
+``func``; add more (scenarios, ...) the same way in :func:`build_parser`.
 """
 
 from __future__ import annotations
@@ -97,6 +99,38 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+# -- reproduce-paper -----------------------------------------------------------------------
+def _add_reproduce_paper(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "reproduce-paper", help="reproduce the paper's Table 3 and figures",
+        description="Run OTD, ED (even) and FWD on the NEDC parts (paper mode: regen=False, "
+                    "mu=0.8; and regen=True) and the lane changes on mu 0.8 and 0.55; write "
+                    "table3.md, table3.json, the figures and a README into --out.",
+        epilog="example: python -m otd_gym reproduce-paper --out docs/paper",
+    )
+    p.add_argument("--out", type=Path, default=Path("docs/paper"), metavar="DIR",
+                   help="output folder (default docs/paper)")
+    p.add_argument("--seed", type=_int, default=0, metavar="S", help="reset seed of every run (default 0)")
+    prog = p.add_mutually_exclusive_group()
+    prog.add_argument("--progress", dest="progress", action="store_const", const=True, default=True,
+                      help="show the progress bar over the runs on stderr (default)")
+    prog.add_argument("--no-progress", dest="progress", action="store_const", const=False,
+                      help="never show the progress bar")
+    p.set_defaults(func=_cmd_reproduce_paper, parser=p)
+
+
+def _cmd_reproduce_paper(args: argparse.Namespace) -> int:
+    from otd_gym.reproduce import reproduce, table_markdown
+
+    result = reproduce(args.out, seed=args.seed, progress=args.progress)
+    print(table_markdown(result["paper_mode"]))
+    t = result["targets"]
+    print("targets (whole NEDC, paper mode): " + ", ".join(
+        f"{c['name']}: {'PASS' if c['passed'] else 'FAIL'}" for c in t["checks"]))
+    print(f"wrote {args.out} in {result['wall_s']:.1f} s")
+    return 0
+
+
 # -- entry point ---------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -108,7 +142,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     _add_evaluate(sub)
-    # more commands: _add_reproduce_paper(sub), _add_scenarios(sub), ...
+    _add_reproduce_paper(sub)
+    # more commands: _add_scenarios(sub), ...
     return parser
 
 
