@@ -108,6 +108,15 @@ def wheel_loads(p: np.ndarray, ax: float, ay: float, out: np.ndarray) -> None:
     out[3] = max(rear + lat_r, 0.0)
 
 
+@njit(cache=True, inline="always")
+def wheel_frame_velocity(u: float, v: float, r: float, x: float, y: float, cs: float,
+                         sn: float) -> tuple[float, float]:
+    """Velocity of the wheel centre at (x, y) in the wheel frame (eq. 5, steer cos/sin)."""
+    vxb = u - r * y
+    vyb = v + r * x
+    return vxb * cs + vyb * sn, -vxb * sn + vyb * cs
+
+
 @njit(cache=True)
 def kinetic_energy(p: np.ndarray, st: np.ndarray) -> float:
     """Kinetic energy of body (translation, yaw) and the four wheels [J]."""
@@ -169,10 +178,7 @@ def integrate(
             for i in range(4):
                 cs = cd if i < 2 else 1.0
                 sn = sd if i < 2 else 0.0
-                vxb = u - r * yw[i]
-                vyb = v + r * xw[i]
-                vx = vxb * cs + vyb * sn
-                vy = -vxb * sn + vyb * cs
+                vx, vy = wheel_frame_velocity(u, v, r, xw[i], yw[i], cs, sn)
                 den = max(abs(vx), vlow)
                 om = st[S_OMEGA + i]
                 kappa = (om * rw - vx) / den
@@ -269,10 +275,7 @@ def integrate(
         for i in range(4):
             cs = cd if i < 2 else 1.0
             sn = sd if i < 2 else 0.0
-            vxb = u - r * yw[i]
-            vyb = v + r * xw[i]
-            vx = vxb * cs + vyb * sn
-            vy = -vxb * sn + vyb * cs
+            vx, vy = wheel_frame_velocity(u, v, r, xw[i], yw[i], cs, sn)
             den = max(abs(vx), vlow)
             om = st[S_OMEGA + i]
             st[S_FZ + i] = fz[i]
