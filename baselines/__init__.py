@@ -71,6 +71,16 @@ class SB3Agent:
         self.model, self.algo = self._load(path, device)
         self.name = f"{self.algo}:{path.name}"
         self._norm = self._load_vecnormalize(path.parent / "vecnormalize.pkl")
+        # a residual policy (agents.residual) corrects OTD: config.json says by how much
+        cfg_path = path.parent / "config.json"
+        self.residual = 0.0
+        if cfg_path.is_file():
+            self.residual = float(json.loads(cfg_path.read_text()).get("residual", 0.0) or 0.0)
+        self._otd = None
+        if self.residual > 0:
+            if env is None:
+                raise ValueError(f"{path}: a residual policy needs the env to build its OTD")
+            self._otd = OTD(env)
 
     @staticmethod
     def _load(path: Path, device: str) -> tuple[Any, str]:
@@ -115,8 +125,16 @@ class SB3Agent:
 
     def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        return self.model.predict(self.normalize_obs(obs), state=state, episode_start=episode_start,
-                                  deterministic=deterministic)
+        if self._otd is None:
+            return self.model.predict(self.normalize_obs(obs), state=state,
+                                      episode_start=episode_start, deterministic=deterministic)
+        from agents.residual import augment, combine
+
+        a_otd = self._otd.predict(obs)[0]
+        a_pol, state = self.model.predict(self.normalize_obs(augment(np.asarray(obs), a_otd)),
+                                          state=state, episode_start=episode_start,
+                                          deterministic=deterministic)
+        return combine(a_otd, a_pol, self.residual), state
 
 
 def make_agent(name_or_path: str | Path, env: Any) -> Any:

@@ -1,0 +1,38 @@
+# SAC hyperparameters keyed by env id (RL Zoo convention); train.py --hyperparams k=v overrides.
+otd_gym/EVLaneChange-v0:
+  n_envs: 4
+  n_timesteps: 100000
+  env_kwargs: {}
+  residual: 0.0
+  policy: MlpPolicy
+  buffer_size: 200000
+  learning_starts: 2000
+  batch_size: 256
+  gamma: 0.98
+  tau: 0.02
+  learning_rate: 0.0003
+  train_freq: 4
+  gradient_steps: 2
+  ent_coef: auto
+  policy_kwargs: "dict(net_arch=[128, 128])"
+  normalize: {norm_obs: true, norm_reward: false}
+  eval_freq: 25000
+
+otd_gym/EVCycle-v0:
+  n_envs: 4
+  n_timesteps: 300000
+  env_kwargs: {cycle: nedc, window_s: 120}
+  residual: 0.0
+  policy: MlpPolicy
+  buffer_size: 300000
+  learning_starts: 5000
+  batch_size: 256
+  gamma: 0.99
+  tau: 0.02
+  learning_rate: 0.0003
+  train_freq: 8
+  gradient_steps: 2
+  ent_coef: auto
+  policy_kwargs: "dict(net_arch=[128, 128])"
+  normalize: {norm_obs: true, norm_reward: false}
+  eval_freq: 100000

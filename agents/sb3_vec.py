@@ -1,0 +1,96 @@
+"""stable-baselines3 ``VecEnv`` over the native Gymnasium vector env.
+
+SB3's ``VecEnv`` is not Gymnasium's ``VectorEnv``: it resets finished envs in the same
+step and returns the last observation in ``infos[k]["terminal_observation"]``, with
+``infos[k]["TimeLimit.truncated"]`` telling truncation from termination (so that
+bootstrapping stays right at the end of a scenario). This adapter runs the native vector
+env in SAME_STEP autoreset mode and translates. With ``residual`` > 0 the actions are
+corrections on top of the OTD baseline (see :mod:`agents.residual`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from agents.residual import augment, combine, residual_observation_space
+
+
+class SB3VecEnv(VecEnv):
+    def __init__(self, env_id: str, n_envs: int, env_kwargs: dict[str, Any] | None = None,
+                 residual: float = 0.0) -> None:
+        self.env_id = env_id
+        self.env_kwargs = dict(env_kwargs or {})
+        self.venv = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
+                                 autoreset_mode="SameStep", **self.env_kwargs)
+        if not (isinstance(residual, (int, float)) and 0.0 <= residual <= 2.0):
+            raise ValueError(f"residual = {residual!r}; allowed range [0, 2]")
+        self.residual = float(residual)
+        obs_space = (residual_observation_space() if self.residual > 0
+                     else self.venv.single_observation_space)
+        super().__init__(n_envs, obs_space, self.venv.single_action_space)
+        self._actions: np.ndarray | None = None
+        self._otd = None
+        self._a_otd = np.zeros((n_envs, 4), np.float32)
+        if self.residual > 0:
+            from baselines.otd import OTD
+
+            self._otd = OTD(self.venv)
+
+    # -- helpers --------------------------------------------------------------------------
+    def _policy_obs(self, obs: np.ndarray) -> np.ndarray:
+        if self._otd is None:
+            return obs
+        self._a_otd = self._otd.predict(obs)[0]
+        return augment(obs, self._a_otd)
+
+    # -- VecEnv API -----------------------------------------------------------------------
+    def reset(self):
+        seed = self._seeds[0]
+        obs, _ = self.venv.reset(seed=seed)
+        self._reset_seeds()
+        self._reset_options()
+        return self._policy_obs(obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions, np.float32)
+
+    def step_wait(self):
+        assert self._actions is not None
+        act = self._actions
+        if self._otd is not None:
+            act = combine(self._a_otd, act, self.residual)
+        obs, rew, term, trunc, info = self.venv.step(act)
+        done = term | trunc
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if done.any():
+            final_obs = info["final_obs"]
+            fin = info["final_info"]
+            em = fin.get("episode_metrics", {})
+            for k in np.flatnonzero(done):
+                last = final_obs[k]
+                if self._otd is not None:
+                    last = augment(last, self._otd.predict(last)[0])
+                infos[k]["terminal_observation"] = last
+                infos[k]["TimeLimit.truncated"] = bool(trunc[k] and not term[k])
+                infos[k]["episode_metrics"] = {key: em[key][k] for key in em if not key.startswith("_")}
+        return self._policy_obs(obs), rew.astype(np.float32), done, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        return [getattr(self.venv, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        setattr(self.venv, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        fn = getattr(self.venv, method_name)
+        return [fn(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices=None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
