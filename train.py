@@ -201,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--algo", choices=ALGOS, default="ppo")
     p.add_argument("--env", default="otd_gym/EVLaneChange-v0")
-    p.add_argument("--env-kwargs", nargs="*", default=None, metavar="K=V")
+    p.add_argument("--env-kwargs", nargs="+", action="extend", default=None, metavar="K=V")
     p.add_argument("--eval-env-kwargs", nargs="*", default=None, metavar="K=V")
     p.add_argument("--timesteps", type=int, default=None)
     p.add_argument("--seed", type=int, default=0)
@@ -210,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--resume", action="store_true")
     p.add_argument("--residual", type=float, default=None,
                    help="residual scale on top of OTD (0: raw torques; see agents/residual.py)")
-    p.add_argument("--hyperparams", nargs="*", default=None, metavar="K=V")
+    p.add_argument("--hyperparams", nargs="+", action="extend", default=None, metavar="K=V")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
 

@@ -1,0 +1,222 @@
+"""Build ``agents/trained/REPORT.md``: trained policies against OTD, even and FWD.
+
+    python -m agents.report [--trained agents/trained] [--quick]
+
+For every task folder ``agents/trained/<EnvName-vN>/<algo>-seed<k>/`` it evaluates each
+policy (deterministic, seed 0, the same env configuration as the baselines) on the
+headline configuration and on the secondary and generalisation configurations, and writes
+``REPORT.md``, ``report.json`` and ``learning_curves_<task>.png``. Mean and 95 % interval
+over seeds use Student's t. ``--quick`` skips the generalisation runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from otd_gym.evaluate import evaluate
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_CYCLES = ROOT.parent / "shared" / "data" / "cycles"
+BASELINES = ("otd", "even", "fwd")
+T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571}
+
+TASKS: dict[str, dict[str, Any]] = {
+    "EVLaneChange-v0": {
+        "env": "otd_gym/EVLaneChange-v0",
+        "headline": ("lane change, mu 0.55, 40 km/h", {"mu": 0.55}),
+        "metric": "yaw_rate_rmse",
+        "secondary": [("lane change, mu 0.8", {"mu": 0.8})],
+        "general": [("lane change, mu 0.3", {"mu": 0.3}), ("lane change, 60 km/h, mu 0.55",
+                                                           {"mu": 0.55, "speed_kmh": 60.0})],
+    },
+    "EVCycle-v0": {
+        "env": "otd_gym/EVCycle-v0",
+        "headline": ("whole NEDC, mu 0.8, regen on", {"cycle": "nedc"}),
+        "metric": "energy_kJ",
+        "secondary": [("whole NEDC, paper mode (regen off)", {"cycle": "nedc", "regen": False})],
+        "general": "cycles",
+    },
+}
+KEYS = ("energy_kJ", "wh_per_km", "distance_km", "speed_rmse_kmh", "trace_valid", "yaw_rate_rmse",
+        "max_abs_sideslip_rad", "path_rmse_m")
+
+
+def mean_ci(values: list[float]) -> tuple[float, float]:
+    v = np.asarray(values, float)
+    if v.size < 2:
+        return float(v.mean()), float("nan")
+    return float(v.mean()), float(T975.get(v.size - 1, 1.96) * v.std(ddof=1) / math.sqrt(v.size))
+
+
+def policies(task_dir: Path) -> dict[str, list[Path]]:
+    out: dict[str, list[Path]] = {}
+    for run in sorted(task_dir.glob("*-seed*")):
+        if (run / "model.zip").is_file():
+            out.setdefault(run.name.split("-seed")[0], []).append(run)
+    return out
+
+
+def run_config(env: str, kwargs: dict, runs: dict[str, list[Path]]) -> dict[str, Any]:
+    res: dict[str, Any] = {"baselines": {}, "policies": {}}
+    for b in BASELINES:
+        res["baselines"][b] = evaluate(b, env, kwargs, episodes=1, seed=0)["mean"]
+    for algo, dirs in runs.items():
+        res["policies"][algo] = {d.name: evaluate(str(d / "model.zip"), env, kwargs, episodes=1, seed=0)["mean"]
+                                 for d in dirs}
+    return res
+
+
+def _fmt(x: float, key: str) -> str:
+    if key == "trace_valid":
+        return f"{x:.2f}"
+    return f"{x:.5g}"
+
+
+def table(res: dict[str, Any], keys=KEYS) -> list[str]:
+    lines = ["| agent | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    for algo, seeds in res["policies"].items():
+        cells = []
+        for k in keys:
+            m, ci = mean_ci([float(s[k]) for s in seeds.values()])
+            cells.append(f"{_fmt(m, k)} ± {ci:.2g}" if math.isfinite(ci) else _fmt(m, k))
+        lines.append(f"| **{algo}** (mean ± 95 %, {len(seeds)} seeds) | " + " | ".join(cells) + " |")
+        for name, s in seeds.items():
+            lines.append(f"| {name} | " + " | ".join(_fmt(float(s[k]), k) for k in keys) + " |")
+    for b, row in res["baselines"].items():
+        lines.append(f"| {b} | " + " | ".join(_fmt(float(row[k]), k) for k in keys) + " |")
+    return lines
+
+
+def verdict(task: str, res: dict[str, Any], cycle_distance_km: float | None) -> list[str]:
+    spec = TASKS[task]
+    metric = spec["metric"]
+    otd = res["baselines"]["otd"]
+    lines = []
+    for algo, seeds in res["policies"].items():
+        ok_all = True
+        gains = []
+        for name, s in seeds.items():
+            better = float(s[metric]) < float(otd[metric])
+            if metric == "energy_kJ":
+                valid = bool(s["trace_valid"]) and cycle_distance_km is not None and \
+                    abs(float(s["distance_km"]) - cycle_distance_km) <= 0.005 * cycle_distance_km
+            else:
+                valid = float(s["speed_rmse_kmh"]) <= 2.0 and \
+                    float(s["max_abs_sideslip_rad"]) <= float(otd["max_abs_sideslip_rad"])
+            ok = better and valid
+            ok_all &= ok
+            gains.append(100.0 * (1.0 - float(s[metric]) / float(otd[metric])))
+        g, ci = mean_ci(gains)
+        lines.append(f"- {algo}: {metric} {g:+.2f} % vs OTD (95 % ± {ci:.2g}); every seed strictly better "
+                     f"with the conditions held: **{'yes' if ok_all else 'no'}**")
+    return lines
+
+
+def curves(task_dir: Path, task: str, runs: dict[str, list[Path]], otd: dict) -> str | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    metric = TASKS[task]["metric"]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    any_line = False
+    for algo, dirs in runs.items():
+        for d in dirs:
+            f = d / "evaluations.csv"
+            if not f.is_file():
+                continue
+            rows = list(csv.DictReader(f.open()))
+            ax.plot([int(r["timesteps"]) for r in rows], [float(r[metric]) for r in rows],
+                    marker=".", label=d.name)
+            any_line = True
+    if not any_line:
+        plt.close(fig)
+        return None
+    ax.axhline(float(otd[metric]), color="k", ls="--", label="otd")
+    ax.set(xlabel="env steps", ylabel=metric, title=f"{task}: deterministic evaluation during training")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    name = f"learning_curves_{task}.png"
+    fig.savefig(task_dir.parent / name, dpi=100)
+    plt.close(fig)
+    return name
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--trained", default=str(ROOT / "agents" / "trained"))
+    p.add_argument("--quick", action="store_true")
+    args = p.parse_args(argv)
+    trained = Path(args.trained)
+    md = ["# Trained policies against OTD", "",
+          "Generated by `python -m agents.report` (evaluation: deterministic actions, seed 0, the same "
+          "env configuration for every agent; the policies see only their observation).", ""]
+    report: dict[str, Any] = {}
+    from otd_gym.scenarios.cycles import load_cycle
+
+    for task, spec in TASKS.items():
+        task_dir = trained / task
+        runs = policies(task_dir) if task_dir.is_dir() else {}
+        if not runs:
+            continue
+        env = spec["env"]
+        md += [f"## {task}", ""]
+        title, kw = spec["headline"]
+        head = run_config(env, kw, runs)
+        dist = load_cycle("nedc").distance_km if task == "EVCycle-v0" else None
+        report[task] = {"headline": {"title": title, "env_kwargs": kw, **head}}
+        md += [f"### Headline: {title} (`{env}`, {kw})", "", *table(head), "", *verdict(task, head, dist), ""]
+        for title2, kw2 in spec["secondary"]:
+            sec = run_config(env, kw2, runs)
+            report[task].setdefault("secondary", []).append({"title": title2, "env_kwargs": kw2, **sec})
+            md += [f"### {title2} ({kw2})", "", *table(sec), ""]
+        if not args.quick:
+            gens = []
+            if spec["general"] == "cycles":
+                if SHARED_CYCLES.is_dir():
+                    gens = [(f"cycle {c.stem}", {"cycle": str(c)}) for c in sorted(SHARED_CYCLES.glob("*.csv"))
+                            if c.stem != "nedc"]
+            else:
+                gens = spec["general"]
+            if gens:
+                md += ["### Generalisation (not trained on)", "",
+                       "| configuration | agent | wh_per_km | vs OTD | trace_valid | yaw_rate_rmse | "
+                       "max_abs_sideslip_rad |", "|---|---|---|---|---|---|---|"]
+            for title3, kw3 in gens:
+                g = run_config(env, kw3, runs)
+                report[task].setdefault("generalisation", []).append({"title": title3, "env_kwargs": kw3, **g})
+                otd = g["baselines"]["otd"]
+                rows = [(b, r) for b, r in g["baselines"].items()]
+                rows += [(name, s) for seeds in g["policies"].values() for name, s in seeds.items()]
+                for name, r in rows:
+                    rel = 100.0 * (float(r["wh_per_km"]) / float(otd["wh_per_km"]) - 1.0)
+                    md.append(f"| {title3} | {name} | {float(r['wh_per_km']):.2f} | {rel:+.2f} % | "
+                              f"{bool(r['trace_valid'])} | {float(r['yaw_rate_rmse']):.5f} | "
+                              f"{float(r['max_abs_sideslip_rad']):.4f} |")
+            md.append("")
+        img = curves(task_dir, task, runs, head["baselines"]["otd"])
+        if img:
+            md += [f"![learning curves]({img})", ""]
+        md += ["### Training cost", "", "| run | steps | minutes | residual | command |", "|---|---|---|---|---|"]
+        for dirs in runs.values():
+            for d in dirs:
+                cfg = json.loads((d / "config.json").read_text())
+                md.append(f"| {task}/{d.name} | {cfg['timesteps']} | {cfg.get('train_minutes', '?')} | "
+                          f"{cfg.get('residual', 0.0)} | `{cfg['command']}` |")
+        md.append("")
+    (trained / "REPORT.md").write_text("\n".join(md) + "\n")
+    (trained / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
+    print("\n".join(md))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
