@@ -21,7 +21,7 @@ from agents.residual import augment, combine, residual_observation_space
 
 class SB3VecEnv(VecEnv):
     def __init__(self, env_id: str, n_envs: int, env_kwargs: dict[str, Any] | None = None,
-                 residual: float = 0.0) -> None:
+                 residual: float = 0.0, symmetric: bool = False) -> None:
         self.env_id = env_id
         self.env_kwargs = dict(env_kwargs or {})
         self.venv = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
@@ -29,6 +29,7 @@ class SB3VecEnv(VecEnv):
         if not (isinstance(residual, (int, float)) and 0.0 <= residual <= 2.0):
             raise ValueError(f"residual = {residual!r}; allowed range [0, 2]")
         self.residual = float(residual)
+        self.symmetric = bool(symmetric)
         obs_space = (residual_observation_space() if self.residual > 0
                      else self.venv.single_observation_space)
         super().__init__(n_envs, obs_space, self.venv.single_action_space)
@@ -62,7 +63,7 @@ class SB3VecEnv(VecEnv):
         assert self._actions is not None
         act = self._actions
         if self._otd is not None:
-            act = combine(self._a_otd, act, self.residual)
+            act = combine(self._a_otd, act, self.residual, self.symmetric)
         obs, rew, term, trunc, info = self.venv.step(act)
         done = term | trunc
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]

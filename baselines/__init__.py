@@ -74,8 +74,11 @@ class SB3Agent:
         # a residual policy (agents.residual) corrects OTD: config.json says by how much
         cfg_path = path.parent / "config.json"
         self.residual = 0.0
+        self.symmetric = False
         if cfg_path.is_file():
-            self.residual = float(json.loads(cfg_path.read_text()).get("residual", 0.0) or 0.0)
+            cfg = json.loads(cfg_path.read_text())
+            self.residual = float(cfg.get("residual", 0.0) or 0.0)
+            self.symmetric = bool(cfg.get("residual_symmetric", False))
         self._otd = None
         if self.residual > 0:
             if env is None:
@@ -134,7 +137,7 @@ class SB3Agent:
         a_pol, state = self.model.predict(self.normalize_obs(augment(np.asarray(obs), a_otd)),
                                           state=state, episode_start=episode_start,
                                           deterministic=deterministic)
-        return combine(a_otd, a_pol, self.residual), state
+        return combine(a_otd, a_pol, self.residual, self.symmetric), state
 
 
 def make_agent(name_or_path: str | Path, env: Any) -> Any:
