@@ -136,9 +136,12 @@ def main() -> int:
         gap = 100.0 * (a["energy_kJ"] - b["energy_kJ"]) / b["energy_kJ"]
         e_otd += a["energy_kJ"]
         e_exact += b["energy_kJ"]
-        rows.append({"part": p, "otd": a, "otd_exact": b, "gap_pct": gap, "pass": gap <= GOAL_PCT})
+        valid = a["trace_valid"] and b["trace_valid"]
+        rows.append({"part": p, "otd": a, "otd_exact": b, "gap_pct": gap, "valid": valid,
+                     "pass": valid and gap <= GOAL_PCT})
+        mark = ("PASS" if gap <= GOAL_PCT else "FAIL") if valid else "INVAL"
         print(f"{p:<14} {a['energy_kJ']:11.2f} {b['energy_kJ']:12.2f} {gap:8.3f} "
-              f"{'PASS' if gap <= GOAL_PCT else 'FAIL':>5} {a['wall_s']:12.1f} {b['wall_s']:14.1f} "
+              f"{mark:>5} {a['wall_s']:12.1f} {b['wall_s']:14.1f} "
               f"{b['us_per_step'] / 1e3:13.2f}")
     if len(parts) > 1:
         gap = 100.0 * (e_otd - e_exact) / e_exact
@@ -147,11 +150,15 @@ def main() -> int:
     else:
         gap = rows[0]["gap_pct"]
     wall = time.perf_counter() - t_all
-    ok = gap <= GOAL_PCT
+    ok = gap <= GOAL_PCT and all(r["valid"] for r in rows)
     print(f"\ngap otd vs otd-exact: {gap:.3f} % -> {'PASS' if ok else 'FAIL'} (goal <= {GOAL_PCT:g} %); "
           f"wall time {wall:.0f} s with {min(args.jobs, len(jobs))} process(es)")
-    if any(not r["otd"]["trace_valid"] or not r["otd_exact"]["trace_valid"] for r in rows):
-        print("warning: a run left the speed-trace tolerance (energies not comparable)")
+    for r in rows:
+        for key in ("otd", "otd_exact"):
+            if not r[key]["trace_valid"]:
+                print(f"warning: {r[key]['agent']} on {r['part']} left the speed-trace tolerance "
+                      f"(speed RMSE {r[key]['speed_rmse_kmh']:.2f} km/h): energies not comparable, "
+                      "FAIL")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"mode": MODE, "exact_s_per_step": per_step, "parts": rows, "gap_pct": gap,
