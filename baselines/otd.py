@@ -51,12 +51,13 @@ from otd_gym.physics.motor import loss_lookup
 
 @njit(cache=True)
 def battery_power(loss: np.ndarray, speed_max: float, torque_max: float, t_wheel: np.ndarray,
-                  omega: np.ndarray, gear: float, eta_g: float) -> float:
-    """Sum of the four motors' electrical power [W] for wheel torques at wheel speeds."""
+                  omega: np.ndarray, gear: float, eta_g: float, regen: bool) -> float:
+    """Sum of the four motors' electrical power [W] for wheel torques at wheel speeds
+    (a braking wheel without regeneration is braked by friction and draws nothing)."""
     s = 0.0
     for i in range(4):
         tw = t_wheel[i]
-        if tw == 0.0:
+        if tw == 0.0 or (not regen and tw * omega[i] < 0.0):
             continue
         wm = omega[i] * gear
         tm = tw / (gear * eta_g) if tw * omega[i] >= 0.0 else tw * eta_g / gear
@@ -67,25 +68,27 @@ def battery_power(loss: np.ndarray, speed_max: float, torque_max: float, t_wheel
 @njit(cache=True)
 def blended_cost(t: np.ndarray, w: float, cs: np.ndarray, js_const: float, js_norm: float,
                  je_norm: float, loss: np.ndarray, speed_max: float, torque_max: float,
-                 omega: np.ndarray, gear: float, eta_g: float) -> float:
+                 omega: np.ndarray, gear: float, eta_g: float, regen: bool) -> float:
     js = js_const
     for i in range(4):
         js += cs[i] * t[i] * t[i]
-    je = battery_power(loss, speed_max, torque_max, t, omega, gear, eta_g)
+    je = battery_power(loss, speed_max, torque_max, t, omega, gear, eta_g, regen)
     return w * js / js_norm + (1.0 - w) * je / je_norm
 
 
 @njit(cache=True)
 def otd_allocate(
     td: float, myaw: float, fz: np.ndarray, mu: np.ndarray, beta: float, ay: float, u: float,
-    omega: np.ndarray, tmax: np.ndarray, tgen: np.ndarray, mass: float, a: float, b: float,
-    track: float, rw: float, gear: float, eta_g: float, fuzzy: np.ndarray,
+    omega: np.ndarray, tmax: np.ndarray, tgen: np.ndarray, regen: bool, mass: float, a: float,
+    b: float, track: float, rw: float, gear: float, eta_g: float, fuzzy: np.ndarray,
     p_table: np.ndarray, envelope: np.ndarray, loss: np.ndarray, speed_max: float,
     torque_max: float, out: np.ndarray,
 ) -> float:
     """Real-time OTD: wheel torques [N m] into ``out``; returns the fuzzy weight w."""
     mu_mean = 0.25 * (mu[0] + mu[1] + mu[2] + mu[3])
     w = fuzzy_weight_nb(fuzzy, beta, ay, u, mu_mean)
+    if td < 0.0 and not regen:
+        w = 1.0  # friction braking: no battery power to economise, stability decides
     l = a + b
     fs = np.empty(4)
     fyf = mass * ay * b / l
@@ -122,7 +125,7 @@ def otd_allocate(
     js_norm = js_const
     for i in range(4):
         js_norm += cs[i] * t_ev * t_ev
-    je_norm = max(abs(battery_power(loss, speed_max, torque_max, even, omega, gear, eta_g)), 100.0)
+    je_norm = max(abs(battery_power(loss, speed_max, torque_max, even, omega, gear, eta_g, regen)), 100.0)
     ce = 1.0 / (4.0 * t_ev * t_ev)
     best = np.inf
     cw = np.empty(4)
@@ -137,7 +140,7 @@ def otd_allocate(
             if abs(t[i]) < 1e-6:
                 t[i] = 0.0
         cost = blended_cost(t, w, cs, js_const, js_norm, je_norm, loss, speed_max, torque_max,
-                            omega, gear, eta_g)
+                            omega, gear, eta_g, regen)
         if cost < best:
             best = cost
             out[:] = t
@@ -168,7 +171,8 @@ class OTD(Baseline):
         tmax = np.array([o[f"motor_torque_max_{w}"] for w in S.WHEELS])
         tgen = np.array([o[f"motor_regen_max_{w}"] for w in S.WHEELS])
         return (float(o["driver_torque_demand"]), float(o["yaw_moment_demand"]), fz, mu,
-                float(o["sideslip"]), float(o["accel_y"]), float(o["speed"]), omega, tmax, tgen)
+                float(o["sideslip"]), float(o["accel_y"]), float(o["speed"]), omega, tmax, tgen,
+                bool(o["regen"] > 0.5))
 
     def wheel_torques(self, o: dict[str, np.ndarray]) -> np.ndarray:
         args = self.inputs(o)
@@ -187,7 +191,7 @@ class OTDExact(OTD):
         from scipy.optimize import minimize
 
         t_rt = super().wheel_torques(o)
-        td, myaw, fz, mu, beta, ay, u, omega, tmax, tgen = self.inputs(o)
+        td, myaw, fz, mu, beta, ay, u, omega, tmax, tgen, regen = self.inputs(o)
         mass, a, b, track, rw, gear, eta_g = self.consts
         w = self.last_w
         l = a + b
@@ -205,11 +209,11 @@ class OTDExact(OTD):
         js_norm = js_const + float(np.sum(cs)) * t_ev**2
         tb = self.table
         je_norm = max(abs(battery_power(tb.loss, tb.speed_max, tb.torque_max, np.full(4, td / 4),
-                                        omega, gear, eta_g)), 100.0)
+                                        omega, gear, eta_g, regen)), 100.0)
 
         def cost(t: np.ndarray) -> float:
             return blended_cost(np.ascontiguousarray(t), w, cs, js_const, js_norm, je_norm,
-                                tb.loss, tb.speed_max, tb.torque_max, omega, gear, eta_g)
+                                tb.loss, tb.speed_max, tb.torque_max, omega, gear, eta_g, regen)
 
         k = track / (2 * rw)
         cons = [{"type": "eq", "fun": lambda t: (t.sum() - td) / 100.0},

@@ -15,7 +15,8 @@ sideslip: the model's steady state at ``r_d`` (consistent with the saturation).
 Yaw moment: ``M = M_ff + K_beta (beta_d - beta) + K_r (r_d - r)`` where ``M_ff`` is the
 moment that makes ``r_d`` the linear model's steady state (zero unless ``r_d`` is
 saturated) and ``(K_beta, K_r)`` is the LQR gain of the error dynamics for
-``Q = diag(q_beta, q_r)``, ``R = r_m``, solved on a speed grid and interpolated.
+``Q = diag(q_beta, q_r)``, ``R = r_m``, solved in discrete time for the control step (zero-order
+hold) on a speed grid and interpolated.
 """
 
 from __future__ import annotations
@@ -37,13 +38,14 @@ class YawControlParams:
     """Weights of the LQR yaw-moment controller.
 
     Tuned once on the dry lane change by ``python benchmarks/tune_yaw_controller.py`` (a
-    27-point grid ranked by yaw-rate RMSE with the path as tie-breaker, saturated
-    controllers excluded) and then fixed for every road, speed and scenario.
+    40-point grid ranked by yaw-rate RMSE with the path as tie-breaker, saturated or
+    chattering controllers excluded, the gentlest within 5 % of the best kept) and then
+    fixed for every road, speed and scenario.
     """
 
     q_beta: float = 0.0  # [1/rad^2] weight on sideslip error (tuning: no gain from it)
-    q_r: float = 1.0 / 0.01**2  # [1/(rad/s)^2] weight on yaw-rate error
-    r_m: float = 1.0 / 4000.0**2  # [1/(N m)^2] weight on the yaw moment
+    q_r: float = 1.0 / 0.002**2  # [1/(rad/s)^2] weight on yaw-rate error
+    r_m: float = 1.0 / 1500.0**2  # [1/(N m)^2] weight on the yaw moment
 
     def __post_init__(self) -> None:
         _check(self, "q_beta", 0.0, 1e12)
@@ -75,25 +77,34 @@ def bicycle_matrices(ref: np.ndarray, u: float) -> tuple[np.ndarray, np.ndarray,
 
 
 @lru_cache(maxsize=16)
-def _lqr_table_cached(ref_key: tuple[float, ...], q_beta: float, q_r: float, r_m: float) -> np.ndarray:
-    from scipy.linalg import solve_continuous_are
+def _lqr_table_cached(ref_key: tuple[float, ...], q_beta: float, q_r: float, r_m: float,
+                      dt: float) -> np.ndarray:
+    from scipy.linalg import expm, solve_discrete_are
 
     ref = np.asarray(ref_key)
     out = np.empty((_U_GRID.size, 2))
-    Q = np.diag([q_beta, q_r])
-    R = np.array([[r_m]])
+    Q = np.diag([q_beta, q_r]) * dt
+    R = np.array([[r_m]]) * dt
     for j, u in enumerate(_U_GRID):
         A, _, bm = bicycle_matrices(ref, float(u))
-        Bm = bm.reshape(2, 1)
-        P = solve_continuous_are(A, Bm, Q, R)
-        out[j] = (Bm.T @ P / r_m).ravel()
+        # zero-order hold over one control step: [[Ad, Bd], [0, 1]] = expm([[A, B], [0, 0]] dt)
+        M = np.zeros((3, 3))
+        M[:2, :2], M[:2, 2] = A, bm
+        E = expm(M * dt)
+        Ad, Bd = E[:2, :2], E[:2, 2:3]
+        P = solve_discrete_are(Ad, Bd, Q, R)
+        out[j] = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad).ravel()
     out.setflags(write=False)
     return out
 
 
-def lqr_gain_table(ref: np.ndarray, ctrl: YawControlParams) -> np.ndarray:
-    """LQR gains ``(K_beta, K_r)`` [N m/rad, N m s/rad] on the grid 1..61 m/s (step 1)."""
-    return _lqr_table_cached(tuple(float(x) for x in ref), ctrl.q_beta, ctrl.q_r, ctrl.r_m)
+def lqr_gain_table(ref: np.ndarray, ctrl: YawControlParams, dt: float) -> np.ndarray:
+    """Discrete LQR gains ``(K_beta, K_r)`` [N m/rad, N m s/rad] for the control step ``dt``
+    [s] (zero-order hold, the way the env applies the demand) on the grid 1..61 m/s.
+
+    A continuous-time design is not used: its gain at high ``q_r / r_m`` exceeds what a
+    50 Hz loop can hold (``K_r dt / Iz > 2`` gives a period-2 limit cycle of the demand)."""
+    return _lqr_table_cached(tuple(float(x) for x in ref), ctrl.q_beta, ctrl.q_r, ctrl.r_m, float(dt))
 
 
 @njit(cache=True)

@@ -312,7 +312,7 @@ class EnvCore:
         self.p = V.pack_params(cfg.vehicle, cfg.tyre, cfg.sim)
         self.dv = driver_vector(cfg.vehicle, cfg.driver)
         self.refv = reference_vector(cfg.vehicle, cfg.tyre)
-        self.gains = np.ascontiguousarray(lqr_gain_table(self.refv, cfg.yaw_control))
+        self.gains = np.ascontiguousarray(lqr_gain_table(self.refv, cfg.yaw_control, dt))
         m = cfg.motor
         self.envelope, self.loss = m.envelope, m.loss
         self.speed_max, self.torque_max = float(m.speed_max), float(m.torque_max)
