@@ -78,28 +78,21 @@ def eval_kwargs_for(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
 class LiveAgent:
     """The model being trained, behind the baseline interface (normalised obs, residual)."""
 
-    def __init__(self, model: Any, vecnorm: Any, residual: float, symmetric: bool, env: Any) -> None:
-        self.model, self.vecnorm, self.residual, self.symmetric = model, vecnorm, residual, symmetric
-        self.name = "policy"
-        self._otd = None
-        if residual > 0:
-            from baselines.otd import OTD
+    def __init__(self, model: Any, vecnorm: Any, residual: float, mode: str, env: Any) -> None:
+        from agents.residual import Residual
 
-            self._otd = OTD(env)
+        self.model, self.vecnorm = model, vecnorm
+        self.name = "policy"
+        self.res = Residual(env, residual, mode) if residual > 0 else None
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
-        from agents.residual import augment, combine
-
         obs = np.asarray(obs, np.float32)
-        if self._otd is None:
-            a, _ = self.model.predict(self.vecnorm.normalize_obs(obs), deterministic=True)
-            return a, state
-        a_otd = self._otd.predict(obs)[0]
-        a, _ = self.model.predict(self.vecnorm.normalize_obs(augment(obs, a_otd)), deterministic=True)
-        return combine(a_otd, a, self.residual, self.symmetric), state
+        x = obs if self.res is None else self.res.observe(obs)
+        a, _ = self.model.predict(self.vecnorm.normalize_obs(x), deterministic=True)
+        return (a if self.res is None else self.res.act(obs, a)), state
 
 
-def build_callbacks(args, out: Path, env_id: str, eval_kw: dict, residual: float, symmetric: bool,
+def build_callbacks(args, out: Path, env_id: str, eval_kw: dict, residual: float, mode: str,
                     hp: dict, n_envs: int):
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 
@@ -124,7 +117,7 @@ def build_callbacks(args, out: Path, env_id: str, eval_kw: dict, residual: float
                 return True
             self.next_at += self.freq
             env = make_env(env_id, eval_kw)
-            agent = LiveAgent(self.model, self.model.get_env(), residual, symmetric, env)
+            agent = LiveAgent(self.model, self.model.get_env(), residual, mode, env)
             res = evaluate(agent, env_id, eval_kw, episodes=1, seed=args.seed)["mean"]
             for key in ("energy_kJ", "yaw_rate_rmse", "speed_rmse_kmh", "max_abs_sideslip_rad",
                         "trace_valid", "distance_km"):
@@ -211,8 +204,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--resume", action="store_true")
     p.add_argument("--residual", type=float, default=None,
                    help="residual scale on top of OTD (0: raw torques; see agents/residual.py)")
-    p.add_argument("--residual-symmetric", action="store_true", default=None,
-                   help="average the residual over each axle (no yaw moment from the correction)")
+    p.add_argument("--residual-mode", choices=("action", "axle", "demand"), default=None,
+                   help="what the residual corrects (see agents/residual.py); default action")
     p.add_argument("--hyperparams", nargs="+", action="extend", default=None, metavar="K=V")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
@@ -236,9 +229,8 @@ def main(argv: list[str] | None = None) -> int:
     env_kwargs.update(parse_overrides(args.env_kwargs, "--env-kwargs"))
     residual = float(args.residual if args.residual is not None else hp.pop("residual", 0.0) or 0.0)
     hp.pop("residual", None)
-    symmetric = bool(args.residual_symmetric if args.residual_symmetric is not None
-                     else hp.pop("residual_symmetric", False))
-    hp.pop("residual_symmetric", None)
+    mode = str(args.residual_mode or hp.pop("residual_mode", "action"))
+    hp.pop("residual_mode", None)
     n_envs = int(args.n_envs or hp.pop("n_envs", 8))
     hp.pop("n_envs", None)
     timesteps = int(args.timesteps or hp.pop("n_timesteps", 100000))
@@ -257,7 +249,7 @@ def main(argv: list[str] | None = None) -> int:
 
     cls = {"ppo": PPO, "sac": SAC}[args.algo]
     try:
-        base = SB3VecEnv(args.env, n_envs, env_kwargs, residual=residual, symmetric=symmetric)
+        base = SB3VecEnv(args.env, n_envs, env_kwargs, residual=residual, residual_mode=mode)
     except (TypeError, ValueError) as exc:
         p.error(str(exc))
     base.seed(args.seed)
@@ -276,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
         venv = VecNormalize(venv, gamma=gamma, **normalize)
         model = cls(policy, venv, seed=args.seed, device="cpu", verbose=0,
                     tensorboard_log=str(out / "tb"), **algo_hp)
-    callbacks, baseline_rows = build_callbacks(args, out, args.env, eval_kw, residual, symmetric, hp, n_envs)
+    callbacks, baseline_rows = build_callbacks(args, out, args.env, eval_kw, residual, mode, hp, n_envs)
     remaining = max(timesteps - model.num_timesteps, 0)
     t0 = time.time()
     if remaining > 0:
@@ -289,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
     config = {
         "algo": args.algo, "env": args.env, "env_kwargs": env_kwargs, "eval_env_kwargs": eval_kw,
         "seed": args.seed, "timesteps": int(model.num_timesteps), "n_envs": n_envs,
-        "residual": residual, "residual_symmetric": symmetric, "policy": policy, "hyperparams": algo_hp, "normalize": normalize,
+        "residual": residual, "residual_mode": mode if residual > 0 else None, "policy": policy, "hyperparams": algo_hp, "normalize": normalize,
         "command": command,
         "train_minutes": round(prev.get("train_minutes", 0.0) + wall / 60.0, 2),
     }

@@ -1,23 +1,31 @@
-"""Residual policy on top of OTD (a documented option, labelled "residual" in reports).
+"""Residual policies on top of OTD (a documented option, labelled "residual" in reports).
 
-The policy sees the env's observation with the OTD action appended (52 entries) and
-outputs a correction; the car receives ``clip(a_otd + scale * a_policy, -1, 1)``. With
-``scale = 0`` it is OTD exactly; the policy can only learn what OTD leaves on the table.
+The policy sees the env's observation with the OTD action appended (52 entries). Three
+ways to correct OTD (``mode``):
 
-``symmetric=True`` averages the correction over each axle's two wheels (FL with FR, RL
-with RR) before adding it: the correction then carries no yaw moment, so on a drive cycle
-it can reshape the drive torque and its front/rear split while OTD alone keeps the car
-straight. (An asymmetric correction on a cycle yaws the car; OTD's yaw controller then
-spends the torque fighting it.)
-The OTD here is the baseline ``otd`` reading the same observation (nothing else).
+* ``"action"``: a per-wheel correction, ``a = clip(a_otd + scale * a_policy, -1, 1)``;
+* ``"axle"``: the same, averaged over each axle's two wheels (FL with FR, RL with RR), so
+  the correction carries no yaw moment (on a drive cycle an asymmetric correction yaws the
+  car and OTD's yaw controller then spends the torque fighting it);
+* ``"demand"``: a one-number policy offsets the driver's torque demand,
+  ``Td' = Td + scale * a_policy * Td_scale`` (``Td_scale = 4 T_peak beta_g``), and OTD
+  distributes ``Td'``: the policy shapes the speed profile, OTD keeps the allocation.
+
+With ``scale = 0`` every mode is OTD exactly. The OTD is the baseline ``otd`` reading the
+same observation (nothing else).
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
 from otd_gym.envs import spaces as S
+
+MODES = ("action", "axle", "demand")
+_TD = S.index("driver_torque_demand")
 
 
 def residual_observation_space(n_envs: int | None = None) -> spaces.Box:
@@ -31,13 +39,43 @@ def augment(obs: np.ndarray, a_otd: np.ndarray) -> np.ndarray:
     return np.concatenate([obs, a_otd], axis=-1).astype(np.float32)
 
 
-def combine(a_otd: np.ndarray, a_policy: np.ndarray, scale: float, symmetric: bool = False) -> np.ndarray:
-    """The action the car receives."""
-    corr = np.asarray(a_policy, float)
-    if symmetric:
-        corr = corr.copy()
-        front = 0.5 * (corr[..., 0] + corr[..., 1])
-        rear = 0.5 * (corr[..., 2] + corr[..., 3])
-        corr[..., 0] = corr[..., 1] = front
-        corr[..., 2] = corr[..., 3] = rear
-    return np.clip(a_otd + scale * corr, -1.0, 1.0).astype(np.float32)
+class Residual:
+    """OTD plus a learned correction (see the module docstring)."""
+
+    def __init__(self, env: Any, scale: float, mode: str = "action") -> None:
+        from baselines.otd import OTD
+
+        if mode not in MODES:
+            raise ValueError(f"residual mode = {mode!r}; allowed: {', '.join(MODES)}")
+        if not (0.0 < float(scale) <= 2.0):
+            raise ValueError(f"residual scale = {scale!r}; allowed range (0, 2]")
+        self.otd = OTD(env)
+        self.scale = float(scale)
+        self.mode = mode
+
+    @property
+    def action_space(self) -> spaces.Box:
+        n = 1 if self.mode == "demand" else 4
+        return spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32)
+
+    def observe(self, obs: np.ndarray) -> np.ndarray:
+        """The policy's observation(s): the env's with the OTD action appended."""
+        return augment(obs, self.otd.predict(obs)[0])
+
+    def act(self, obs: np.ndarray, a_policy: np.ndarray) -> np.ndarray:
+        """The action(s) the car receives for env observation(s) and policy output(s)."""
+        obs = np.asarray(obs, np.float32)
+        corr = np.asarray(a_policy, float)
+        if self.mode == "demand":
+            shifted = obs.copy()
+            # Td' = Td + scale a Td_scale, i.e. + scale a in the observation's own units
+            shifted[..., _TD] = shifted[..., _TD] + self.scale * corr[..., 0]
+            return self.otd.predict(shifted)[0]
+        a_otd = self.otd.predict(obs)[0]
+        if self.mode == "axle":
+            corr = corr.copy()
+            front = 0.5 * (corr[..., 0] + corr[..., 1])
+            rear = 0.5 * (corr[..., 2] + corr[..., 3])
+            corr[..., 0] = corr[..., 1] = front
+            corr[..., 2] = corr[..., 3] = rear
+        return np.clip(a_otd + self.scale * corr, -1.0, 1.0).astype(np.float32)

@@ -16,37 +16,29 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from agents.residual import augment, combine, residual_observation_space
+from agents.residual import Residual, residual_observation_space
 
 
 class SB3VecEnv(VecEnv):
     def __init__(self, env_id: str, n_envs: int, env_kwargs: dict[str, Any] | None = None,
-                 residual: float = 0.0, symmetric: bool = False) -> None:
+                 residual: float = 0.0, residual_mode: str = "action") -> None:
         self.env_id = env_id
         self.env_kwargs = dict(env_kwargs or {})
         self.venv = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
                                  autoreset_mode="SameStep", **self.env_kwargs)
         if not (isinstance(residual, (int, float)) and 0.0 <= residual <= 2.0):
             raise ValueError(f"residual = {residual!r}; allowed range [0, 2]")
-        self.residual = float(residual)
-        self.symmetric = bool(symmetric)
-        obs_space = (residual_observation_space() if self.residual > 0
-                     else self.venv.single_observation_space)
-        super().__init__(n_envs, obs_space, self.venv.single_action_space)
+        self.res = Residual(self.venv, residual, residual_mode) if residual > 0 else None
+        obs_space = residual_observation_space() if self.res else self.venv.single_observation_space
+        act_space = self.res.action_space if self.res else self.venv.single_action_space
+        super().__init__(n_envs, obs_space, act_space)
         self._actions: np.ndarray | None = None
-        self._otd = None
-        self._a_otd = np.zeros((n_envs, 4), np.float32)
-        if self.residual > 0:
-            from baselines.otd import OTD
-
-            self._otd = OTD(self.venv)
+        self._obs: np.ndarray | None = None
 
     # -- helpers --------------------------------------------------------------------------
     def _policy_obs(self, obs: np.ndarray) -> np.ndarray:
-        if self._otd is None:
-            return obs
-        self._a_otd = self._otd.predict(obs)[0]
-        return augment(obs, self._a_otd)
+        self._obs = obs
+        return obs if self.res is None else self.res.observe(obs)
 
     # -- VecEnv API -----------------------------------------------------------------------
     def reset(self):
@@ -62,8 +54,8 @@ class SB3VecEnv(VecEnv):
     def step_wait(self):
         assert self._actions is not None
         act = self._actions
-        if self._otd is not None:
-            act = combine(self._a_otd, act, self.residual, self.symmetric)
+        if self.res is not None:
+            act = self.res.act(self._obs, act)
         obs, rew, term, trunc, info = self.venv.step(act)
         done = term | trunc
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
@@ -73,8 +65,8 @@ class SB3VecEnv(VecEnv):
             em = fin.get("episode_metrics", {})
             for k in np.flatnonzero(done):
                 last = final_obs[k]
-                if self._otd is not None:
-                    last = augment(last, self._otd.predict(last)[0])
+                if self.res is not None:
+                    last = self.res.observe(last)
                 infos[k]["terminal_observation"] = last
                 infos[k]["TimeLimit.truncated"] = bool(trunc[k] and not term[k])
                 infos[k]["episode_metrics"] = {key: em[key][k] for key in em if not key.startswith("_")}

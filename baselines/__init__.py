@@ -74,16 +74,18 @@ class SB3Agent:
         # a residual policy (agents.residual) corrects OTD: config.json says by how much
         cfg_path = path.parent / "config.json"
         self.residual = 0.0
-        self.symmetric = False
+        mode = "action"
         if cfg_path.is_file():
             cfg = json.loads(cfg_path.read_text())
             self.residual = float(cfg.get("residual", 0.0) or 0.0)
-            self.symmetric = bool(cfg.get("residual_symmetric", False))
-        self._otd = None
+            mode = str(cfg.get("residual_mode", "action"))
+        self._res = None
         if self.residual > 0:
+            from agents.residual import Residual
+
             if env is None:
                 raise ValueError(f"{path}: a residual policy needs the env to build its OTD")
-            self._otd = OTD(env)
+            self._res = Residual(env, self.residual, mode)
 
     @staticmethod
     def _load(path: Path, device: str) -> tuple[Any, str]:
@@ -128,16 +130,13 @@ class SB3Agent:
 
     def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        if self._otd is None:
+        if self._res is None:
             return self.model.predict(self.normalize_obs(obs), state=state,
                                       episode_start=episode_start, deterministic=deterministic)
-        from agents.residual import augment, combine
-
-        a_otd = self._otd.predict(obs)[0]
-        a_pol, state = self.model.predict(self.normalize_obs(augment(np.asarray(obs), a_otd)),
+        a_pol, state = self.model.predict(self.normalize_obs(self._res.observe(np.asarray(obs))),
                                           state=state, episode_start=episode_start,
                                           deterministic=deterministic)
-        return combine(a_otd, a_pol, self.residual, self.symmetric), state
+        return self._res.act(obs, a_pol), state
 
 
 def make_agent(name_or_path: str | Path, env: Any) -> Any:
