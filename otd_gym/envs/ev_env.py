@@ -9,6 +9,7 @@ Two registered tasks share the classes (compose, don't multiply):
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -160,13 +161,18 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
         v0: first release.
     """
 
-    metadata = {"render_modes": [], "render_fps": 50}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+    path_history = 2000  # points of (x, y, x_ref, y_ref) kept for rendering
 
     def __init__(self, task: CycleTask | ManoeuvreTask, cfg: C.CoreConfig, mu: np.ndarray,
                  render_mode: str | None = None) -> None:
-        if render_mode is not None:
-            raise ValueError(f"render_mode = {render_mode!r}; allowed: None (rendering comes later)")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode = {render_mode!r}; allowed: None, 'human', 'rgb_array'")
         self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": 1.0 / cfg.control_dt}
+        self.cones: np.ndarray | None = None  # (n, 2) world positions [m] drawn by render()
+        self._path = deque(maxlen=self.path_history) if render_mode is not None else None
+        self._renderer: Any = None
         self.task = task
         self.core = C.EnvCore(1, cfg)
         self._mu = mu
@@ -182,6 +188,9 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
         self.core.load_profile(0, v_ref, steer, self._mu)
         self.core.reset_row(0)
         self._needs_reset = False
+        if self._path is not None:
+            self._path.clear()
+            self._record()
         info = _info_row(self.core, 0)
         return self.core.obs[0].copy(), info
 
@@ -199,6 +208,8 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
         bad = core.step(a)
         if bad >= 0:
             raise ValueError(f"action {np.asarray(action).tolist()} holds NaN or inf; allowed: finite values in [-1, 1]")
+        if self._path is not None:
+            self._record()
         term = bool(core.terminated[0])
         trunc = bool(core.truncated[0])
         info = _info_row(core, 0)
@@ -211,6 +222,35 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
     def energy_audit(self) -> dict[str, float]:
         """Energy terms since reset [J]: battery, losses, kinetic change and residual."""
         return self.core.energy_audit(0)
+
+    def _record(self) -> None:
+        """Append the car's and the reference's position to the path history (rendering only)."""
+        i = self.core.info[0]
+        self._path.append((i[C.I_X], i[C.I_Y], i[C.I_XD], i[C.I_YD]))
+        if self.render_mode == "human":
+            self.render()
+
+    def render(self):
+        """Top view and gauges (see :mod:`otd_gym.render`).
+
+        ``rgb_array``: a uint8 (480, 640, 3) frame. ``human``: shown in a matplotlib window,
+        also at every reset/step; headless (no display or a non-interactive backend) it draws
+        nothing. Returns None in ``human`` mode and, with a warning, when render_mode is None.
+        """
+        if self.render_mode is None:
+            gym.logger.warn("EVEnv.render() called with render_mode=None; make the env with "
+                            "render_mode='rgb_array' or 'human'")
+            return None
+        if self._renderer is None:
+            from otd_gym.render import EVRenderer
+
+            self._renderer = EVRenderer(human=self.render_mode == "human", fps=self.metadata["render_fps"])
+        return self._renderer.render(self.core, self._path, self.cones)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
 
 
 def _info_row(core: C.EnvCore, k: int) -> dict[str, Any]:

@@ -27,16 +27,17 @@ def _cycle_parts(cycle: str | Path | DriveCycle, window_s: float | None, mu: Any
 
 
 def _weights(w_energy: float, w_speed: float, w_yaw: float, w_sideslip: float,
-             w_termination: float) -> RewardWeights:
+             w_termination: float, w_trace: float) -> RewardWeights:
     return RewardWeights(energy=w_energy, speed=w_speed, yaw=w_yaw, sideslip=w_sideslip,
-                         termination=w_termination)
+                         termination=w_termination, trace=w_trace)
 
 
 def make_cycle(
     *, cycle: str | Path | DriveCycle = "nedc", window_s: float | None = None, mu: Any = 0.8,
     regen: bool = True, control_dt: float = 0.02, physics_dt: float = _PHYS_DT,
     w_energy: float = 1.0, w_speed: float = 1.0, w_yaw: float = 0.1, w_sideslip: float = 0.1,
-    w_termination: float = 100.0, vehicle: Any = None, tyre: Any = None, motor: Any = None,
+    w_termination: float = 100.0, w_trace: float = 0.0, vehicle: Any = None, tyre: Any = None,
+    motor: Any = None,
     render_mode: str | None = None,
 ) -> EVEnv:
     """``otd_gym/EVCycle-v0``: drive a cycle on the least battery energy.
@@ -51,11 +52,12 @@ def make_cycle(
     mu : road friction, a number in (0, 1.2], a surface name, or four (FL, FR, RL, RR)
     regen : True: negative actions regenerate; False (paper mode): friction braking
     control_dt : control step [s]; physics_dt : integrator substep [s], divides control_dt
-    w_energy, w_speed, w_yaw, w_sideslip, w_termination : reward weights (>= 0)
+    w_energy, w_speed, w_yaw, w_sideslip, w_termination, w_trace : reward weights (>= 0);
+        ``trace`` is -1 at each step outside the speed-trace tolerance band (+-2 km/h, +-1 s)
     vehicle, tyre : VehicleParams / TyreParams (default: paper Table 2)
     motor : MotorParams, MotorModel or a motor-map CSV path (default: synthetic map)
     """
-    w = _weights(w_energy, w_speed, w_yaw, w_sideslip, w_termination)
+    w = _weights(w_energy, w_speed, w_yaw, w_sideslip, w_termination, w_trace)
     task, cfg, mu_arr = _cycle_parts(cycle, window_s, mu, regen, control_dt, physics_dt,
                                      vehicle, tyre, motor, w)
     return EVEnv(task, cfg, mu_arr, render_mode=render_mode)
@@ -71,7 +73,8 @@ def make_lane_change(
     *, mu: Any = 0.55, speed_kmh: float = 40.0, regen: bool = True, control_dt: float = 0.02,
     physics_dt: float = _PHYS_DT, amplitude: float = 0.1, w_energy: float = 0.05,
     w_speed: float = 0.5, w_yaw: float = 1.0, w_sideslip: float = 0.5,
-    w_termination: float = 100.0, vehicle: Any = None, tyre: Any = None, motor: Any = None,
+    w_termination: float = 100.0, w_trace: float = 0.0, vehicle: Any = None, tyre: Any = None,
+    motor: Any = None,
     render_mode: str | None = None,
 ) -> EVEnv:
     """``otd_gym/EVLaneChange-v0``: single lane change at constant speed (paper §5).
@@ -89,7 +92,7 @@ def make_lane_change(
         man = LaneChange(speed_kmh=float(speed_kmh), amplitude=float(amplitude))
     except ValueError as exc:
         raise ValueError(f"speed_kmh/amplitude: {exc}") from None
-    w = _weights(w_energy, w_speed, w_yaw, w_sideslip, w_termination)
+    w = _weights(w_energy, w_speed, w_yaw, w_sideslip, w_termination, w_trace)
     cfg, mu_arr = build_config(mu=mu, regen=regen, control_dt=control_dt, physics_dt=physics_dt,
                                vehicle=vehicle, tyre=tyre, motor=motor, weights=w)
     return EVEnv(ManoeuvreTask(man), cfg, mu_arr, render_mode=render_mode)

@@ -131,7 +131,8 @@ def test_info_keys_and_episode_metrics(env_id):
         terms = info["reward_terms"]
         w = env.unwrapped.core.cfg.weights
         assert r == pytest.approx(w.energy * terms["energy"] + w.speed * terms["speed"] + w.yaw * terms["yaw"]
-                                  + w.sideslip * terms["sideslip"] + w.termination * terms["termination"])
+                                  + w.sideslip * terms["sideslip"] + w.termination * terms["termination"]
+                                  + w.trace * terms["trace"])
         if te or tr:
             break
     assert tr and not te
