@@ -281,7 +281,8 @@ def main(argv: list[str] | None = None) -> int:
     config = {
         "algo": args.algo, "env": args.env, "env_kwargs": env_kwargs, "eval_env_kwargs": eval_kw,
         "seed": args.seed, "timesteps": int(model.num_timesteps), "n_envs": n_envs,
-        "residual": residual, "residual_mode": mode if residual > 0 else None, "policy": policy, "hyperparams": algo_hp, "normalize": normalize,
+        "residual": residual, "residual_mode": mode if residual > 0 else None,
+        "policy": policy, "hyperparams": algo_hp, "normalize": normalize,
         "command": command,
         "train_minutes": round(prev.get("train_minutes", 0.0) + wall / 60.0, 2),
     }

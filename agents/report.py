@@ -102,7 +102,7 @@ def verdict(task: str, res: dict[str, Any], cycle_distance_km: float | None) -> 
     for algo, seeds in res["policies"].items():
         ok_all = True
         gains = []
-        for name, s in seeds.items():
+        for s in seeds.values():
             better = float(s[metric]) < float(otd[metric])
             if metric == "energy_kJ":
                 valid = bool(s["trace_valid"]) and cycle_distance_km is not None and \
@@ -128,7 +128,7 @@ def curves(task_dir: Path, task: str, runs: dict[str, list[Path]], otd: dict) ->
     metric = TASKS[task]["metric"]
     fig, ax = plt.subplots(figsize=(7, 4))
     any_line = False
-    for algo, dirs in runs.items():
+    for dirs in runs.values():
         for d in dirs:
             f = d / "evaluations.csv"
             if not f.is_file():

@@ -216,7 +216,7 @@ def main(argv=None):
         if peak:
             ratio = rate / peak
             fig[f"{key}_vs_halfcheetah"] = ratio
-            rows.append((f"  ratio to HalfCheetah-v5", ratio, "x", ">= 2", ratio >= 2.0))
+            rows.append(("  ratio to HalfCheetah-v5", ratio, "x", ">= 2", ratio >= 2.0))
     if peak:
         rows.append(("HalfCheetah-v5 single (peer)", peak, "steps/s", "", None))
 

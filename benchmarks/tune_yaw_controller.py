@@ -9,7 +9,7 @@ tie-breaker); weight sets whose yaw moment demand stays at its limit (>= 3000 N 
 more than 10 % of the steps, or whose demand chatters (a sign reversal of more than
 1000 N m between two control steps, ever), are excluded; among the sets within 5 % of the
 best score the gentlest (smallest ``q_r / r_m``, the LQR's effective gain) wins, for
-robustness on the roads and speeds it is not tuned on (a saturated controller is not a tuned one). The winner is the
+robustness on the roads and speeds it is not tuned on. The winner is the
 default of :class:`otd_gym.control.reference.YawControlParams`; the table printed here is
 the record of that choice. The controller is not re-tuned for any other road, speed or
 scenario.

@@ -110,7 +110,7 @@ def lqr_gain_table(ref: np.ndarray, ctrl: YawControlParams, dt: float) -> np.nda
 @njit(cache=True)
 def desired_motion(ref: np.ndarray, u: float, delta: float, mu: float) -> tuple[float, float]:
     """Desired yaw rate [rad/s] and sideslip [rad] (steady state, r_d saturated at mu g/u)."""
-    m, iz, a, b, cf, cr = ref[0], ref[1], ref[2], ref[3], ref[4], ref[5]
+    m, a, b, cf, cr = ref[0], ref[2], ref[3], ref[4], ref[5]
     l = a + b
     us = max(u, 1.0)
     k_us = m * (b / cf - a / cr) / l
@@ -136,7 +136,7 @@ def yaw_moment_demand(
     """Direct yaw moment [N m] from feedforward + scheduled LQR feedback (unsaturated)."""
     if u < U_MIN_CONTROL:
         return 0.0
-    m, iz, a, b, cf, cr = ref[0], ref[1], ref[2], ref[3], ref[4], ref[5]
+    a, b, cf, cr = ref[2], ref[3], ref[4], ref[5]
     # moment that holds r_d, beta_d as the linear model's steady state (r' = 0)
     m_ff = -((b * cr - a * cf) * beta_d - (a * a * cf + b * b * cr) * r_d / u + a * cf * delta)
     f = min(max(u - 1.0, 0.0), gains.shape[0] - 1.000001)

@@ -207,7 +207,8 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
         core = self.core
         bad = core.step(a)
         if bad >= 0:
-            raise ValueError(f"action {np.asarray(action).tolist()} holds NaN or inf; allowed: finite values in [-1, 1]")
+            raise ValueError(
+                f"action {np.asarray(action).tolist()} holds NaN or inf; allowed: finite values in [-1, 1]")
         if self._path is not None:
             self._record()
         term = bool(core.terminated[0])

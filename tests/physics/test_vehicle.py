@@ -9,7 +9,7 @@ import pytest
 
 from otd_gym.control.reference import reference_vector, steady_state_gain
 from otd_gym.envs.core import CoreConfig, EnvCore
-from otd_gym.params import G, SURFACES
+from otd_gym.params import SURFACES, G
 from otd_gym.physics import vehicle as V
 
 
