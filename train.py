@@ -268,6 +268,16 @@ def main(argv: list[str] | None = None) -> int:
         venv = VecNormalize(venv, gamma=gamma, **normalize)
         model = cls(policy, venv, seed=args.seed, device="cpu", verbose=0,
                     tensorboard_log=str(out / "tb"), **algo_hp)
+    prev = json.loads((out / "config.json").read_text()) if (out / "config.json").exists() else {}
+    config = {
+        "algo": args.algo, "env": args.env, "env_kwargs": env_kwargs, "eval_env_kwargs": eval_kw,
+        "seed": args.seed, "timesteps": int(model.num_timesteps), "target_timesteps": timesteps,
+        "n_envs": n_envs, "residual": residual, "residual_mode": mode if residual > 0 else None,
+        "policy": policy, "hyperparams": algo_hp, "normalize": normalize, "command": command,
+        "train_minutes": prev.get("train_minutes", 0.0), "status": "running",
+    }
+    # written now as well, so that a killed run still says what it was
+    (out / "config.json").write_text(json.dumps(to_jsonable(config), indent=1) + "\n")
     callbacks, baseline_rows = build_callbacks(args, out, args.env, eval_kw, residual, mode, hp, n_envs)
     remaining = max(timesteps - model.num_timesteps, 0)
     t0 = time.time()
@@ -277,15 +287,9 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.time() - t0
     model.save(str(out / "model.zip"))
     venv.save(str(out / "vecnormalize.pkl"))
-    prev = json.loads((out / "config.json").read_text()) if (out / "config.json").exists() else {}
-    config = {
-        "algo": args.algo, "env": args.env, "env_kwargs": env_kwargs, "eval_env_kwargs": eval_kw,
-        "seed": args.seed, "timesteps": int(model.num_timesteps), "n_envs": n_envs,
-        "residual": residual, "residual_mode": mode if residual > 0 else None,
-        "policy": policy, "hyperparams": algo_hp, "normalize": normalize,
-        "command": command,
-        "train_minutes": round(prev.get("train_minutes", 0.0) + wall / 60.0, 2),
-    }
+    config["timesteps"] = int(model.num_timesteps)
+    config["train_minutes"] = round(config["train_minutes"] + wall / 60.0, 2)
+    config["status"] = "done"
     (out / "config.json").write_text(json.dumps(to_jsonable(config), indent=1) + "\n")
     result = evaluate(str(out / "model.zip"), args.env, eval_kw, episodes=1, seed=args.seed)
     (out / "eval.json").write_text(json.dumps(result, indent=1) + "\n")
