@@ -42,8 +42,8 @@ N_COLS = C_ACC + M.N_ACC
 # ---- control-parameter vector -----------------------------------------------------------
 (CP_DT, CP_LOOK, CP_PV1, CP_PV2, CP_PV3, CP_PS1, CP_PS2, CP_W_E, CP_W_V, CP_W_R, CP_W_B,
  CP_W_T, CP_BETA_LIM, CP_P_REF, CP_V_SCALE, CP_R_SCALE, CP_B_SCALE, CP_TPEAK, CP_TD_SCALE,
- CP_M_SCALE, CP_OBS_CLIP, CP_LOOK_S, CP_W_TR) = range(23)
-N_CP = 23
+ CP_M_SCALE, CP_OBS_CLIP, CP_LOOK_S, CP_W_TR, CP_FZ_SCALE) = range(24)
+N_CP = 24
 
 # ---- observation layout (see otd_gym.envs.spaces for the documented table) --------------
 N_OBS = 48
@@ -149,7 +149,7 @@ def post_step(
     raw[11] = beta_d / 0.05
     raw[12] = st[V.S_AX] / 5.0
     raw[13] = st[V.S_AY] / 5.0
-    fz_n = 0.25 * p[V.P_M] * G
+    fz_n = cp[CP_FZ_SCALE]  # nominal m g / 4 (the plant's mass may be randomised)
     for i in range(4):
         raw[14 + i] = st[V.S_OMEGA + i] * rw / vs
         raw[18 + i] = st[V.S_KAPPA + i] / 0.1
@@ -338,6 +338,7 @@ class EnvCore:
         cp[CP_TD_SCALE] = 4.0 * tpk * cfg.vehicle.gear_ratio
         cp[CP_M_SCALE] = 2000.0
         cp[CP_OBS_CLIP] = cfg.obs_clip
+        cp[CP_FZ_SCALE] = 0.25 * cfg.vehicle.mass * G
         self.cp = cp
         self.preview = int(max(cp[CP_PV3], cp[CP_PS2], cp[CP_LOOK])) + 1
         self.state = np.zeros((n, N_COLS))
