@@ -67,8 +67,9 @@ def load_hyperparams(algo: str, env_id: str) -> dict[str, Any]:
 
 def eval_kwargs_for(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
     """The headline evaluation: the training env without its reward weights (they change
-    no physics), and for a cycle env the whole NEDC."""
-    kw = {k: v for k, v in env_kwargs.items() if not k.startswith("w_")}
+    no physics) and without its training ranges (mu_range, speed_range_kmh: the headline
+    road and speed are the env's defaults), and for a cycle env the whole NEDC."""
+    kw = {k: v for k, v in env_kwargs.items() if not k.startswith("w_") and "_range" not in k}
     if env_id.startswith("otd_gym/EVCycle"):
         kw["window_s"] = None
         kw["cycle"] = "nedc"

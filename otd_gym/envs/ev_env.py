@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -69,13 +70,38 @@ class CycleTask:
 
 
 class ManoeuvreTask:
-    """A fixed steering manoeuvre (the same profile every episode)."""
+    """A steering manoeuvre: the same profile every episode, or at a speed drawn uniformly
+    from ``speed_range_kmh`` at each reset."""
 
-    def __init__(self, manoeuvre: LaneChange) -> None:
+    def __init__(self, manoeuvre: LaneChange, speed_range_kmh: tuple[float, float] | None = None) -> None:
         self.manoeuvre = manoeuvre
+        self.speed_range_kmh = _range(speed_range_kmh, "speed_range_kmh", 5.0, 200.0)
 
     def sample(self, rng: np.random.Generator, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        return self.manoeuvre.profile(dt)
+        if self.speed_range_kmh is None:
+            return self.manoeuvre.profile(dt)
+        lo, hi = self.speed_range_kmh
+        return replace(self.manoeuvre, speed_kmh=float(rng.uniform(lo, hi))).profile(dt)
+
+
+def _range(value: Any, name: str, lo: float, hi: float) -> tuple[float, float] | None:
+    """Validate an optional (low, high) range inside [lo, hi]."""
+    if value is None:
+        return None
+    try:
+        a, b = (float(x) for x in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r}; allowed: None or (low, high) within [{lo}, {hi}]") from None
+    if not (lo <= a <= b <= hi):
+        raise ValueError(f"{name} = {value!r}; allowed: None or (low, high) with {lo} <= low <= high <= {hi}")
+    return a, b
+
+
+def draw_mu(rng: np.random.Generator, mu: np.ndarray, mu_range: tuple[float, float] | None) -> np.ndarray:
+    """The episode's road: ``mu`` as given, or one mu drawn uniformly from ``mu_range``."""
+    if mu_range is None:
+        return mu
+    return np.full(4, float(rng.uniform(*mu_range)))
 
 
 def _mu_array(mu: Any) -> np.ndarray:
@@ -165,7 +191,7 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
     path_history = 2000  # points of (x, y, x_ref, y_ref) kept for rendering
 
     def __init__(self, task: CycleTask | ManoeuvreTask, cfg: C.CoreConfig, mu: np.ndarray,
-                 render_mode: str | None = None) -> None:
+                 render_mode: str | None = None, mu_range: tuple[float, float] | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode = {render_mode!r}; allowed: None, 'human', 'rgb_array'")
         self.render_mode = render_mode
@@ -176,6 +202,7 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
         self.task = task
         self.core = C.EnvCore(1, cfg)
         self._mu = mu
+        self.mu_range = _range(mu_range, "mu_range", 0.05, 1.2)
         self.observation_space = S.observation_space()
         self.action_space = S.action_space()
         self.obs_scales = S.scales(self.core.cp[C.CP_TPEAK], cfg.vehicle.gear_ratio, cfg.vehicle.mass)
@@ -185,7 +212,7 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         v_ref, steer = self.task.sample(self.np_random, self.core.cfg.control_dt)
-        self.core.load_profile(0, v_ref, steer, self._mu)
+        self.core.load_profile(0, v_ref, steer, draw_mu(self.np_random, self._mu, self.mu_range))
         self.core.reset_row(0)
         self._needs_reset = False
         if self._path is not None:
@@ -278,7 +305,8 @@ class EVVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int, task: CycleTask | ManoeuvreTask, cfg: C.CoreConfig,
                  mu: np.ndarray, render_mode: str | None = None,
-                 autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP) -> None:
+                 autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+                 mu_range: tuple[float, float] | None = None) -> None:
         if not (isinstance(num_envs, int) and num_envs >= 1):
             raise ValueError(f"num_envs = {num_envs!r}; allowed: an integer >= 1")
         if render_mode is not None:
@@ -292,6 +320,7 @@ class EVVectorEnv(VectorEnv):
         self.task = task
         self.core = C.EnvCore(num_envs, cfg)
         self._mu = mu
+        self.mu_range = _range(mu_range, "mu_range", 0.05, 1.2)
         self.single_observation_space = S.observation_space()
         self.single_action_space = S.action_space()
         self.observation_space = S.observation_space((num_envs, len(S.OBS_FIELDS)))
@@ -303,7 +332,7 @@ class EVVectorEnv(VectorEnv):
 
     def _reset_one(self, k: int) -> None:
         v_ref, steer = self.task.sample(self._rngs[k], self.core.cfg.control_dt)
-        self.core.load_profile(k, v_ref, steer, self._mu)
+        self.core.load_profile(k, v_ref, steer, draw_mu(self._rngs[k], self._mu, self.mu_range))
         self.core.reset_row(k)
 
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):

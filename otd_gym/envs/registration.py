@@ -34,6 +34,7 @@ def _weights(w_energy: float, w_speed: float, w_yaw: float, w_sideslip: float,
 
 def make_cycle(
     *, cycle: str | Path | DriveCycle = "nedc", window_s: float | None = None, mu: Any = 0.8,
+    mu_range: tuple[float, float] | None = None,
     regen: bool = True, control_dt: float = 0.02, physics_dt: float = _PHYS_DT,
     w_energy: float = 1.0, w_speed: float = 1.0, w_yaw: float = 0.1, w_sideslip: float = 0.1,
     w_termination: float = 100.0, w_trace: float = 0.0, vehicle: Any = None, tyre: Any = None,
@@ -50,6 +51,8 @@ def make_cycle(
     window_s : None for the whole cycle, or the length [s] of a random window drawn at reset
         (for ``random``: the cycle length, default 600 s)
     mu : road friction, a number in (0, 1.2], a surface name, or four (FL, FR, RL, RR)
+    mu_range : None, or (low, high): a road mu drawn uniformly at each reset (all wheels);
+        overrides ``mu`` (training over roads)
     regen : True: negative actions regenerate; False (paper mode): friction braking
     control_dt : control step [s]; physics_dt : integrator substep [s], divides control_dt
     w_energy, w_speed, w_yaw, w_sideslip, w_termination, w_trace : reward weights (>= 0);
@@ -60,17 +63,19 @@ def make_cycle(
     w = _weights(w_energy, w_speed, w_yaw, w_sideslip, w_termination, w_trace)
     task, cfg, mu_arr = _cycle_parts(cycle, window_s, mu, regen, control_dt, physics_dt,
                                      vehicle, tyre, motor, w)
-    return EVEnv(task, cfg, mu_arr, render_mode=render_mode)
+    return EVEnv(task, cfg, mu_arr, render_mode=render_mode, mu_range=mu_range)
 
 
 def make_cycle_vec(*, num_envs: int = 1, autoreset_mode: Any = "NextStep", **kwargs: Any) -> EVVectorEnv:
     """Vector entry point of ``otd_gym/EVCycle-v0`` (same keywords as :func:`make_cycle`)."""
     env = make_cycle(**kwargs)  # validates every keyword exactly as the single env does
-    return EVVectorEnv(num_envs, env.task, env.core.cfg, env._mu, autoreset_mode=autoreset_mode)
+    return EVVectorEnv(num_envs, env.task, env.core.cfg, env._mu, autoreset_mode=autoreset_mode,
+                       mu_range=env.mu_range)
 
 
 def make_lane_change(
-    *, mu: Any = 0.55, speed_kmh: float = 40.0, regen: bool = True, control_dt: float = 0.02,
+    *, mu: Any = 0.55, speed_kmh: float = 40.0, mu_range: tuple[float, float] | None = None,
+    speed_range_kmh: tuple[float, float] | None = None, regen: bool = True, control_dt: float = 0.02,
     physics_dt: float = _PHYS_DT, amplitude: float = 0.1, w_energy: float = 0.05,
     w_speed: float = 0.5, w_yaw: float = 1.0, w_sideslip: float = 0.5,
     w_termination: float = 100.0, w_trace: float = 0.0, vehicle: Any = None, tyre: Any = None,
@@ -83,6 +88,8 @@ def make_lane_change(
     ----------
     mu : road friction (default 0.55, wet earth); see :func:`make_cycle`
     speed_kmh : constant reference speed [km/h]
+    mu_range, speed_range_kmh : None, or (low, high) drawn uniformly at each reset (training over
+        roads and speeds); they override ``mu`` and ``speed_kmh``
     amplitude : steer amplitude [rad] (paper 0.1)
     others : as in :func:`make_cycle`
     """
@@ -95,10 +102,11 @@ def make_lane_change(
     w = _weights(w_energy, w_speed, w_yaw, w_sideslip, w_termination, w_trace)
     cfg, mu_arr = build_config(mu=mu, regen=regen, control_dt=control_dt, physics_dt=physics_dt,
                                vehicle=vehicle, tyre=tyre, motor=motor, weights=w)
-    return EVEnv(ManoeuvreTask(man), cfg, mu_arr, render_mode=render_mode)
+    return EVEnv(ManoeuvreTask(man, speed_range_kmh), cfg, mu_arr, render_mode=render_mode, mu_range=mu_range)
 
 
 def make_lane_change_vec(*, num_envs: int = 1, autoreset_mode: Any = "NextStep", **kwargs: Any) -> EVVectorEnv:
     """Vector entry point of ``otd_gym/EVLaneChange-v0``."""
     env = make_lane_change(**kwargs)
-    return EVVectorEnv(num_envs, env.task, env.core.cfg, env._mu, autoreset_mode=autoreset_mode)
+    return EVVectorEnv(num_envs, env.task, env.core.cfg, env._mu, autoreset_mode=autoreset_mode,
+                       mu_range=env.mu_range)

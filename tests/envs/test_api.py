@@ -235,3 +235,30 @@ def test_observation_decodes_to_the_info_values():
     assert o["yaw_moment_demand"] == pytest.approx(info["yaw_moment_demand_Nm"], rel=1e-5, abs=1e-3)
     assert o["motor_torque_max_fl"] == pytest.approx(info["motor_torque_max_Nm"][0], rel=1e-5)
     assert len(S.OBS_FIELDS) == env.observation_space.shape[0]
+
+
+def test_mu_and_speed_ranges_draw_per_episode_and_match_the_vector_env():
+    kw = {"mu_range": (0.3, 1.0), "speed_range_kmh": (30.0, 70.0)}
+    env = gym.make("otd_gym/EVLaneChange-v0", **kw)
+    mu_i, sp_i = S_index("mu_fl"), S_index("speed")
+    seen = set()
+    for s in range(5):
+        obs, info = env.reset(seed=s)
+        mu, v = float(obs[mu_i]), info["speed_ref_mps"] * 3.6
+        assert 0.3 <= mu <= 1.0 and 30.0 <= v <= 70.0
+        assert obs[sp_i] * 30.0 == pytest.approx(info["speed_mps"], rel=1e-5)
+        seen.add((round(mu, 6), round(v, 6)))
+    assert len(seen) == 5
+    venv = gym.make_vec("otd_gym/EVLaneChange-v0", num_envs=2, vectorization_mode="vector_entry_point", **kw)
+    vobs, _ = venv.reset(seed=3)
+    assert np.array_equal(vobs[1], env.reset(seed=4)[0])
+    with pytest.raises(ValueError, match="mu_range"):
+        gym.make("otd_gym/EVLaneChange-v0", mu_range=(0.9, 0.2))
+    with pytest.raises(ValueError, match="speed_range_kmh"):
+        gym.make("otd_gym/EVLaneChange-v0", speed_range_kmh=(1.0, 300.0))
+
+
+def S_index(name):
+    from otd_gym.envs import spaces as S
+
+    return S.index(name)
