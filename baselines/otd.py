@@ -49,6 +49,7 @@ from otd_gym.control.fuzzy import fuzzy_table, fuzzy_weight_nb
 from otd_gym.envs import spaces as S
 from otd_gym.physics.motor import loss_lookup
 
+
 @njit(cache=True)
 def battery_power(loss: np.ndarray, speed_max: float, torque_max: float, t_wheel: np.ndarray,
                   omega: np.ndarray, gear: float, eta_g: float, regen: bool) -> float:

@@ -17,25 +17,27 @@ class Even(Baseline):
         return np.full(4, o["driver_torque_demand"] / 4.0)
 
 
-class FrontWheelDrive(Baseline):
-    """Td / 2 on each front wheel; braking split evenly over all four wheels."""
+class _OneAxle(Baseline):
+    """Td / 2 on each wheel of the driven axle; braking split evenly over all four wheels."""
+
+    driven = np.zeros(4)
+
+    def wheel_torques(self, o):
+        td = float(o["driver_torque_demand"])
+        if td < 0:
+            return np.full(4, td / 4.0)
+        return self.driven * (td / 2.0)
+
+
+class FrontWheelDrive(_OneAxle):
+    """Front-wheel drive (paper: FWD)."""
 
     name = "fwd"
-
-    def wheel_torques(self, o):
-        td = float(o["driver_torque_demand"])
-        if td < 0:
-            return np.full(4, td / 4.0)
-        return np.array([td / 2, td / 2, 0.0, 0.0])
+    driven = np.array([1.0, 1.0, 0.0, 0.0])
 
 
-class RearWheelDrive(Baseline):
-    """Td / 2 on each rear wheel; braking split evenly over all four wheels."""
+class RearWheelDrive(_OneAxle):
+    """Rear-wheel drive."""
 
     name = "rwd"
-
-    def wheel_torques(self, o):
-        td = float(o["driver_torque_demand"])
-        if td < 0:
-            return np.full(4, td / 4.0)
-        return np.array([0.0, 0.0, td / 2, td / 2])
+    driven = np.array([0.0, 0.0, 1.0, 1.0])

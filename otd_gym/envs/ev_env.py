@@ -410,22 +410,18 @@ class EVVectorEnv(VectorEnv):
 
         rows = {int(k): self.core.episode_metrics(int(k)) for k in np.flatnonzero(done)}
         audits = {k: self.core.energy_audit(k) for k in rows}
-        em = {}
-        for key in METRIC_KEYS:
-            dtype = np.bool_ if key == "trace_valid" else float
-            arr = np.zeros(self.num_envs, dtype)
-            for k, m in rows.items():
-                arr[k] = m[key]
-            em[key] = arr
-            em["_" + key] = done.copy()
-        infos["episode_metrics"] = em
+        infos["episode_metrics"] = self._masked(rows, METRIC_KEYS, done)
         infos["_episode_metrics"] = done.copy()
-        ea = {}
-        for key in next(iter(audits.values())):
-            arr = np.zeros(self.num_envs)
-            for k, a in audits.items():
-                arr[k] = a[key]
-            ea[key] = arr
-            ea["_" + key] = done.copy()
-        infos["energy_audit"] = ea
+        infos["energy_audit"] = self._masked(audits, tuple(next(iter(audits.values()))), done)
         infos["_energy_audit"] = done.copy()
+
+    def _masked(self, rows: dict[int, dict[str, Any]], keys: Sequence[str], done: np.ndarray) -> dict[str, Any]:
+        """Per-car dicts as Gymnasium's vector info: one array per key plus its ``_key`` mask."""
+        out: dict[str, Any] = {}
+        for key in keys:
+            arr = np.zeros(self.num_envs, np.bool_ if key == "trace_valid" else float)
+            for k, row in rows.items():
+                arr[k] = row[key]
+            out[key] = arr
+            out["_" + key] = done.copy()
+        return out
