@@ -3,7 +3,7 @@ otd_gym/EVLaneChange-v0:
   n_envs: 8
   n_timesteps: 300000
   # training reward: yaw tracking only (the evaluation drops the w_* keys: no physics in them)
-  env_kwargs: {w_energy: 0.0, w_yaw: 4.0, w_speed: 2.0, w_sideslip: 3.0, mu_range: [0.3, 1.0], speed_range_kmh: [30.0, 70.0]}
+  env_kwargs: {w_energy: 0.0, w_yaw: 4.0, w_speed: 2.0, w_sideslip: 6.0, mu_range: [0.3, 1.0], speed_range_kmh: [30.0, 70.0]}
   residual: 0.0
   policy: MlpPolicy
   n_steps: 250

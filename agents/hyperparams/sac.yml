@@ -2,7 +2,7 @@
 otd_gym/EVLaneChange-v0:
   n_envs: 4
   n_timesteps: 100000
-  env_kwargs: {w_energy: 0.0, w_yaw: 4.0, w_speed: 2.0, w_sideslip: 3.0, mu_range: [0.3, 1.0], speed_range_kmh: [30.0, 70.0]}
+  env_kwargs: {w_energy: 0.0, w_yaw: 4.0, w_speed: 2.0, w_sideslip: 6.0, mu_range: [0.3, 1.0], speed_range_kmh: [30.0, 70.0]}
   residual: 0.0
   policy: MlpPolicy
   buffer_size: 200000
