@@ -60,12 +60,17 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the result as JSON")
     p.add_argument("--plot", type=Path, default=None, metavar="DIR",
                    help="write time-series figures (PNG) of every episode into DIR")
+    _progress_flags(p, None, "always show the progress bar (default: only when stderr is a terminal)")
+    p.set_defaults(func=_cmd_evaluate, parser=p)
+
+
+def _progress_flags(p: argparse.ArgumentParser, default: bool | None, on_help: str) -> None:
+    """``--progress`` / ``--no-progress`` (mutually exclusive) with the given default."""
     prog = p.add_mutually_exclusive_group()
-    prog.add_argument("--progress", dest="progress", action="store_const", const=True, default=None,
-                      help="always show the progress bar (default: only when stderr is a terminal)")
+    prog.add_argument("--progress", dest="progress", action="store_const", const=True, default=default,
+                      help=on_help)
     prog.add_argument("--no-progress", dest="progress", action="store_const", const=False,
                       help="never show the progress bar")
-    p.set_defaults(func=_cmd_evaluate, parser=p)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
@@ -111,11 +116,7 @@ def _add_reproduce_paper(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=Path("docs/paper"), metavar="DIR",
                    help="output folder (default docs/paper)")
     p.add_argument("--seed", type=_int, default=0, metavar="S", help="reset seed of every run (default 0)")
-    prog = p.add_mutually_exclusive_group()
-    prog.add_argument("--progress", dest="progress", action="store_const", const=True, default=True,
-                      help="show the progress bar over the runs on stderr (default)")
-    prog.add_argument("--no-progress", dest="progress", action="store_const", const=False,
-                      help="never show the progress bar")
+    _progress_flags(p, True, "show the progress bar over the runs on stderr (default)")
     p.set_defaults(func=_cmd_reproduce_paper, parser=p)
 
 
