@@ -112,10 +112,10 @@ def verdict(task: str, res: dict[str, Any], cycle_distance_km: float | None) -> 
                     float(s["max_abs_sideslip_rad"]) <= float(otd["max_abs_sideslip_rad"])
             ok = better and valid
             ok_all &= ok
-            gains.append(100.0 * (1.0 - float(s[metric]) / float(otd[metric])))
+            gains.append(100.0 * (float(s[metric]) / float(otd[metric]) - 1.0))
         g, ci = mean_ci(gains)
-        lines.append(f"- {algo}: {metric} {g:+.2f} % vs OTD (95 % ± {ci:.2g}); every seed strictly better "
-                     f"with the conditions held: **{'yes' if ok_all else 'no'}**")
+        lines.append(f"- {algo}: {metric} {g:+.2f} % vs OTD (lower is better; 95 % ± {ci:.2g}); every seed "
+                     f"strictly better with the conditions held: **{'yes' if ok_all else 'no'}**")
     return lines
 
 
