@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -189,18 +190,51 @@ BUILTIN_CYCLES = {
     "ece15": ece15,
 }
 
+#: Folders whose ``<name>.csv`` files are cycles by name (see :func:`register_cycle_dir`).
+CYCLE_DIRS: list[Path] = []
+CYCLE_DIR_ENV = "OTD_GYM_CYCLE_DIR"  # an os.pathsep-separated list of such folders
+
+
+def register_cycle_dir(path: str | Path) -> list[str]:
+    """Make every ``<name>.csv`` (``time_s,speed_kmh``) in ``path`` loadable by its name,
+    e.g. ``register_cycle_dir("../shared/data/cycles")`` then ``cycle="udds"``. The files
+    are read where they are (nothing is copied). Returns the names found."""
+    folder = Path(path)
+    if not folder.is_dir():
+        raise ValueError(f"cycle folder {str(folder)!r} does not exist")
+    if folder not in CYCLE_DIRS:
+        CYCLE_DIRS.append(folder)
+    return sorted(p.stem for p in folder.glob("*.csv"))
+
+
+def _cycle_dirs() -> list[Path]:
+    extra = [Path(p) for p in os.environ.get(CYCLE_DIR_ENV, "").split(os.pathsep) if p]
+    return CYCLE_DIRS + [d for d in extra if d.is_dir()]
+
+
+def available_cycles() -> list[str]:
+    """Built-in names and the names in the registered folders."""
+    names = set(BUILTIN_CYCLES)
+    for d in _cycle_dirs():
+        names.update(p.stem for p in d.glob("*.csv"))
+    return sorted(names)
+
 
 def load_cycle(spec: str | Path | DriveCycle) -> DriveCycle:
-    """A built-in name (``nedc``, ``nedc_urban``, ``nedc_extra_urban``, ``ece15``), a CSV path
-    or a :class:`DriveCycle`."""
+    """A built-in name (``nedc``, ``nedc_urban``, ``nedc_extra_urban``, ``ece15``), the name
+    of a CSV in a registered folder (:func:`register_cycle_dir`, or the ``OTD_GYM_CYCLE_DIR``
+    environment variable), a CSV path or a :class:`DriveCycle`."""
     if isinstance(spec, DriveCycle):
         return spec
     s = str(spec)
     if s in BUILTIN_CYCLES:
         return BUILTIN_CYCLES[s]()
+    for d in _cycle_dirs():
+        if (d / f"{s}.csv").is_file():
+            return DriveCycle.from_csv(d / f"{s}.csv")
     if s.endswith(".csv") or Path(s).exists():
         return DriveCycle.from_csv(s)
     raise ValueError(
-        f"cycle = {spec!r} is neither a built-in name {sorted(BUILTIN_CYCLES) + ['random']} "
+        f"cycle = {spec!r} is neither a known name {available_cycles() + ['random']} "
         f"nor an existing CSV path"
     )

@@ -82,3 +82,26 @@ def test_lane_change_steer():
     assert v.size == 251 and np.all(v == 40 / 3.6)
     with pytest.raises(ValueError, match="speed_kmh"):
         LaneChange(speed_kmh=0.0)
+
+
+def test_registered_cycle_folder_gives_names(shared_data, monkeypatch):
+    from otd_gym.scenarios import cycles as C
+
+    monkeypatch.setattr(C, "CYCLE_DIRS", [])
+    with pytest.raises(ValueError, match="known name"):
+        load_cycle("udds")
+    names = C.register_cycle_dir(shared_data / "cycles")
+    assert {"udds", "wltc_3b", "hwfet"} <= set(names)
+    c = load_cycle("udds")
+    assert c.distance_km == pytest.approx(11.99, abs=0.01)
+    assert "udds" in C.available_cycles()
+    with pytest.raises(ValueError, match="does not exist"):
+        C.register_cycle_dir(shared_data / "no_such_folder")
+
+
+def test_cycle_folder_from_the_environment(shared_data, monkeypatch):
+    from otd_gym.scenarios import cycles as C
+
+    monkeypatch.setattr(C, "CYCLE_DIRS", [])
+    monkeypatch.setenv(C.CYCLE_DIR_ENV, str(shared_data / "cycles"))
+    assert load_cycle("hwfet").distance_km == pytest.approx(16.51, abs=0.01)
