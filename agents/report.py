@@ -187,7 +187,12 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 gens = spec["general"]
             if gens:
-                md += ["### Generalisation (not trained on)", "",
+                train_kw = sorted({json.dumps({k: v for k, v in json.loads((d / "config.json").read_text())
+                                               ["env_kwargs"].items() if not k.startswith("w_")})
+                                   for dirs in runs.values() for d in dirs})
+                md += ["### Other configurations", "",
+                       f"The policies were trained with env kwargs {', '.join(train_kw)} (reward weights "
+                       "left out); a configuration inside those ranges is not a held-out one.", "",
                        "| configuration | agent | wh_per_km | vs OTD | trace_valid | yaw_rate_rmse | "
                        "max_abs_sideslip_rad |", "|---|---|---|---|---|---|---|"]
             for title3, kw3 in gens:
