@@ -129,7 +129,7 @@ def kernel_vs_bare(n_cars, n_calls):
     act = rng.uniform(-0.3, 0.3, size=(n_cars, 4))  # both motoring and regenerating wheels
     delta = rng.uniform(-0.03, 0.03, size=n_cars)
     mu = np.full((n_cars, 4), 0.8)
-    p, env_, loss = core.p, core.envelope, core.loss
+    p, env_, loss, avail = core.p, core.envelope, core.loss, core.avail
     smax, tmax, n_sub, h = core.speed_max, core.torque_max, core.n_sub, core.h
     t_peak = float(core.envelope[0].max())
     bp = bare_params(p)
@@ -147,13 +147,13 @@ def kernel_vs_bare(n_cars, n_calls):
         return st
 
     # warm-up (compile) both
-    V.integrate(fresh_kernel_state(), act, delta, mu, True, p, env_, loss, smax, tmax, n_sub, h)
+    V.integrate(fresh_kernel_state(), act, delta, mu, True, p, env_, loss, smax, tmax, n_sub, h, avail)
     bare_integrate(fresh_bare_state(), act, delta, mu, bp, t_peak, n_sub, h)
 
     def run_kernel():
         st = fresh_kernel_state()
         for _ in range(n_calls):
-            V.integrate(st, act, delta, mu, True, p, env_, loss, smax, tmax, n_sub, h)
+            V.integrate(st, act, delta, mu, True, p, env_, loss, smax, tmax, n_sub, h, avail)
         run_kernel.final = st
 
     def run_bare():
@@ -170,7 +170,7 @@ def kernel_vs_bare(n_cars, n_calls):
     zero = np.zeros_like(act)
     sk, sb = fresh_kernel_state(), fresh_bare_state()
     for _ in range(100):
-        V.integrate(sk, zero, delta, mu, True, p, env_, loss, smax, tmax, n_sub, h)
+        V.integrate(sk, zero, delta, mu, True, p, env_, loss, smax, tmax, n_sub, h, avail)
         bare_integrate(sb, zero, delta, mu, bp, t_peak, n_sub, h)
     du = float(np.max(np.abs(sk[:, :12] - sb)))
     return work / tk, work / tb, du, n_sub

@@ -37,7 +37,7 @@ from otd_gym.envs import spaces as S
 from otd_gym.envs.ev_env import EVEnv, EVVectorEnv
 from otd_gym.physics import vehicle as V
 
-__all__ = ["DomainRandomization", "SensorNoise", "HiddenSideslipAndMu", "DEFAULT_SENSOR_STD"]
+__all__ = ["DomainRandomization", "SensorNoise", "HiddenSideslipAndMu", "MotorFault", "DEFAULT_SENSOR_STD"]
 
 #: Road-friction bounds of a randomised wheel [-]: the env allows (0, 1.2]; the lower
 #: bound 0.05 (polished ice) keeps a wheel from becoming frictionless.
@@ -349,3 +349,50 @@ class HiddenSideslipAndMu(gym.ObservationWrapper[np.ndarray, np.ndarray, np.ndar
         obs[self._i_b] = np.float32(min(max(self.beta_hat / self._s_b, -self._clip), self._clip))
         obs[self._i_mu] = self._mu_obs
         return obs
+
+
+class MotorFault(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray], RecordConstructorArgs):
+    """One motor fails at a chosen time: from ``at_s`` on, motor ``wheel`` delivers only
+    ``remaining`` (0: none) of its envelope, driving and braking, and the observation's
+    ``motor_torque_max_*`` / ``motor_regen_max_*`` of that wheel show the reduced limit,
+    as a motor controller reports a fault. A controller that reads its limits (OTD does)
+    redistributes the demand over the healthy motors. Only the zero/partial-torque fault is
+    modelled (no stuck-at-torque fault). ``info["motor_fault"]`` is True once it is active.
+
+    Parameters
+    ----------
+    env : a single otd_gym env
+    wheel : "fl", "fr", "rl" or "rr"
+    at_s : time of the fault [s] after reset, >= 0
+    remaining : share of the envelope left, in [0, 1]
+    """
+
+    def __init__(self, env: gym.Env, wheel: str = "fl", at_s: float = 1.0, remaining: float = 0.0) -> None:
+        RecordConstructorArgs.__init__(self, wheel=wheel, at_s=at_s, remaining=remaining)
+        gym.Wrapper.__init__(self, env)
+        self._base = _base_env(env, "MotorFault")
+        if wheel not in S.WHEELS:
+            raise ValueError(f"wheel = {wheel!r}; allowed: {', '.join(S.WHEELS)}")
+        self.wheel = S.WHEELS.index(wheel)
+        self.at_s = _number("at_s", at_s, 0.0, 1e6)
+        self.remaining = _number("remaining", remaining, 0.0, 1.0)
+
+    def _apply(self, t: float) -> bool:
+        active = t >= self.at_s - 1e-9
+        self._base.core.avail[0, :] = 1.0
+        if active:
+            self._base.core.avail[0, self.wheel] = self.remaining
+        return active
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        self._apply(0.0 if self.at_s > 0 else 0.0)
+        obs, info = self.env.reset(seed=seed, options=options)
+        info["motor_fault"] = self.at_s <= 0.0
+        return obs, info
+
+    def step(self, action):
+        t = float(self._base.core.kidx[0]) * self._base.core.cfg.control_dt
+        active = self._apply(t)
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info["motor_fault"] = active
+        return obs, reward, terminated, truncated, info

@@ -204,7 +204,7 @@ def env_step(
     loss: np.ndarray, speed_max: float, torque_max: float, n_sub: int, h: float,
     dv: np.ndarray, refv: np.ndarray, gains: np.ndarray, cp: np.ndarray,
     obs: np.ndarray, info: np.ndarray, reward: np.ndarray, terms: np.ndarray,
-    terminated: np.ndarray, truncated: np.ndarray,
+    terminated: np.ndarray, truncated: np.ndarray, avail: np.ndarray,
 ) -> int:
     """One control step for every car with ``active[k]``. Returns -1, or the index of the
     first car whose action holds a NaN/inf (then nothing is stepped)."""
@@ -222,7 +222,7 @@ def env_step(
         if not active[k]:
             continue
         V.integrate(state[k:k + 1], act[k:k + 1], delta[k:k + 1], mu[k:k + 1], regen, p,
-                    envelope, loss, speed_max, torque_max, n_sub, h)
+                    envelope, loss, speed_max, torque_max, n_sub, h, avail[k:k + 1])
         kidx[k] += 1
         rew, term, trunc = post_step(
             k, state[k], kidx[k], length[k], vref[k], steer[k], band_lo[k], band_hi[k], mu[k],
@@ -239,7 +239,7 @@ def env_reset_row(
     band_lo: np.ndarray, band_hi: np.ndarray, mu: np.ndarray, regen: bool, p: np.ndarray,
     envelope: np.ndarray, loss: np.ndarray, speed_max: float, torque_max: float,
     dv: np.ndarray, refv: np.ndarray, gains: np.ndarray, cp: np.ndarray,
-    obs: np.ndarray, info: np.ndarray, terms: np.ndarray,
+    obs: np.ndarray, info: np.ndarray, terms: np.ndarray, avail: np.ndarray,
 ) -> None:
     """Put car ``k`` at the reference speed of its first sample, wheels free rolling."""
     st = state[k]
@@ -252,7 +252,7 @@ def env_reset_row(
     zero_a = np.zeros((1, 4))
     zero_d = np.zeros(1)
     V.integrate(state[k:k + 1], zero_a, zero_d, mu[k:k + 1], regen, p, envelope, loss,
-                speed_max, torque_max, 0, 1.0)
+                speed_max, torque_max, 0, 1.0, avail[k:k + 1])
     st[V.S_P_BATT] = 0.0
     for j in range(V.N_PLANT, V.S_FZ):  # energy accumulators start at 0
         st[j] = 0.0
@@ -345,6 +345,7 @@ class EnvCore:
         self.kidx = np.zeros(n, np.int64)
         self.length = np.zeros(n, np.int64)
         self.mu = np.ones((n, 4))
+        self.avail = np.ones((n, 4))  # available share of each motor's envelope (faults)
         self.active = np.ones(n, np.bool_)
         self.obs = np.zeros((n, N_OBS), np.float32)
         self.info = np.zeros((n, N_INFO))
@@ -386,7 +387,7 @@ class EnvCore:
         env_reset_row(k, self.state, self.length, self.vref, self.steer, self.band_lo,
                       self.band_hi, self.mu, self.cfg.regen, self.p, self.envelope, self.loss,
                       self.speed_max, self.torque_max, self.dv, self.refv, self.gains, self.cp,
-                      self.obs, self.info, self.terms)
+                      self.obs, self.info, self.terms, self.avail)
         self.state[k, C_ACC + M.A_E0] = self.state[k, V.S_E_BATT]
 
     def step(self, action: np.ndarray) -> int:
@@ -394,7 +395,7 @@ class EnvCore:
                         self.band_lo, self.band_hi, self.mu, self.cfg.regen, action, self.active,
                         self.p, self.envelope, self.loss, self.speed_max, self.torque_max,
                         self.n_sub, self.h, self.dv, self.refv, self.gains, self.cp, self.obs,
-                        self.info, self.reward, self.terms, self.terminated, self.truncated)
+                        self.info, self.reward, self.terms, self.terminated, self.truncated, self.avail)
 
     # -- episode summaries ----------------------------------------------------------------
     def energy_audit(self, k: int) -> dict[str, float]:

@@ -140,6 +140,7 @@ def integrate(
     torque_max: float,
     n_sub: int,
     h: float,
+    avail: np.ndarray,
 ) -> None:
     """Advance every car ``state[k]`` by ``n_sub`` substeps of ``h`` seconds.
 
@@ -147,7 +148,9 @@ def integrate(
     ``a T_max(w)``; ``a < 0`` asks for a braking wheel torque ``|a| T_gen,max(w) beta_g /
     eta_g``, delivered by the motor as a generator when ``regen`` (the motor then sees
     ``|a| T_gen,max``) or by the friction brake otherwise. ``delta[k]`` is the front-wheel
-    steer angle [rad], ``mu[k, i]`` the road friction under each wheel.
+    steer angle [rad], ``mu[k, i]`` the road friction under each wheel, ``avail[k, i]`` in
+    [0, 1] the share of motor i's envelope that is available (0: a failed motor gives no
+    torque, driving or braking, and reports a zero envelope).
     """
     n = state.shape[0]
     m, iz, a, b, tr = p[P_M], p[P_IZ], p[P_A], p[P_B], p[P_TRACK]
@@ -191,11 +194,12 @@ def integrate(
                 t_drive = 0.0
                 t_brake = 0.0
                 tm = 0.0
+                av = avail[k, i]
                 if act >= 0.0:
-                    tm = act * envelope_lookup(envelope, speed_max, wm, 0)
+                    tm = act * av * envelope_lookup(envelope, speed_max, wm, 0)
                     t_drive = tm * gear * eta_g
                 else:
-                    t_brake = -act * envelope_lookup(envelope, speed_max, wm, 1) * gear / eta_g
+                    t_brake = -act * av * envelope_lookup(envelope, speed_max, wm, 1) * gear / eta_g
                 t_roll = fz[i] * dlev
                 t_res = t_brake + t_roll
                 om1 = om + h * (t_drive - rw * fx0) / jeff
@@ -240,7 +244,7 @@ def integrate(
                     else:
                         st[S_E_BRAKE] += h * pb
                 if act < 0.0:
-                    tq_sum[i] += act * envelope_lookup(envelope, speed_max, wm, 1)
+                    tq_sum[i] += act * av * envelope_lookup(envelope, speed_max, wm, 1)
                 st[S_E_ROLL] += h * t_roll_app * omm
                 e_batt += h * p_motor
                 p_tyre_in += fxa * rw * omm
@@ -283,7 +287,7 @@ def integrate(
             st[S_ALPHA + i] = math.atan2(-vy, den)
             st[S_TQ_MEAN + i] = tq_sum[i] / n_sub if n_sub > 0 else 0.0
             wm = gear * abs(om)
-            st[S_TMAX + i] = envelope_lookup(envelope, speed_max, wm, 0)
-            st[S_TGEN + i] = envelope_lookup(envelope, speed_max, wm, 1)
+            st[S_TMAX + i] = avail[k, i] * envelope_lookup(envelope, speed_max, wm, 0)
+            st[S_TGEN + i] = avail[k, i] * envelope_lookup(envelope, speed_max, wm, 1)
             st[S_FX + i] = fx_app[i]
             st[S_FY + i] = fy_t[i]

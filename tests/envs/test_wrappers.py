@@ -271,3 +271,31 @@ def test_observed_loads_carry_the_randomised_weight():
     o = S.decode(obs, env.unwrapped.obs_scales)
     total = sum(float(o[f"load_{w}"]) for w in S.WHEELS)
     assert total == pytest.approx(1480.0 * 9.81, rel=1e-5)
+
+
+def test_motor_fault_zeroes_the_motor_and_otd_redistributes():
+    from baselines.otd import OTD
+    from otd_gym.wrappers import MotorFault
+
+    res = {}
+    for name in ("otd", "even"):
+        env = MotorFault(gym.make("otd_gym/EVLaneChange-v0", mu=0.8), wheel="fl", at_s=1.0)
+        agent = OTD(env) if name == "otd" else Even(env)
+        obs, info = env.reset(seed=0)
+        assert info["motor_fault"] is False
+        while True:
+            obs, r, te, tr, info = env.step(agent.predict(obs)[0])
+            if info["motor_fault"] and info["time_s"] > 1.05:
+                assert info["motor_torque_Nm"][0] == 0.0 and info["motor_torque_max_Nm"][0] == 0.0
+                assert obs[S.index("motor_torque_max_fl")] == 0.0
+            if te or tr:
+                break
+        res[name] = info["episode_metrics"]
+    # OTD keeps tracking the yaw rate on three motors (it gives the yaw moment priority over
+    # the drive torque when both cannot be met, so it may fall behind the speed trace)
+    assert res["otd"]["yaw_rate_rmse"] < 0.5 * res["even"]["yaw_rate_rmse"]
+    assert res["otd"]["speed_rmse_kmh"] < 2.0
+    with pytest.raises(ValueError, match="wheel"):
+        MotorFault(gym.make("otd_gym/EVLaneChange-v0"), wheel="front")
+    with pytest.raises(ValueError, match="remaining"):
+        MotorFault(gym.make("otd_gym/EVLaneChange-v0"), remaining=1.5)

@@ -33,7 +33,7 @@ class Plant:
         rows = []
         for _ in range(steps):
             V.integrate(self.st, a, d, self.mu, self.regen, c.p, c.envelope, c.loss,
-                        c.speed_max, c.torque_max, c.n_sub, c.h)
+                        c.speed_max, c.torque_max, c.n_sub, c.h, np.ones((1, 4)))
             if record:
                 rows.append(self.st[0].copy())
         return np.array(rows) if record else self.st[0]
