@@ -78,18 +78,16 @@ def blended_cost(t: np.ndarray, w: float, cs: np.ndarray, js_const: float, js_no
 
 
 @njit(cache=True)
-def otd_allocate(
-    td: float, myaw: float, fz: np.ndarray, mu: np.ndarray, beta: float, ay: float, u: float,
-    omega: np.ndarray, tmax: np.ndarray, tgen: np.ndarray, regen: bool, mass: float, a: float,
-    b: float, track: float, rw: float, gear: float, eta_g: float, fuzzy: np.ndarray,
-    p_table: np.ndarray, envelope: np.ndarray, loss: np.ndarray, speed_max: float,
-    torque_max: float, out: np.ndarray,
-) -> float:
-    """Real-time OTD: wheel torques [N m] into ``out``; returns the fuzzy weight w."""
-    mu_mean = 0.25 * (mu[0] + mu[1] + mu[2] + mu[3])
-    w = fuzzy_weight_nb(fuzzy, beta, ay, u, mu_mean)
-    if td < 0.0 and not regen:
-        w = 1.0  # friction braking: no battery power to economise, stability decides
+def otd_problem(fz: np.ndarray, mu: np.ndarray, ay: float, tmax: np.ndarray, tgen: np.ndarray, td: float,
+                mass: float, a: float, b: float, rw: float, gear: float, eta_g: float,
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+    """Bounds and stability terms of one OTD problem in wheel torques.
+
+    Lateral forces are estimated from the measured ``a_y`` (static moment balance over the
+    axles, by load over an axle's wheels). Returns ``lo, hi`` (motor envelope as the plant
+    applies it, within the friction circle (21)), the stability weights ``cs`` and constant
+    of (16), and ``Js`` at the even split (the normalisation).
+    """
     l = a + b
     fs = np.empty(4)
     fyf = mass * ay * b / l
@@ -103,12 +101,32 @@ def otd_allocate(
     hi = np.empty(4)
     cs = np.empty(4)
     js_const = 0.0
+    t_ev = max(abs(0.25 * td), 1.0)
+    js_norm = 0.0
     for i in range(4):
         hi[i] = min(tmax[i] * gear * eta_g, fric[i])
         lo[i] = -min(tgen[i] * gear / eta_g, fric[i])
         cap = max(mu[i] * fz[i], 1.0)
         cs[i] = 1.0 / (rw * rw * cap * cap)
         js_const += fs[i] * fs[i] / (cap * cap)
+        js_norm += cs[i] * t_ev * t_ev
+    return lo, hi, cs, js_const, js_const + js_norm
+
+
+@njit(cache=True)
+def otd_allocate(
+    td: float, myaw: float, fz: np.ndarray, mu: np.ndarray, beta: float, ay: float, u: float,
+    omega: np.ndarray, tmax: np.ndarray, tgen: np.ndarray, regen: bool, mass: float, a: float,
+    b: float, track: float, rw: float, gear: float, eta_g: float, fuzzy: np.ndarray,
+    p_table: np.ndarray, envelope: np.ndarray, loss: np.ndarray, speed_max: float,
+    torque_max: float, out: np.ndarray,
+) -> float:
+    """Real-time OTD: wheel torques [N m] into ``out``; returns the fuzzy weight w."""
+    mu_mean = 0.25 * (mu[0] + mu[1] + mu[2] + mu[3])
+    w = fuzzy_weight_nb(fuzzy, beta, ay, u, mu_mean)
+    if td < 0.0 and not regen:
+        w = 1.0  # friction braking: no battery power to economise, stability decides
+    lo, hi, cs, js_const, js_norm = otd_problem(fz, mu, ay, tmax, tgen, td, mass, a, b, rw, gear, eta_g)
     # economy optimum on the map (motor torques -> wheel torques)
     wm = np.empty(4)
     for i in range(4):
@@ -123,9 +141,6 @@ def otd_allocate(
     # normalisation at the even split
     even = np.full(4, 0.25 * td)
     t_ev = max(abs(0.25 * td), 1.0)
-    js_norm = js_const
-    for i in range(4):
-        js_norm += cs[i] * t_ev * t_ev
     je_norm = max(abs(battery_power(loss, speed_max, torque_max, even, omega, gear, eta_g, regen)), 100.0)
     ce = 1.0 / (4.0 * t_ev * t_ev)
     best = np.inf
@@ -195,19 +210,7 @@ class OTDExact(OTD):
         td, myaw, fz, mu, beta, ay, u, omega, tmax, tgen, regen = self.inputs(o)
         mass, a, b, track, rw, gear, eta_g = self.consts
         w = self.last_w
-        l = a + b
-        fs = np.array([mass * ay * b / l * fz[0] / max(fz[0] + fz[1], 1.0),
-                       mass * ay * b / l * fz[1] / max(fz[0] + fz[1], 1.0),
-                       mass * ay * a / l * fz[2] / max(fz[2] + fz[3], 1.0),
-                       mass * ay * a / l * fz[3] / max(fz[2] + fz[3], 1.0)])
-        cap = np.maximum(mu * fz, 1.0)
-        fric = np.sqrt(np.maximum(cap**2 - fs**2, 0.0)) * rw
-        hi = np.minimum(tmax * gear * eta_g, fric)
-        lo = -np.minimum(tgen * gear / eta_g, fric)
-        cs = 1.0 / (rw**2 * cap**2)
-        js_const = float(np.sum(fs**2 / cap**2))
-        t_ev = max(abs(td / 4), 1.0)
-        js_norm = js_const + float(np.sum(cs)) * t_ev**2
+        lo, hi, cs, js_const, js_norm = otd_problem(fz, mu, ay, tmax, tgen, td, mass, a, b, rw, gear, eta_g)
         tb = self.table
         je_norm = max(abs(battery_power(tb.loss, tb.speed_max, tb.torque_max, np.full(4, td / 4),
                                         omega, gear, eta_g, regen)), 100.0)
@@ -233,5 +236,5 @@ class OTDExact(OTD):
         return np.asarray(best_t, float)
 
 
-__all__ = ["OTD", "OTDExact", "battery_power", "otd_allocate"]
+__all__ = ["OTD", "OTDExact", "battery_power", "otd_allocate", "otd_problem"]
 
