@@ -24,8 +24,8 @@ import numpy as np
 from numba import njit
 
 # accumulator offsets inside a metrics block
-A_N, A_SSE_V, A_SSE_R, A_MAXB, A_SSE_PATH, A_INVALID, A_DIST, A_KE0, A_E0 = range(9)
-N_ACC = 9
+A_N, A_SSE_V, A_SSE_R, A_MAXB, A_SSE_PATH, A_INVALID, A_DIST, A_KE0 = range(8)
+N_ACC = 8
 
 METRIC_KEYS = (
     "energy_kJ", "wh_per_km", "distance_km", "speed_rmse_kmh", "trace_valid",

@@ -385,7 +385,7 @@ class MotorFault(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray], Re
         return active
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        self._apply(0.0 if self.at_s > 0 else 0.0)
+        self._apply(0.0)
         obs, info = self.env.reset(seed=seed, options=options)
         info["motor_fault"] = self.at_s <= 0.0
         return obs, info

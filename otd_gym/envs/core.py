@@ -184,7 +184,7 @@ def post_step(
     info[I_TD] = td
     info[I_MYAW] = myaw
     info[I_PB] = st[V.S_P_BATT]
-    info[I_EB] = st[V.S_E_BATT] - st[C_ACC + M.A_E0]
+    info[I_EB] = st[V.S_E_BATT]  # zeroed at reset: net since reset
     info[I_DELTA] = delta
     info[I_ELAT] = e_lat
     for i in range(4):
@@ -388,7 +388,6 @@ class EnvCore:
                       self.band_hi, self.mu, self.cfg.regen, self.p, self.envelope, self.loss,
                       self.speed_max, self.torque_max, self.dv, self.refv, self.gains, self.cp,
                       self.obs, self.info, self.terms, self.avail)
-        self.state[k, C_ACC + M.A_E0] = self.state[k, V.S_E_BATT]
 
     def step(self, action: np.ndarray) -> int:
         return env_step(self.state, self.kidx, self.length, self.vref, self.steer,
