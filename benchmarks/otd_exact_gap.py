@@ -51,7 +51,7 @@ def run(job: tuple[str, str]) -> dict:
     agent_name, part = job
     import numpy as np
 
-    from baselines import make_agent
+    from otd_gym.agent_registry import make_agent
     from otd_gym.evaluate import make_env
 
     env = make_env("otd_gym/EVCycle-v0", {"cycle": _cycle(part), **MODE})
@@ -75,7 +75,7 @@ def run(job: tuple[str, str]) -> dict:
 
 def exact_step_time(n: int = 1000) -> float:
     """Seconds per control step of ``otd-exact`` (plant included) on EUDC driving, 20-40 s."""
-    from baselines import make_agent
+    from otd_gym.agent_registry import make_agent
     from otd_gym.evaluate import make_env
     from otd_gym.scenarios.cycles import eudc
 

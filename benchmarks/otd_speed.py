@@ -30,8 +30,8 @@ sys.path.insert(0, ROOT)
 
 import numpy as np  # noqa: E402
 
-from baselines import make_agent  # noqa: E402
 from baselines.otd import otd_allocate  # noqa: E402
+from otd_gym.agent_registry import make_agent  # noqa: E402
 from otd_gym.envs import spaces as S  # noqa: E402
 from otd_gym.evaluate import make_env  # noqa: E402
 

@@ -23,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 
 import otd_gym  # noqa: F401
-from baselines import make_agent
+from otd_gym.agent_registry import make_agent
 from otd_gym.control.reference import YawControlParams, lqr_gain_table
 
 Q_R = (1 / 0.05**2, 1 / 0.02**2, 1 / 0.01**2, 1 / 0.005**2, 1 / 0.002**2)

@@ -20,6 +20,15 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (and a pointer to ``--help``), not a
+    usage block above the message."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n(see {self.prog} --help)\n")
 
 
 def _positive_int(text: str) -> int:
@@ -49,7 +58,14 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
                "--env-kwargs mu=0.55 --json out.json --plot figs",
     )
     p.add_argument("--agent", required=True,
-                   help="baseline name (even, fwd, rwd, ...) or the path of a trained model (.zip)")
+                   help="a registered agent name (otd, even, fwd, rwd, otd-exact, ...) or the path of a "
+                        "trained model (model.zip or its run directory)")
+    p.add_argument("--agent-kwargs", nargs="*", action="extend", default=[], metavar="K=V",
+                   help="keywords of the agent, read like --env-kwargs (e.g. w=0.3 for otd); an unknown "
+                        "keyword is an error that lists the allowed ones")
+    p.add_argument("--allow-env-mismatch", action="store_true",
+                   help="evaluate a trained model on another env than the one in its config.json "
+                        "(warns; without this flag it is an error)")
     p.add_argument("--env", required=True, metavar="ID",
                    help="env id, e.g. otd_gym/EVCycle-v0 or otd_gym/EVLaneChange-v0")
     p.add_argument("--env-kwargs", nargs="*", action="extend", default=[], metavar="K=V",
@@ -91,8 +107,17 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     except ValueError as exc:
         parser.error(f"--env-kwargs: {exc}")
     try:
+        agent_kwargs = parse_env_kwargs(args.agent_kwargs)
+    except ValueError as exc:
+        parser.error(f"--agent-kwargs: {str(exc).replace('env kwarg', 'agent kwarg')}")
+    if args.allow_env_mismatch:
+        if not _is_model(args.agent):
+            parser.error(f"--allow-env-mismatch: agent {args.agent!r} is not a trained model; the flag "
+                         "applies to model paths only")
+        agent_kwargs["allow_env_mismatch"] = True
+    try:
         result = evaluate(args.agent, args.env, env_kwargs, episodes=args.episodes, seed=args.seed,
-                          record=args.plot is not None, progress=args.progress)
+                          record=args.plot is not None, progress=args.progress, agent_kwargs=agent_kwargs)
     except ConfigError as exc:
         parser.error(str(exc))
     print(format_table(result))
@@ -104,6 +129,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         paths = plot_result(result, args.plot)
         print(f"wrote {len(paths)} figure(s) to {args.plot}")
     return 0
+
+
+def _is_model(agent: str) -> bool:
+    from otd_gym.agent_registry import registered_agents
+
+    return agent.lower() not in registered_agents()
 
 
 # -- reproduce-paper -----------------------------------------------------------------------
@@ -155,14 +186,16 @@ def _add_scenarios(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
-    from baselines import BASELINES, allowed_agents
+    from otd_gym.agent_registry import allowed_agents, registered_agents
     from otd_gym.scenario_table import markdown, run_table
 
     parser: argparse.ArgumentParser = args.parser
     agents = [a.strip() for a in args.agents.split(",") if a.strip()]
+    names = registered_agents()
     for a in agents:
-        if a.lower() not in BASELINES and not Path(a).is_file():
-            parser.error(f"--agents: {a!r} is neither a baseline nor a model file; allowed: {allowed_agents()}")
+        if a.lower() not in names and not (Path(a).is_file() or (Path(a) / "model.zip").is_file()):
+            parser.error(f"--agents: {a!r} is neither a registered agent nor a model file; allowed: "
+                         f"{allowed_agents()}")
     only = [s.strip() for s in args.only.split(",")] if args.only else None
     command = "python -m otd_gym " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["scenarios"] else \
         f"python -m otd_gym scenarios --agents {args.agents} --out {args.out}"
@@ -177,14 +210,14 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 # -- entry point ---------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="otd-gym" if Path(sys.argv[0]).name == "otd-gym" else "python -m otd_gym",
         description="Four-in-wheel-motor EV torque-distribution environments: tools.",
     )
     from otd_gym import __version__
 
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=_Parser)
     _add_evaluate(sub)
     _add_reproduce_paper(sub)
     _add_scenarios(sub)

@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import sys
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -27,8 +26,10 @@ import gymnasium as gym
 import numpy as np
 
 import otd_gym  # noqa: F401  (registers the env ids)
+from otd_gym.agent_registry import AgentError, make_agent
 from otd_gym.envs.ev_env import INFO_SCALARS, INFO_VECTORS
 from otd_gym.metrics import METRIC_KEYS, mean_metrics
+from otd_gym.rollout import Episode, rollout
 
 
 class ConfigError(ValueError):
@@ -98,35 +99,21 @@ def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> gym.En
         raise ConfigError(f"env {env_id!r} with kwargs {kwargs}: {msg}") from exc
 
 
-def _make_agent(agent: Any, env: gym.Env) -> Any:
+def _make_agent(agent: Any, env: gym.Env, agent_kwargs: Mapping[str, Any] | None = None) -> Any:
+    """An object with ``predict`` as it is; a name or a model path through the agent
+    registry (:mod:`otd_gym.agent_registry`), built on ``env``."""
     if hasattr(agent, "predict"):
-        if callable(getattr(agent, "bind", None)):
-            agent.bind(env)  # an agent acting through the env's core (a speed residual)
+        if agent_kwargs:
+            raise ConfigError(f"agent kwargs {dict(agent_kwargs)} given with an agent object; "
+                              "allowed: kwargs only with an agent name or model path")
         return agent
-    from baselines import make_agent
-
     try:
-        return make_agent(agent, env)
-    except ValueError as exc:
+        return make_agent(agent, env, **dict(agent_kwargs or {}))
+    except (AgentError, TypeError, ValueError) as exc:
         raise ConfigError(str(exc)) from exc
 
 
 # -- episodes ------------------------------------------------------------------------------
-def _progress(total: int | None, desc: str, enabled: bool | None):
-    from tqdm.auto import tqdm
-
-    # enabled=None: on only when stderr is a terminal (tqdm's own rule for disable=None)
-    return tqdm(total=total, desc=desc, unit="step", file=sys.stderr, leave=False,
-                disable=(None if enabled is None else not enabled), mininterval=0.5)
-
-
-def _episode_length(env: gym.Env) -> int | None:
-    try:
-        return int(env.unwrapped.core.length[0])
-    except (AttributeError, IndexError, TypeError):
-        return None
-
-
 def run_episode(agent: Any, env: gym.Env, seed: int | None, record: bool = False,
                 progress: bool | None = False, desc: str = "episode"
                 ) -> tuple[dict[str, float | bool], dict[str, np.ndarray] | None]:
@@ -138,62 +125,54 @@ def run_episode(agent: Any, env: gym.Env, seed: int | None, record: bool = False
     row 0 is the state at reset (action and reward NaN there), row j the state after step j.
     ``trace["steps"]`` and ``trace["terminated"]`` are 0-d arrays.
     """
-    metrics, trace, _, _ = _run_episode(agent, env, seed, record, progress, desc)
-    return metrics, trace
+    episode, trace = _run_episode(agent, env, seed, record, progress, desc)
+    return _metrics(episode.metrics), trace
+
+
+class _Recorder:
+    """Per-step hook of :func:`otd_gym.rollout.rollout` keeping the info rows."""
+
+    def __init__(self) -> None:
+        self.rows: list[Mapping[str, Any]] = []
+        self.actions: list[np.ndarray] = []
+        self.rewards: list[float] = []
+
+    def __call__(self, step: int, obs: np.ndarray, action: np.ndarray | None, reward: float,
+                 info: Mapping[str, Any]) -> None:
+        self.rows.append(info)
+        self.actions.append(np.full(4, np.nan) if action is None else np.asarray(action, float).reshape(4))
+        self.rewards.append(reward)
+
+    def trace(self, episode: Episode) -> dict[str, np.ndarray]:
+        out: dict[str, np.ndarray] = {}
+        for name, _ in INFO_SCALARS:
+            out[name] = np.array([r[name] for r in self.rows], dtype=float)
+        for name, _ in INFO_VECTORS:
+            out[name] = np.array([np.asarray(r[name], dtype=float) for r in self.rows])
+        out["action"] = np.array(self.actions)
+        out["reward"] = np.array(self.rewards)
+        out["steps"] = np.array(episode.steps)
+        out["terminated"] = np.array(episode.terminated)
+        return out
 
 
 def _run_episode(agent: Any, env: gym.Env, seed: int | None, record: bool, progress: bool | None,
-                 desc: str) -> tuple[dict[str, float | bool], dict[str, np.ndarray] | None, int, bool]:
-    obs, info = env.reset(seed=seed)
-    state = None
-    episode_start = np.ones(1, dtype=bool)
-    rows: list[dict[str, Any]] = []
-    actions: list[np.ndarray] = []
-    rewards: list[float] = []
-    if record:
-        rows.append(info)
-        actions.append(np.full(4, np.nan))
-        rewards.append(float("nan"))
-    steps = 0
-    bar = _progress(_episode_length(env), desc, progress)
-    try:
-        while True:
-            action, state = agent.predict(obs, state=state, episode_start=episode_start,
-                                          deterministic=True)
-            episode_start = np.zeros(1, dtype=bool)
-            obs, reward, terminated, truncated, info = env.step(action)
-            steps += 1
-            bar.update(1)
-            if record:
-                rows.append(info)
-                actions.append(np.asarray(action, dtype=float).reshape(4))
-                rewards.append(float(reward))
-            if terminated or truncated:
-                break
-    finally:
-        bar.close()
-    if "episode_metrics" not in info:
-        raise RuntimeError("the env's last step carries no info['episode_metrics']")
-    metrics = _metrics(info["episode_metrics"])
-    if not record:
-        return metrics, None, steps, bool(terminated)
-    trace: dict[str, np.ndarray] = {}
-    for name, _ in INFO_SCALARS:
-        trace[name] = np.array([r[name] for r in rows], dtype=float)
-    for name, _ in INFO_VECTORS:
-        trace[name] = np.array([np.asarray(r[name], dtype=float) for r in rows])
-    trace["action"] = np.array(actions)
-    trace["reward"] = np.array(rewards)
-    trace["steps"] = np.array(steps)
-    trace["terminated"] = np.array(bool(terminated))
-    return metrics, trace, steps, bool(terminated)
+                 desc: str) -> tuple[Episode, dict[str, np.ndarray] | None]:
+    rec = _Recorder() if record else None
+    episode = rollout(agent, env, seed, on_step=rec, progress_bar=progress, desc=desc)
+    return episode, (rec.trace(episode) if rec is not None else None)
 
 
 def evaluate(agent_name: Any, env_id: str, env_kwargs: Mapping[str, Any] | None = None,
              episodes: int = 1, seed: int = 0, record: bool = False,
-             progress: bool | None = False) -> dict[str, Any]:
-    """Evaluate ``agent_name`` (a baseline name, a model path or an object with
+             progress: bool | None = False, agent_kwargs: Mapping[str, Any] | None = None,
+             ) -> dict[str, Any]:
+    """Evaluate ``agent_name`` (a registered agent name, a model path or an object with
     ``predict``) on ``env_id`` over ``episodes`` episodes seeded ``seed, seed + 1, ...``.
+    ``agent_kwargs`` go to the agent's factory (e.g. ``{"w": 0.3}`` for ``otd``; for a
+    model, ``{"allow_env_mismatch": True}`` evaluates it on another env than it was
+    trained on, with a warning). Each episode row holds the env's ``manoeuvre_metrics``
+    where it reports them.
 
     Returns the result dict of the module docstring (JSON-serialisable without
     ``"traces"``). A bad env id, env keyword or agent raises :class:`ConfigError`.
@@ -205,14 +184,17 @@ def evaluate(agent_name: Any, env_id: str, env_kwargs: Mapping[str, Any] | None 
     kwargs = dict(env_kwargs or {})
     env = make_env(env_id, kwargs)
     try:
-        agent = _make_agent(agent_name, env)
+        agent = _make_agent(agent_name, env, agent_kwargs)
         rows: list[dict[str, Any]] = []
         traces: list[dict[str, np.ndarray]] = []
         for i in range(episodes):
             s = seed + i
-            metrics, trace, steps, terminated = _run_episode(
-                agent, env, s, record, progress, f"episode {i + 1}/{episodes} (seed {s})")
-            rows.append({**metrics, "seed": s, "steps": steps, "terminated": terminated})
+            episode, trace = _run_episode(agent, env, s, record, progress, f"episode {i + 1}/{episodes} (seed {s})")
+            row: dict[str, Any] = {**_metrics(episode.metrics), "seed": s, "steps": episode.steps,
+                                   "terminated": episode.terminated}
+            if episode.manoeuvre_metrics:
+                row["manoeuvre_metrics"] = episode.manoeuvre_metrics
+            rows.append(row)
             if trace is not None:
                 traces.append(trace)
     finally:
@@ -223,6 +205,7 @@ def evaluate(agent_name: Any, env_id: str, env_kwargs: Mapping[str, Any] | None 
         "agent": str(name),
         "env": env_id,
         "env_kwargs": kwargs,
+        **({"agent_kwargs": dict(agent_kwargs)} if agent_kwargs else {}),
         "seed": seed,
         "episodes": rows,
         "mean": mean_metrics(rows),
@@ -235,10 +218,10 @@ def evaluate(agent_name: Any, env_id: str, env_kwargs: Mapping[str, Any] | None 
 
 # -- reporting -----------------------------------------------------------------------------
 _COLUMNS = (
-    ("energy_kJ", "energy_kJ", "{:.2f}"), ("wh_per_km", "Wh/km", "{:.2f}"),
-    ("distance_km", "dist_km", "{:.4f}"), ("speed_rmse_kmh", "v_rmse_kmh", "{:.4f}"),
-    ("trace_valid", "valid", None), ("yaw_rate_rmse", "r_rmse_radps", "{:.5f}"),
-    ("max_abs_sideslip_rad", "max|beta|_rad", "{:.5f}"), ("path_rmse_m", "path_rmse_m", "{:.4f}"),
+    ("energy_kJ", "energy_kJ", "{:.2f}"), ("wh_per_km", "wh_per_km", "{:.2f}"),
+    ("distance_km", "distance_km", "{:.4f}"), ("speed_rmse_kmh", "speed_rmse_kmh", "{:.4f}"),
+    ("trace_valid", "trace_valid", None), ("yaw_rate_rmse", "yaw_rate_rmse", "{:.5f}"),
+    ("max_abs_sideslip_rad", "max_abs_sideslip_rad", "{:.5f}"), ("path_rmse_m", "path_rmse_m", "{:.4f}"),
 )
 
 
@@ -251,7 +234,8 @@ def _cell(value: Any, fmt: str | None, is_mean: bool) -> str:
 
 
 def format_table(result: Mapping[str, Any]) -> str:
-    """A text table: one row per episode (by seed) and the mean."""
+    """A text table: one row per episode (by seed) and the mean; the columns are the
+    evaluate schema's keys (:data:`otd_gym.metrics.METRIC_KEYS`)."""
     kw = " ".join(f"{k}={json.dumps(to_jsonable(v))}" for k, v in result.get("env_kwargs", {}).items())
     lines = [f"agent: {result['agent']}   env: {result['env']}" + (f"   kwargs: {kw}" if kw else "")]
     header = ["seed"] + [h for _, h, _ in _COLUMNS]

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
@@ -33,8 +32,10 @@ from typing import Any
 
 import numpy as np
 
+from otd_gym.agent_registry import make_agent
 from otd_gym.evaluate import make_env, to_jsonable
 from otd_gym.physics import vehicle as V
+from otd_gym.rollout import progress, rollout
 
 CYCLE_ENV = "otd_gym/EVCycle-v0"
 LANE_ENV = "otd_gym/EVLaneChange-v0"
@@ -107,8 +108,6 @@ def run_recorded(agent_name: str, env_id: str, env_kwargs: Mapping[str, Any], se
     ``motor_torque_Nm`` ``(n, 4)`` and, for an agent with ``last_w`` (OTD), the fuzzy
     weight ``w`` of each step (NaN at row 0).
     """
-    from baselines import make_agent
-
     env = make_env(env_id, dict(env_kwargs))
     try:
         agent = make_agent(agent_name, env)
@@ -117,33 +116,26 @@ def run_recorded(agent_name: str, env_id: str, env_kwargs: Mapping[str, Any], se
                    "yaw_rate", "yaw_rate_ref", "sideslip", "sideslip_ref", "x_m", "y_m", "x_ref_m",
                    "y_ref_m")
         has_w = hasattr(agent, "last_w")
-        obs, info = env.reset(seed=seed)
-        loss0 = float(core.state[0, V.S_E_MOTOR] + core.state[0, V.S_E_GEAR])
         rows: dict[str, list[Any]] = {k: [] for k in (*scalars, "motor_torque_Nm", "loss_energy_J", "w")}
+        loss0 = [0.0]
 
-        def keep(info: Mapping[str, Any], w: float) -> None:
+        def keep(step: int, obs: Any, action: Any, reward: float, info: Mapping[str, Any]) -> None:
+            loss = float(core.state[0, V.S_E_MOTOR] + core.state[0, V.S_E_GEAR])
+            if step == 0:
+                loss0[0] = loss
+            if not record:
+                return
             for k in scalars:
                 rows[k].append(float(info[k]))
             rows["motor_torque_Nm"].append(np.asarray(info["motor_torque_Nm"], float))
-            rows["loss_energy_J"].append(float(core.state[0, V.S_E_MOTOR] + core.state[0, V.S_E_GEAR])
-                                         - loss0)
-            rows["w"].append(w)
+            rows["loss_energy_J"].append(loss - loss0[0])
+            rows["w"].append(float(agent.last_w) if (has_w and step > 0) else math.nan)
 
-        if record:
-            keep(info, math.nan)
-        state, start = None, np.ones(1, dtype=bool)
-        while True:
-            action, state = agent.predict(obs, state=state, episode_start=start, deterministic=True)
-            start = np.zeros(1, dtype=bool)
-            obs, _, terminated, truncated, info = env.step(action)
-            if record:
-                keep(info, float(agent.last_w) if has_w else math.nan)
-            if terminated or truncated:
-                break
+        episode = rollout(agent, env, seed, on_step=keep)
     finally:
         env.close()
-    metrics = to_jsonable(dict(info["episode_metrics"]))
-    metrics["terminated"] = bool(terminated)
+    metrics = to_jsonable(dict(episode.metrics))
+    metrics["terminated"] = episode.terminated
     if not record:
         return metrics, None
     trace = {k: np.asarray(v, float) for k, v in rows.items()}
@@ -152,11 +144,8 @@ def run_recorded(agent_name: str, env_id: str, env_kwargs: Mapping[str, Any], se
     return metrics, trace
 
 
-def _progress(total: int, enabled: bool | None):
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc="reproduce-paper", unit="run", file=sys.stderr,
-                disable=(None if enabled is None else not enabled), mininterval=0.2)
+def _progress(total: int, enabled: bool | None) -> Any:
+    return progress(total, "reproduce-paper", enabled, unit="run")
 
 
 class _NoBar:

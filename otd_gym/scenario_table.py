@@ -21,6 +21,8 @@ import gymnasium as gym
 import numpy as np
 
 import otd_gym  # noqa: F401  (registers the ids)
+from otd_gym.agent_registry import make_agent
+from otd_gym.rollout import rollout
 from otd_gym.scenarios import manoeuvres as MN
 from otd_gym.scenarios.cycles import BUILTIN_CYCLES, available_cycles, register_cycle_dir
 
@@ -115,28 +117,27 @@ def _label(agent: str) -> str:
 def run_one(sc: Scenario, agent: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """One deterministic episode (seed 0): its metrics and its time series (with the
     scenario's ``cones`` where it has them)."""
-    from baselines import make_agent
-
     env = gym.make(sc.env_id, **sc.env_kwargs)
     if sc.wrapper is not None:
         env = sc.wrapper(env)
-    pol = make_agent(agent, env)
-    obs, info = env.reset(seed=0)
-    rows = [info]
-    while True:
-        a, _ = pol.predict(obs, deterministic=True)
-        obs, _, term, trunc, info = env.step(a)
-        rows.append(info)
-        if term or trunc:
-            break
-    metrics: dict[str, Any] = {k: v for k, v in info["episode_metrics"].items()}
-    metrics.update(info.get("manoeuvre_metrics", {}))
-    metrics["terminated"] = bool(term)
-    keys = ("time_s", "yaw_rate", "yaw_rate_ref", "x_m", "y_m", "speed_mps")
-    series = {k: np.array([r[k] for r in rows], float) for k in keys}
-    if env.unwrapped.cones is not None:
-        series["cones"] = env.unwrapped.cones
-    env.close()
+    try:
+        pol = make_agent(agent, env)
+        keys = ("time_s", "yaw_rate", "yaw_rate_ref", "x_m", "y_m", "speed_mps")
+        rows: dict[str, list[float]] = {k: [] for k in keys}
+
+        def keep(step: int, obs: Any, action: Any, reward: float, info: Any) -> None:
+            for k in keys:
+                rows[k].append(float(info[k]))
+
+        episode = rollout(pol, env, seed=0, on_step=keep)
+        metrics: dict[str, Any] = dict(episode.metrics)
+        metrics.update(episode.manoeuvre_metrics)
+        metrics["terminated"] = episode.terminated
+        series = {k: np.array(v, float) for k, v in rows.items()}
+        if env.unwrapped.cones is not None:
+            series["cones"] = env.unwrapped.cones
+    finally:
+        env.close()
     return metrics, series
 
 

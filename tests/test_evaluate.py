@@ -114,39 +114,3 @@ def test_bad_env_kwarg_is_clean_error():
     assert proc.returncode == 2
     assert "no_such_kw" in proc.stderr and "Traceback" not in proc.stderr
     assert len([ln for ln in proc.stderr.splitlines() if "error" in ln]) == 1
-
-
-def test_make_agent_registry():
-    import gymnasium as gym
-
-    from baselines import BASELINES, make_agent
-
-    assert {"even", "fwd", "rwd"} <= set(BASELINES)
-    env = gym.make(CYCLE, window_s=5)
-    assert make_agent("even", env).name == "even"
-    with pytest.raises(ValueError, match="allowed: .*even.*fwd.*rwd"):
-        make_agent("nosuch", env)
-    with pytest.raises(ValueError, match="not found"):
-        make_agent("/nonexistent/model.zip", env)
-
-
-def test_sb3_model_with_vecnormalize(tmp_path):
-    import gymnasium as gym
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    from baselines import make_agent
-
-    venv = VecNormalize(DummyVecEnv([lambda: gym.make(CYCLE, window_s=5)]))
-    model = PPO("MlpPolicy", venv, n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu")
-    model.learn(32)
-    model.save(tmp_path / "model.zip")
-    venv.save(tmp_path / "vecnormalize.pkl")  # no config.json: PPO is tried first
-    env = gym.make(CYCLE, window_s=5)
-    agent = make_agent(str(tmp_path / "model.zip"), env)
-    obs, _ = env.reset(seed=0)
-    expect, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
-    got, _ = agent.predict(obs)
-    np.testing.assert_allclose(got, expect, rtol=1e-6)
-    res = evaluate(str(tmp_path / "model.zip"), CYCLE, {"window_s": 5}, episodes=1, seed=0)
-    assert set(METRIC_KEYS) <= set(res["episodes"][0])

@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 
 import otd_gym  # noqa: F401
-from baselines import make_agent
+from otd_gym.agent_registry import make_agent
 
 SAMPLE_STEPS = (1000, 5000, 20000, 35000, 50000, 57000)
 HERE = Path(__file__).resolve().parent

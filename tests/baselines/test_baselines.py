@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 import otd_gym  # noqa: F401
-from baselines import BASELINES, make_agent
+from otd_gym.agent_registry import make_agent, registered_agents
 from otd_gym.envs import spaces as S
 
-GOLDEN = Path(__file__).resolve().parent / "data" / "golden_otd_nedc.json"
+GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden_otd_nedc.json"
 
 
 def episode(agent_name: str, env_id: str, **kw):
@@ -93,7 +93,7 @@ def test_otd_uses_one_axle_at_low_demand_and_all_four_at_high():
 def test_predict_interface_single_and_batched():
     env = gym.make("otd_gym/EVCycle-v0", window_s=10)
     obs, _ = env.reset(seed=1)
-    for name in BASELINES:
+    for name in registered_agents():
         if name == "otd-exact":
             continue
         agent = make_agent(name, env)
