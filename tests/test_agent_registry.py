@@ -21,6 +21,7 @@ def test_installed_baselines_are_registered_as_strings():
     assert names["otd"].entry_point == "baselines.otd:OTD"
 
 
+@pytest.mark.slow
 def test_listing_the_registry_imports_no_agent_package():
     code = ("import sys, otd_gym, otd_gym.evaluate, otd_gym.agent_registry as R; R.registered_agents(); "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('baselines', 'agents', 'torch', "
@@ -63,6 +64,7 @@ def test_evaluate_reports_agent_errors_as_config_errors():
         evaluate("even", CYCLE, {"window_s": 5}, agent_kwargs={"bogus": 1})
 
 
+@pytest.mark.slow
 def test_cli_errors_are_one_line_without_usage_block():
     proc = subprocess.run([sys.executable, "-m", "otd_gym", "evaluate", "--agent", "nosuch", "--env", CYCLE],
                           capture_output=True, text=True)

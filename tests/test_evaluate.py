@@ -35,6 +35,7 @@ def cli_run(tmp_path_factory):
     return proc, out, figs
 
 
+@pytest.mark.slow
 def test_cli_end_to_end(cli_run):
     proc, out, figs = cli_run
     assert proc.returncode == 0, proc.stderr
@@ -61,6 +62,7 @@ def test_cli_end_to_end(cli_run):
     assert len(pngs) >= 1 and all(p.stat().st_size > 1000 for p in pngs)
 
 
+@pytest.mark.slow
 def test_same_seed_same_metrics(cli_run):
     _, out, _ = cli_run
     first = evaluate("even", CYCLE, SHORT, episodes=2, seed=3)
@@ -102,6 +104,7 @@ def test_parse_env_kwargs_several_and_malformed():
             parse_env_kwargs(["a=1", bad])
 
 
+@pytest.mark.slow
 def test_unknown_agent_names_allowed():
     proc = _cli("evaluate", "--agent", "nosuch", "--env", CYCLE, "--env-kwargs", "window_s=5")
     assert proc.returncode != 0
@@ -109,6 +112,7 @@ def test_unknown_agent_names_allowed():
     assert "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_bad_env_kwarg_is_clean_error():
     proc = _cli("evaluate", "--agent", "even", "--env", CYCLE, "--env-kwargs", "no_such_kw=1", "mu=0.8")
     assert proc.returncode == 2

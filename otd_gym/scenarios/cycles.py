@@ -114,8 +114,8 @@ class DriveCycle:
                     raise ValueError(f"{path}: line {lineno}: non-numeric value in {row!r}") from None
                 if not (math.isfinite(ti) and math.isfinite(vi)):
                     raise ValueError(f"{path}: line {lineno}: non-finite value in {row!r}")
-                if vi < 0:
-                    raise ValueError(f"{path}: line {lineno}: speed_kmh = {vi} < 0; allowed >= 0")
+                if vi < 0 or vi > 250:
+                    raise ValueError(f"{path}: line {lineno}: speed_kmh = {vi}; allowed: 0 to 250")
                 if t and ti <= t[-1]:
                     raise ValueError(
                         f"{path}: line {lineno}: time_s = {ti} does not increase (previous {t[-1]})"
@@ -236,5 +236,7 @@ def load_cycle(spec: str | Path | DriveCycle) -> DriveCycle:
         return DriveCycle.from_csv(s)
     raise ValueError(
         f"cycle = {spec!r} is neither a known name {available_cycles() + ['random']} "
-        f"nor an existing CSV path"
+        f"nor an existing CSV path; to load the CSVs of a folder by name, call "
+        f"otd_gym.scenarios.cycles.register_cycle_dir(FOLDER) or set {CYCLE_DIR_ENV}=FOLDER "
+        f"(e.g. the folder of wltc_3b.csv, udds.csv, ...)"
     )

@@ -105,3 +105,15 @@ def test_cycle_folder_from_the_environment(shared_data, monkeypatch):
     monkeypatch.setattr(C, "CYCLE_DIRS", [])
     monkeypatch.setenv(C.CYCLE_DIR_ENV, str(shared_data / "cycles"))
     assert load_cycle("hwfet").distance_km == pytest.approx(16.51, abs=0.01)
+
+
+def test_csv_speed_above_250_names_line_and_value(tmp_path):
+    f = tmp_path / "fast.csv"
+    f.write_text("time_s,speed_kmh\n0,0\n1,300\n")
+    with pytest.raises(ValueError, match=r"line 3: speed_kmh = 300.0; allowed: 0 to 250"):
+        DriveCycle.from_csv(f)
+
+
+def test_unknown_cycle_name_says_how_to_load_a_folder():
+    with pytest.raises(ValueError, match=r"register_cycle_dir\(FOLDER\) or set OTD_GYM_CYCLE_DIR"):
+        load_cycle("no_such_cycle_name")
