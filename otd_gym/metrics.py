@@ -86,3 +86,79 @@ def mean_metrics(episodes: list[dict[str, float | bool]]) -> dict[str, float]:
         vals = [float(e[key]) for e in episodes if key in e]
         out[key] = float(np.mean(vals)) if vals else float("nan")
     return out
+
+
+# -- SAE J2951 drive-quality ratings -----------------------------------------------------------
+J2951_KEYS = ("er_pct", "dr_pct", "eer_pct", "ascr_pct", "iwr_pct", "rmsse_kmh")
+J2951_DT = 0.1  # [s] J2951 evaluates both traces at 10 Hz
+J2951_MASS_FACTOR = 1.015  # Me = 1.015 ETW: the standard's allowance for rotating inertia
+
+
+def j2951_ratings(dt: float, v_driven: np.ndarray, v_target: np.ndarray, f0: float, f1: float,
+                  f2: float, etw: float) -> dict[str, float]:
+    """The SAE J2951 drive-quality ratings of a driven speed trace against its target.
+
+    SAE J2951 (JAN2014), "Drive Quality Evaluation for Chassis Dynamometer Testing", as
+    EPA's ALPHA vehicle model computes them (``REVS_SAEJ2951``): both traces [m/s], sampled
+    every ``dt`` [s], are resampled to 10 Hz, smoothed by two passes of a centred 5-point
+    moving average (edges padded with the end values) and speeds <= 0.03 m/s set to 0.
+    With the road load ``F_rl = f0 + f1 v + f2 v^2`` [N], the inertial force ``F_i = Me a``
+    (``Me = 1.015 ETW`` [kg], ``a`` by central differences) and ``ds = v dt``:
+
+    * cycle energy ``CE = sum max(F_rl + F_i, 0) ds`` [J] (the positive tractive work);
+    * ``ER = (CE_d - CE_t) / CE_t``, energy rating;
+    * ``DR = (D_d - D_t) / D_t``, distance rating (``D = sum ds``);
+    * ``EER = 1 - (1 + DR) / (1 + ER)``, energy economy rating (the change in tractive
+      energy per distance: > 0 means more energy per km than the target asks);
+    * ``ASCR = (ASC_d - ASC_t) / ASC_t`` with ``ASC = sum |a| dt``, absolute speed change;
+    * ``IWR = (IW_d - IW_t) / IW_t`` with ``IW = sum max(F_i, 0) ds``, inertial work;
+    * ``RMSSE = sqrt(mean((v_d - v_t)^2))``, RMS speed error [km/h here; J2951 uses mph].
+
+    The ratings are returned in percent (``er_pct`` ...); a rating whose target value is 0
+    (e.g. ``ascr_pct`` on a constant-speed trace) is NaN.
+    """
+    vd = np.asarray(v_driven, dtype=float)
+    vt = np.asarray(v_target, dtype=float)
+    if vd.shape != vt.shape or vd.ndim != 1:
+        raise ValueError(f"v_driven {vd.shape} and v_target {vt.shape}; allowed: two 1-D arrays of one length")
+    if not (dt > 0 and math.isfinite(dt)) or not (etw > 0):
+        raise ValueError(f"dt = {dt!r}, etw = {etw!r}; allowed: both > 0")
+    nan = float("nan")
+    if vd.size < 2:
+        return {k: nan for k in J2951_KEYS}
+    from scipy.ndimage import uniform_filter1d
+
+    t = np.arange(vd.size) * dt
+    t10 = np.arange(0.0, t[-1] + 1e-9, J2951_DT)
+    out_v = []
+    for v in (vd, vt):
+        v10 = np.interp(t10, t, v)
+        v10 = uniform_filter1d(uniform_filter1d(v10, 5, mode="nearest"), 5, mode="nearest")
+        v10[v10 <= 0.03] = 0.0
+        out_v.append(v10)
+    me = J2951_MASS_FACTOR * etw
+
+    def parts(v: np.ndarray) -> tuple[float, float, float, float]:
+        a = np.gradient(v, J2951_DT)  # central differences inside, one-sided at the ends
+        ds = v * J2951_DT
+        f_i = me * a
+        ce = float(np.sum(np.maximum(f0 + f1 * v + f2 * v * v + f_i, 0.0) * ds))
+        iw = float(np.sum(np.maximum(f_i, 0.0) * ds))
+        asc = float(np.sum(np.abs(a)) * J2951_DT)
+        return ce, float(np.sum(ds)), asc, iw
+
+    ce_d, d_d, asc_d, iw_d = parts(out_v[0])
+    ce_t, d_t, asc_t, iw_t = parts(out_v[1])
+
+    def rating(x: float, ref: float) -> float:
+        return 100.0 * (x - ref) / ref if ref > 0 else nan
+
+    er, dr = rating(ce_d, ce_t), rating(d_d, d_t)
+    return {
+        "er_pct": er,
+        "dr_pct": dr,
+        "eer_pct": 100.0 * (1.0 - (1.0 + dr / 100.0) / (1.0 + er / 100.0)) if math.isfinite(er + dr) else nan,
+        "ascr_pct": rating(asc_d, asc_t),
+        "iwr_pct": rating(iw_d, iw_t),
+        "rmsse_kmh": 3.6 * float(np.sqrt(np.mean((out_v[0] - out_v[1]) ** 2))),
+    }

@@ -1,0 +1,71 @@
+"""SAE J2951 drive-quality ratings on synthetic traces with closed-form answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from otd_gym.metrics import J2951_KEYS, j2951_ratings
+
+DT = 0.02
+
+
+def trapezoid(v_max: float = 15.0, accel: float = 1.0, cruise_s: float = 20.0) -> np.ndarray:
+    """Rest, ramp up, cruise, ramp down, rest [m/s] on the DT grid."""
+    ramp = np.arange(0.0, v_max, accel * DT)
+    return np.concatenate([np.zeros(100), ramp, np.full(int(cruise_s / DT), v_max), ramp[::-1], np.zeros(100)])
+
+
+def test_identical_traces_rate_zero():
+    v = trapezoid()
+    r = j2951_ratings(DT, v, v, 150.0, 0.0, 0.4, 1200.0)
+    assert set(r) == set(J2951_KEYS)
+    for k in J2951_KEYS:
+        assert r[k] == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("k", [0.98, 1.03])
+def test_uniformly_scaled_speed_pure_inertia(k):
+    """With no road load, v_d = k v_t scales distance and ASC by k and inertial work (then
+    also the cycle energy) by k^2: DR = ASCR = k - 1, IWR = ER = k^2 - 1, EER = 1 - 1/k."""
+    v = trapezoid()
+    r = j2951_ratings(DT, k * v, v, 0.0, 0.0, 0.0, 1200.0)
+    assert r["dr_pct"] == pytest.approx(100 * (k - 1), rel=1e-9)
+    assert r["ascr_pct"] == pytest.approx(100 * (k - 1), rel=1e-9)
+    assert r["iwr_pct"] == pytest.approx(100 * (k * k - 1), rel=1e-9)
+    assert r["er_pct"] == pytest.approx(100 * (k * k - 1), rel=1e-9)
+    assert r["eer_pct"] == pytest.approx(100 * (1 - 1 / k), rel=1e-9)
+
+
+def test_constant_speed_offset():
+    """Cruising 0.5 m/s above a constant 20 m/s target: RMSSE 1.8 km/h, DR +2.5 %, ER from
+    the road load alone, no acceleration (ASCR and IWR undefined: NaN)."""
+    v = np.full(3000, 20.0)
+    f0, f2 = 150.0, 0.4
+    r = j2951_ratings(DT, v + 0.5, v, f0, 0.0, f2, 1200.0)
+    assert r["rmsse_kmh"] == pytest.approx(1.8, rel=1e-9)
+    assert r["dr_pct"] == pytest.approx(2.5, rel=1e-9)
+    ce_ratio = (f0 + f2 * 20.5**2) * 20.5 / ((f0 + f2 * 20.0**2) * 20.0)
+    assert r["er_pct"] == pytest.approx(100 * (ce_ratio - 1), rel=1e-9)
+    assert np.isnan(r["ascr_pct"]) and np.isnan(r["iwr_pct"])
+
+
+def test_braking_harder_than_the_target_adds_no_tractive_energy():
+    """Only positive tractive work counts: braking twice as hard leaves the inertial work
+    unchanged, and the absolute speed change too (15 m/s up and 15 m/s down either way);
+    the car covers less distance while braking."""
+    v = trapezoid(accel=1.0)
+    ramp_fast = np.arange(0.0, 15.0, 2.0 * DT)
+    vd = np.concatenate([np.zeros(100), np.arange(0.0, 15.0, DT), np.full(1000, 15.0), ramp_fast[::-1],
+                         np.zeros(100 + v.size - 200 - 750 - 1000 - ramp_fast.size)])
+    r = j2951_ratings(DT, vd, v, 0.0, 0.0, 0.0, 1200.0)
+    assert r["iwr_pct"] == pytest.approx(0.0, abs=0.2)
+    assert r["ascr_pct"] == pytest.approx(0.0, abs=0.5)
+    assert r["dr_pct"] < 0
+
+
+def test_bad_input_is_named():
+    with pytest.raises(ValueError, match="two 1-D arrays of one length"):
+        j2951_ratings(DT, np.zeros(3), np.zeros(4), 0, 0, 0, 1.0)
+    with pytest.raises(ValueError, match="dt = -1"):
+        j2951_ratings(-1, np.zeros(3), np.zeros(3), 0, 0, 0, 1.0)
