@@ -118,3 +118,14 @@ def test_bad_env_kwarg_is_clean_error():
     assert proc.returncode == 2
     assert "no_such_kw" in proc.stderr and "Traceback" not in proc.stderr
     assert len([ln for ln in proc.stderr.splitlines() if "error" in ln]) == 1
+
+
+def test_episode_rows_carry_the_envs_manoeuvre_metrics():
+    """The double lane change reports its cones: evaluate keeps them per episode (and the
+    JSON written by --json is this dict), so scripts can read cone_hits."""
+    res = evaluate("even", "otd_gym/EVDoubleLaneChange-v0", {"speed_kmh": 60.0}, episodes=1, seed=0)
+    man = res["episodes"][0]["manoeuvre_metrics"]
+    assert isinstance(man["cone_hits"], int) and man["cone_hits"] >= 0
+    assert "manoeuvre_metrics" not in res["mean"]
+    cyc = evaluate("even", CYCLE, {"window_s": 5}, episodes=1, seed=0)
+    assert "manoeuvre_metrics" not in cyc["episodes"][0]  # a cycle has none
