@@ -16,6 +16,37 @@ A model comes from the physical loss model of :class:`otd_gym.params.MotorParams
 header ``speed_rpm,torque_nm,efficiency`` (:meth:`MotorModel.from_csv`). For a map
 ``P_loss = |P_mech| (1/eta - 1)`` motoring and ``|P_mech| (1 - eta)`` generating, the usual
 reading of a motor + inverter efficiency map (ADVISOR's convention).
+
+Reusing a map for a motor of another size (:meth:`MotorModel.scaled`)
+---------------------------------------------------------------------
+A measured map belongs to its own motor (ADVISOR's PM58: 403 N m, 58 kW; UQM PM32:
+58 N m, 33 kW). To drive this car with it, the map is scaled in torque and speed, the
+usual way of reusing an efficiency map for another rating. The source's envelope corner,
+its peak torque ``T_pk,s = max_w T_max,s(w)`` and its base speed
+``w_b,s = P_pk,s / T_pk,s`` with ``P_pk,s = max_w T_max,s(w) w`` [W], and the target's
+``T_pk``, ``w_b = P_pk / T_pk`` give the factors
+
+    k_T = T_pk / T_pk,s,   k_w = w_b / w_b,s,   k_P = k_T k_w = P_pk / P_pk,s
+
+and the efficiency at each relative operating point ``(T / T_pk, w / w_b)`` is kept:
+
+    eta(w, T) = eta_s(w / k_w, T / k_T)   <=>   P_loss(w, T) = k_P P_loss,s(w / k_w, T / k_T)
+
+(loss as a fraction of the mechanical power is kept, so the absolute loss scales with the
+rating ``k_P``, the no-load loss at ``T -> 0`` included). The envelope is the target's:
+``T_pk`` up to ``w_b``, then ``P_pk / w`` up to ``w_max`` (as :meth:`MotorModel.from_params`).
+Where a relative point lies beyond the source's tabulated speed or torque the efficiency
+of the nearest tabulated edge point is held (loss proportional to ``T w`` there). Points
+inside the source's axes but above its own envelope take the source table's values
+there (ADVISOR repeats the last in-envelope value along each speed row).
+
+What scaling keeps: the shape of the map relative to the envelope (where the sweet spot
+and the poor low-load corner lie), hence the ratio of low-load to high-load loss (the
+"idle share", e.g. ``P_loss(0.05 T_pk) / P_loss(0.5 T_pk)`` at one relative speed).
+What it does not: the absolute loss, which follows the rating (``k_P``) rather than the
+physics of a motor of the new size (copper loss scales with the winding, iron loss with
+the lamination volume and frequency, an inverter's fixed loss hardly at all); nor the
+source's own envelope shape, top-speed ratio, mass or inertia.
 """
 
 from __future__ import annotations
@@ -132,6 +163,63 @@ class MotorModel:
             speed_max=speed_max, torque_max=torque_max, envelope=env, loss=loss, name=path.stem
         )
 
+    def scaled(self, peak_torque: float, peak_power: float, max_speed: float,
+               name: str | None = None) -> MotorModel:
+        """This map on another motor's envelope, efficiency kept at each relative point.
+
+        See the module docstring ("Reusing a map ..."): with ``k_T = T_pk / T_pk,s`` and
+        ``k_w = w_b / w_b,s`` (from :func:`envelope_corner` of this model and
+        ``w_b = peak_power / peak_torque``), ``P_loss(w, T) = k_T k_w P_loss,s(w / k_w,
+        T / k_T)`` on both sides (motoring, generating), the efficiency of the nearest
+        tabulated edge being held beyond this model's speed or torque axis.
+
+        Parameters
+        ----------
+        peak_torque : float
+            Target peak torque ``T_pk`` [N m], > 0.
+        peak_power : float
+            Target peak power ``P_pk`` [W], > 0; base speed ``w_b = P_pk / T_pk`` [rad/s].
+        max_speed : float
+            Target top speed ``w_max`` [rad/s], >= ``w_b`` (the envelope is 0 there).
+        name : str, optional
+            Name of the new model (default ``"<name>_scaled"``).
+
+        Returns
+        -------
+        MotorModel
+            Envelope ``min(T_pk, P_pk / w)``, 0 at ``w_max``, on a uniform grid
+            ``0..w_max`` x ``0..T_pk``; the loss map as above.
+        """
+        for arg, val in (("peak_torque", peak_torque), ("peak_power", peak_power),
+                         ("max_speed", max_speed)):
+            if isinstance(val, bool) or not isinstance(val, (int, float, np.floating)) \
+                    or not math.isfinite(val) or val <= 0.0:
+                raise ValueError(f"MotorModel.scaled: {arg} = {val!r}; allowed: a finite number > 0")
+        base = peak_power / peak_torque
+        if base > max_speed:
+            raise ValueError(
+                f"MotorModel.scaled: base speed peak_power/peak_torque = {base:.6g} rad/s exceeds "
+                f"max_speed = {max_speed!r} rad/s; allowed: base speed <= max_speed"
+            )
+        t_src, wb_src = envelope_corner(self)
+        k_t, k_w = peak_torque / t_src, base / wb_src
+        w = np.linspace(0.0, float(max_speed), _N_SPEED)
+        t = np.linspace(0.0, float(peak_torque), _N_TORQUE)
+        env = np.minimum(peak_torque, peak_power / np.maximum(w, 1e-9))
+        env[-1] = 0.0
+        ww, tt = np.meshgrid(w, t, indexing="ij")
+        ws, ts = ww / k_w, tt / k_t  # the corresponding points of this (source) map
+        wc, tc = np.minimum(ws, self.speed_max), np.minimum(ts, self.torque_max)
+        # beyond the source's axes: loss proportional to T w (the edge efficiency held)
+        hold = np.where(wc > 0.0, ws / np.where(wc > 0.0, wc, 1.0), 1.0) * \
+            np.where(tc > 0.0, ts / np.where(tc > 0.0, tc, 1.0), 1.0)
+        loss = np.stack([k_t * k_w * hold * _table_interp(self.loss[side], self.speed_max,
+                                                          self.torque_max, wc, tc)
+                         for side in (0, 1)])
+        return MotorModel(speed_max=float(max_speed), torque_max=float(peak_torque),
+                          envelope=np.stack([env, env]), loss=loss,
+                          name=name if name is not None else f"{self.name}_scaled")
+
     # -- queries (vectorised, for Python callers: figures, the offline SQP) ---------------
     def max_torque(self, speed: np.ndarray | float, generating: bool = False) -> np.ndarray:
         """Envelope torque [N m] at motor speed [rad/s]."""
@@ -160,6 +248,40 @@ class MotorModel:
         with np.errstate(divide="ignore", invalid="ignore"):
             eta = np.where(pm >= 0, pm / (pm + loss), (-pm - loss) / -pm)
         return np.where(pm == 0, 0.0, eta)
+
+
+def envelope_corner(model: MotorModel) -> tuple[float, float]:
+    """Corner of a motor's motoring envelope: ``(T_pk, w_b)``.
+
+    ``T_pk = max_w T_max(w)`` [N m] and ``w_b = P_pk / T_pk`` [rad/s] with
+    ``P_pk = max_w T_max(w) w`` [W] on the model's speed grid: the speed at which the peak
+    torque would meet the peak power (for a peak-torque-then-constant-power envelope, its
+    knee). A model with no motoring torque raises ``ValueError``.
+    """
+    w = np.linspace(0.0, model.speed_max, model.envelope.shape[1])
+    t_pk = float(model.envelope[0].max())
+    p_pk = float((model.envelope[0] * w).max())
+    if not (t_pk > 0.0 and p_pk > 0.0):
+        raise ValueError(
+            f"motor {model.name!r}: motoring envelope peak torque = {t_pk!r} N m, peak power = "
+            f"{p_pk!r} W; allowed: both > 0 (the envelope corner is undefined)"
+        )
+    return t_pk, p_pk / t_pk
+
+
+def _table_interp(table: np.ndarray, speed_max: float, torque_max: float,
+                  w: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Bilinear interpolation of one uniform ``(n_speed, n_torque)`` table at points
+    ``0 <= w <= speed_max``, ``0 <= t <= torque_max`` (the T = 0 column included, unlike
+    :func:`loss_lookup`, which returns 0 for an idle motor)."""
+    ns, nt = table.shape
+    fs = np.clip(w / speed_max, 0.0, 1.0) * (ns - 1)
+    ft = np.clip(t / torque_max, 0.0, 1.0) * (nt - 1)
+    i = np.minimum(fs.astype(int), ns - 2)
+    j = np.minimum(ft.astype(int), nt - 2)
+    a, c = fs - i, ft - j
+    return ((1 - a) * (1 - c) * table[i, j] + a * (1 - c) * table[i + 1, j]
+            + (1 - a) * c * table[i, j + 1] + a * c * table[i + 1, j + 1])
 
 
 def _read_csv(path: Path, header: tuple[str, ...]) -> np.ndarray:
