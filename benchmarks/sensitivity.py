@@ -457,7 +457,7 @@ def conclusion(ms: list[Motor], results: dict, paper_ed: float, paper_fwd: float
             f"efficiency makes ED's motor loss {_pct(r['loss_share'])} of its energy (default "
             f"{_pct(base['loss_share'])}); {_pct(r['unmeasured'])} of that loss lies below the "
             "file's lowest measured torque or speed, where its efficiency is an interpolation "
-            "towards the placeholder, so this saving rests on unmeasured data."
+            "towards the placeholder, so part of this saving rests on unmeasured data."
         )
     out.append(
         "* **What orders the saving vs ED**: across the eight cases it "
