@@ -1,0 +1,455 @@
+"""Quasi-static longitudinal model and the energy-optimal speed profile inside the band.
+
+Model (straight road, no slip, the four motors at one speed)
+------------------------------------------------------------
+Over an interval ``dt`` [s] the car goes linearly from ``v0`` to ``v1`` [m/s]; at the
+mean speed ``v = (v0 + v1) / 2`` the total wheel force [N] is
+
+    ``F = m_eq (v1 - v0) / dt + 1/2 rho C_D A_f v^2 + F_roll``,
+    ``m_eq = m + 4 J_w / r_w^2``,   ``F_roll = m g f_r`` (0 at a standstill),
+
+the longitudinal balance of the plant (eq. 1 with eq. 6 summed over the wheels, the
+rolling lever arm ``d = f_r r_w`` giving ``F_roll``), as the driver's feedforward uses it.
+The wheel torque ``T_w = F r_w`` [N m] is split over the motors by the economy table of
+:mod:`otd_gym.control.economy` (eqs. 23-28, the same online step the OTD's economy part
+takes) at the motor speed ``n = beta_g v / r_w`` [rad/s], with the reducer as the plant
+applies it: motoring ``T_m = T_w / (beta_g eta_g)``, generating ``T_m = T_w eta_g / beta_g``.
+The battery power [W] is
+
+    ``P = sum_i (T_m,i n + P_loss(T_m,i, n))``      (idle motor, ``T_m,i = 0``: nothing)
+
+A drive demand beyond ``4 T_max(n)`` or a braking demand beyond ``4 T_gen(n)`` (motor side)
+is infeasible: the plant clips its actions at +-1 (with ``regen=False`` the same braking
+torque comes from the friction brakes and ``P = 0`` while braking). A transition at rest
+(``v0 = v1 = 0``) costs nothing.
+
+Dynamic programme (time x speed, a price on distance)
+-----------------------------------------------------
+On the time grid ``t_k = k dt`` and the speed grid ``v_i = i dv`` the profile minimises
+
+    ``J(lambda) = sum_k [ P(v_k, v_k+1) - lambda (v_k + v_k+1) / 2 ] dt``
+
+(energy minus ``lambda`` [N] times distance; a Lagrange multiplier on the distance
+constraint) over speeds inside the trace's tolerance band (:func:`otd_gym.metrics.
+tolerance_band`, shrunk by ``margin_kmh`` on both sides). The band holds at every control
+step: the straight segment between two grid nodes is checked against the band at every
+control-grid time in between. Where the trace is at a standstill the profile is 0 (the
+driver holds the car there whatever its target shift); it starts at the trace's first
+speed and ends at its last (both to the nearest grid node). ``lambda`` is bisected so that
+the end distance lands at ``(1 + distance_target)`` times the trace's (both by the
+trapezoid rule on the same grid). Because ``(v0 + v1)`` and ``(v1 - v0)`` are integers
+times ``dv``, every transition's cost sits in one table over (speed-index sum, index
+difference), computed once; each bisection step is one compiled backward pass.
+
+A profile found with the price is optimal for the distance it lands on (the energy-distance
+frontier's supporting line): the oracle of this model, not of the 7-DOF plant (which adds
+tyre slip, load transfer and the driver's tracking; see :class:`baselines.dp.DP`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from otd_gym import metrics as M
+from otd_gym.control.economy import EconomyTable, economy_split, economy_torques_nb
+from otd_gym.params import G, VehicleParams
+from otd_gym.physics.motor import MotorModel, envelope_lookup, loss_lookup
+
+#: bump when the model or the programme changes (part of every cache key)
+MODEL_VERSION = "qs-dp-1"
+_INF = 1e300
+
+
+@dataclass(frozen=True)
+class QuasiStaticCar:
+    """The constants of the quasi-static model (SI), from a vehicle and a motor.
+
+    ``m_eq`` [kg] effective mass with the four wheels' inertia; ``cda_half`` [kg/m]
+    ``1/2 rho C_D A_f``; ``f_roll`` [N] ``m g f_r``; ``r_w`` [m]; ``gear`` ``beta_g`` [-];
+    ``eta_g`` [-]; ``regen``: braking through the motors (else friction, ``P = 0``).
+    """
+
+    m_eq: float
+    cda_half: float
+    f_roll: float
+    r_w: float
+    gear: float
+    eta_g: float
+    regen: bool
+
+    @classmethod
+    def from_params(cls, vehicle: VehicleParams, regen: bool = True) -> QuasiStaticCar:
+        v = vehicle
+        return cls(
+            m_eq=v.mass + 4.0 * v.wheel_inertia / v.wheel_radius**2,
+            cda_half=0.5 * v.air_density * v.drag_coefficient * v.frontal_area,
+            f_roll=v.mass * G * v.rolling_resistance,
+            r_w=v.wheel_radius, gear=v.gear_ratio, eta_g=v.gear_efficiency, regen=bool(regen),
+        )
+
+    def vector(self) -> np.ndarray:
+        return np.array([self.m_eq, self.cda_half, self.f_roll, self.r_w, self.gear, self.eta_g,
+                         1.0 if self.regen else 0.0])
+
+
+@njit(cache=True)
+def road_load(car: np.ndarray, v: float) -> float:
+    """``1/2 rho C_D A_f v^2 + m g f_r`` [N] at speed ``v >= 0`` [m/s] (no rolling at rest)."""
+    return car[1] * v * v + (car[2] if v > 0.0 else 0.0)
+
+
+@njit(cache=True)
+def battery_power_qs(car: np.ndarray, p_table: np.ndarray, envelope: np.ndarray, loss: np.ndarray,
+                     speed_max: float, torque_max: float, v: float, f: float) -> float:
+    """Battery power [W] to give the wheel force ``f`` [N] at speed ``v`` [m/s] with the
+    economy split (module docstring); ``inf`` where the motors cannot give ``f``."""
+    rw, gear, eta_g, regen = car[3], car[4], car[5], car[6] > 0.5
+    if v <= 0.0:
+        return 0.0 if f <= 0.0 else _INF
+    tw = f * rw
+    if tw == 0.0:
+        return 0.0  # the four motors idle
+    n = gear * v / rw
+    if tw > 0.0:
+        if tw / (gear * eta_g) > 4.0 * envelope_lookup(envelope, speed_max, n, 0) * (1.0 + 1e-12):
+            return _INF
+        td_motor = tw / eta_g  # economy_torques_nb divides by beta_g: T_m = T_w / (beta_g eta_g)
+    else:
+        if -tw * eta_g / gear > 4.0 * envelope_lookup(envelope, speed_max, n, 1) * (1.0 + 1e-12):
+            return _INF
+        if not regen:
+            return 0.0  # friction brakes: nothing drawn, nothing recovered
+        td_motor = tw * eta_g  # T_m = T_w eta_g / beta_g
+    ns = np.full(4, n)
+    tm = economy_torques_nb(p_table, envelope, loss, speed_max, torque_max, td_motor, ns, gear)
+    p = 0.0
+    for i in range(4):
+        if tm[i] != 0.0:
+            p += tm[i] * n + loss_lookup(loss, speed_max, torque_max, tm[i], n)
+    return p
+
+
+@njit(cache=True)
+def transition_table(car: np.ndarray, p_table: np.ndarray, envelope: np.ndarray, loss: np.ndarray,
+                     speed_max: float, torque_max: float, dv: float, dt: float, n_sum: int,
+                     dmax: int) -> np.ndarray:
+    """Energy [J] of every grid transition: ``E[s, d + dmax]`` for ``v0 = i dv``,
+    ``v1 = j dv`` with ``s = i + j``, ``d = j - i`` (``inf``: infeasible)."""
+    out = np.empty((n_sum, 2 * dmax + 1))
+    for s in range(n_sum):
+        v = 0.5 * s * dv
+        for d in range(-dmax, dmax + 1):
+            if (s + d) % 2 != 0 or s + d < 0 or s - d < 0:
+                out[s, d + dmax] = _INF  # not a pair of grid nodes
+                continue
+            if s == 0:
+                out[s, d + dmax] = 0.0
+                continue
+            f = car[0] * d * dv / dt + road_load(car, v)
+            pw = battery_power_qs(car, p_table, envelope, loss, speed_max, torque_max, v, f)
+            out[s, d + dmax] = pw * dt if pw < _INF else _INF
+    return out
+
+
+@njit(cache=True)
+def segment_ranges(imin: np.ndarray, imax: np.ndarray, lo_s: np.ndarray, hi_s: np.ndarray,
+                   tau: np.ndarray, dv: float, jlo: np.ndarray, jhi: np.ndarray) -> None:
+    """For each step k and node i, the next nodes j whose straight segment stays inside
+    ``[lo_s[k, m], hi_s[k, m]]`` at the fractions ``tau[m]`` of the step (0 < tau < 1):
+    ``v_i (1 - tau) + v_j tau`` in the band, i.e. j in ``[jlo[k, i - imin[k]], jhi[...]]``."""
+    n_k = imin.size - 1
+    n_m = tau.size
+    for k in range(n_k):
+        for i in range(imin[k], imax[k] + 1):
+            vi = i * dv
+            a, b = imin[k + 1], imax[k + 1]
+            for m in range(n_m):
+                t = tau[m]
+                # v_j >= (lo - v_i (1 - t)) / t and v_j <= (hi - v_i (1 - t)) / t
+                need_lo = (lo_s[k, m] - vi * (1.0 - t)) / t
+                need_hi = (hi_s[k, m] - vi * (1.0 - t)) / t
+                a = max(a, int(math.ceil(need_lo / dv - 1e-9)))
+                b = min(b, int(math.floor(need_hi / dv + 1e-9)))
+            jlo[k, i - imin[k]] = a
+            jhi[k, i - imin[k]] = b
+
+
+@njit(cache=True)
+def dp_pass(table: np.ndarray, dmax: int, imin: np.ndarray, imax: np.ndarray, jlo: np.ndarray,
+            jhi: np.ndarray, i_end: int, lam: float, dv: float, dt: float,
+            policy: np.ndarray) -> float:
+    """Backward pass of ``J(lambda)`` (module docstring); fills ``policy[k, i - imin[k]]``
+    with the best next node (-1: no feasible path) and returns ``J`` from the start node."""
+    n_k = imin.size - 1
+    width = policy.shape[1]
+    v_next = np.full(width, _INF)
+    v_now = np.full(width, _INF)
+    v_next[i_end - imin[n_k]] = 0.0
+    price = lam * dv * 0.5 * dt  # per unit of the index sum
+    for k in range(n_k - 1, -1, -1):
+        base = imin[k + 1]
+        for i in range(imin[k], imax[k] + 1):
+            r = i - imin[k]
+            best = _INF
+            arg = -1
+            a = max(jlo[k, r], i - dmax)
+            b = min(jhi[k, r], i + dmax)
+            for j in range(a, b + 1):
+                e = table[i + j, j - i + dmax]
+                if e >= _INF:
+                    continue
+                c = v_next[j - base]
+                if c >= _INF:
+                    continue
+                c += e - price * (i + j)
+                if c < best:
+                    best = c
+                    arg = j
+            v_now[r] = best
+            policy[k, r] = arg
+        for r in range(width):
+            v_next[r] = v_now[r]
+            v_now[r] = _INF
+    return v_next[0]
+
+
+@njit(cache=True)
+def follow(policy: np.ndarray, imin: np.ndarray, i0: int, out: np.ndarray) -> bool:
+    """Node indices of the path from ``i0`` (False where the policy has no path)."""
+    out[0] = i0
+    for k in range(imin.size - 1):
+        j = policy[k, out[k] - imin[k]]
+        if j < 0:
+            return False
+        out[k + 1] = j
+    return True
+
+
+@dataclass(frozen=True, eq=False)
+class DPSolution:
+    """An energy-optimal speed profile on the DP grid and its figures.
+
+    ``t`` [s] the grid times, ``v`` [m/s] the profile at them (linear in between),
+    ``v_ref`` [m/s] the trace there; ``lo``/``hi`` [m/s] the band the DP used (shrunk by
+    the margin; where the trace stands still both are 0); ``energy_J`` the profile's
+    battery energy on the quasi-static model, ``energy_ref_J`` the trace's on the same
+    model and grid; ``distance_m`` / ``distance_ref_m`` (trapezoid rule on the grid);
+    ``lam`` [N] the distance price; ``solve_s`` the wall time of the solve [s].
+    """
+
+    t: np.ndarray
+    v: np.ndarray
+    v_ref: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    energy_J: float
+    energy_ref_J: float
+    distance_m: float
+    distance_ref_m: float
+    lam: float
+    solve_s: float
+    dv_kmh: float
+    dt_s: float
+    margin_kmh: float
+
+    @property
+    def saving(self) -> float:
+        """Predicted saving vs driving the trace itself, ``1 - E / E_ref`` [-]."""
+        return 1.0 - self.energy_J / self.energy_ref_J
+
+    @property
+    def distance_error(self) -> float:
+        """``D / D_ref - 1`` [-]."""
+        return self.distance_m / self.distance_ref_m - 1.0
+
+    def speed_at(self, t: np.ndarray | float) -> np.ndarray:
+        """The profile [m/s] at times ``t`` [s] (linear between nodes, held at the ends)."""
+        return np.interp(t, self.t, self.v)
+
+
+def _check_pos(name: str, value: float, lo: float, hi: float) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r}; allowed: a number in ({lo}, {hi}]") from None
+    if not (math.isfinite(v) and lo < v <= hi):
+        raise ValueError(f"{name} = {value!r}; allowed: a number in ({lo}, {hi}]")
+    return v
+
+
+def trace_energy(car: QuasiStaticCar, table: EconomyTable, v: np.ndarray, dt: float) -> float:
+    """Battery energy [J] of the speed samples ``v`` [m/s] (step ``dt`` [s]) on the model
+    (``inf`` if the motors cannot follow them)."""
+    cv = car.vector()
+    e = 0.0
+    for v0, v1 in zip(v[:-1], v[1:]):
+        vm = 0.5 * (v0 + v1)
+        f = car.m_eq * (v1 - v0) / dt + road_load(cv, vm)
+        e += dt * battery_power_qs(cv, table.p, table.envelope, table.loss, table.speed_max,
+                                   table.torque_max, vm, f)
+    return e
+
+
+def solve(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams | None = None,
+          motor: MotorModel | None = None, regen: bool = True, dv_kmh: float = 0.25,
+          dt_s: float = 1.0, margin_kmh: float = 0.5, distance_target: float = 0.0,
+          distance_tol: float = 2e-4) -> DPSolution:
+    """The energy-optimal profile inside the band of the trace ``v_ref`` [m/s] sampled every
+    ``control_dt`` [s] (module docstring).
+
+    Parameters
+    ----------
+    v_ref : the trace on the control grid (``EnvCore.vref`` row, ``length + 1`` samples)
+    control_dt : the env's control step [s] (the band and its checks are on this grid)
+    vehicle, motor : the car (defaults: paper Table 2, synthetic motor)
+    regen : braking through the motors (True) or the friction brakes (False)
+    dv_kmh : speed-grid step [km/h], in (0, 2]
+    dt_s : time-grid step [s], in (0, 5]; rounded to a whole number of control steps, the
+        trace's last value held to fill the last step
+    margin_kmh : the band is shrunk by this on both sides [km/h], in [0, 1.5] (room for the
+        plant's tracking error when the profile is replayed)
+    distance_target : aimed ``D / D_ref - 1`` [-], in [-0.005, 0.005]
+    distance_tol : accepted ``|D / D_ref - 1 - distance_target|`` [-] of the bisection,
+        in (0, 0.005]; if no price lands inside, the closest of the bracket is returned
+    """
+    t0 = time.perf_counter()
+    dv_kmh = _check_pos("dv_kmh", dv_kmh, 0.0, 2.0)
+    dt_s = _check_pos("dt_s", dt_s, 0.0, 5.0)
+    control_dt = _check_pos("control_dt", control_dt, 0.0, 0.5)
+    margin_kmh = float(margin_kmh)
+    if not (math.isfinite(margin_kmh) and 0.0 <= margin_kmh <= 1.5):
+        raise ValueError(f"margin_kmh = {margin_kmh!r}; allowed: a number in [0, 1.5]")
+    if not (math.isfinite(float(distance_target)) and abs(float(distance_target)) <= 0.005):
+        raise ValueError(f"distance_target = {distance_target!r}; allowed: a number in [-0.005, 0.005]")
+    distance_tol = _check_pos("distance_tol", distance_tol, 0.0, 0.005)
+    v_ref = np.asarray(v_ref, float)
+    if v_ref.ndim != 1 or v_ref.size < 2 or not np.all(np.isfinite(v_ref)) or np.any(v_ref < 0):
+        raise ValueError(f"v_ref: a 1-D trace of >= 2 finite speeds >= 0 is required, got shape "
+                         f"{v_ref.shape}")
+    vehicle = vehicle or VehicleParams()
+    car = QuasiStaticCar.from_params(vehicle, regen)
+    cv = car.vector()
+    table = economy_split(motor)
+    dv = dv_kmh / 3.6
+    margin = margin_kmh / 3.6
+
+    # -- grids: time nodes t_k = k dt, the band on the control grid ----------------------
+    sub = max(1, int(round(dt_s / control_dt)))  # control steps per DP step
+    n_k = max(1, int(math.ceil((v_ref.size - 1) / sub)))
+    if n_k * sub > v_ref.size - 1:
+        # the grid ends on a whole DP step: the trace's last value is held (as the env
+        # holds it for the driver's preview); the extension is part of both distances
+        v_ref = np.concatenate([v_ref, np.full(n_k * sub - (v_ref.size - 1), v_ref[-1])])
+    dt = sub * control_dt
+    lo_c, hi_c = M.tolerance_band(v_ref, control_dt)
+    lo_c = np.maximum(lo_c + margin, 0.0)
+    hi_c = hi_c - margin
+    still = v_ref <= 0.0
+    lo_c[still] = 0.0
+    hi_c[still] = 0.0
+    idx_nodes = np.arange(n_k + 1) * sub
+    vr_nodes = v_ref[idx_nodes]
+    imin = np.ceil(lo_c[idx_nodes] / dv - 1e-9).astype(np.int64)
+    imax = np.floor(hi_c[idx_nodes] / dv + 1e-9).astype(np.int64)
+    i0 = int(round(v_ref[0] / dv))
+    i_end = int(round(v_ref[-1] / dv))
+    imin[0] = imax[0] = i0
+    imin[-1] = imax[-1] = i_end
+    if np.any(imax < imin):
+        k = int(np.flatnonzero(imax < imin)[0])
+        raise ValueError(f"the band is empty at t = {k * dt:g} s with margin_kmh = {margin_kmh}, "
+                         f"dv_kmh = {dv_kmh}; allowed: a smaller margin or a finer grid")
+    # band inside each step (control-grid times strictly between the nodes)
+    tau = np.arange(1, sub) / sub
+    lo_s = np.zeros((n_k, max(sub - 1, 0)))
+    hi_s = np.zeros((n_k, max(sub - 1, 0)))
+    if sub > 1:
+        inner = idx_nodes[:-1, None] + np.arange(1, sub)[None, :]
+        lo_s[:] = lo_c[inner]
+        hi_s[:] = hi_c[inner]
+    width = int((imax - imin).max()) + 1
+    jlo = np.zeros((n_k, width), np.int64)
+    jhi = np.zeros((n_k, width), np.int64)
+    segment_ranges(imin, imax, lo_s, hi_s, tau, dv, jlo, jhi)
+    # -- transition energies ------------------------------------------------------------
+    a_max = 6.0  # [m/s^2] beyond the motors' reach at this mass (4 x 100 N m x 3.5 / 0.3 m / m)
+    dmax = int(math.ceil(a_max * dt / dv))
+    n_sum = 2 * int(imax.max()) + 1
+    etab = transition_table(cv, table.p, table.envelope, table.loss, table.speed_max,
+                            table.torque_max, dv, dt, n_sum, dmax)
+    policy = np.empty((n_k, width), np.int64)
+    path = np.empty(n_k + 1, np.int64)
+    d_ref = float(np.sum(0.5 * (vr_nodes[:-1] + vr_nodes[1:])) * dt)
+    target = d_ref * (1.0 + float(distance_target))
+
+    def run(lam: float) -> tuple[float, float, np.ndarray]:
+        j = dp_pass(etab, dmax, imin, imax, jlo, jhi, i_end, lam, dv, dt, policy)
+        if j >= _INF or not follow(policy, imin, i0, path):
+            raise ValueError(f"no feasible profile inside the band (dv_kmh = {dv_kmh}, dt_s = {dt_s}, "
+                             f"margin_kmh = {margin_kmh}); allowed: a finer grid or a smaller margin")
+        s = path[:-1] + path[1:]
+        dist = float(np.sum(s) * 0.5 * dv * dt)
+        energy = float(np.sum(etab[s, path[1:] - path[:-1] + dmax]))
+        return dist, energy, path.copy()
+
+    # bracket the price: D(lambda) is non-decreasing
+    lam_lo, lam_hi = 0.0, 200.0
+    res_lo = run(lam_lo)
+    best = (abs(res_lo[0] / target - 1.0), lam_lo, res_lo)
+    if res_lo[0] < target:
+        res_hi = run(lam_hi)
+        while res_hi[0] < target and lam_hi < 1e6:
+            lam_lo, res_lo = lam_hi, res_hi
+            lam_hi *= 2.0
+            res_hi = run(lam_hi)
+        for lam, res in ((lam_lo, res_lo), (lam_hi, res_hi)):
+            err = abs(res[0] / target - 1.0)
+            if err < best[0]:
+                best = (err, lam, res)
+        for _ in range(60):
+            if best[0] <= distance_tol or lam_hi - lam_lo < 1e-9 * max(lam_hi, 1.0):
+                break
+            lam = 0.5 * (lam_lo + lam_hi)
+            res = run(lam)
+            err = abs(res[0] / target - 1.0)
+            if err < best[0]:
+                best = (err, lam, res)
+            if res[0] < target:
+                lam_lo = lam
+            else:
+                lam_hi = lam
+    _, lam, (dist, energy, nodes) = best
+    v = nodes * dv
+    v[0], v[-1] = v_ref[0], v_ref[-1]  # the plant starts and ends on the trace (< dv/2 away)
+    t = np.arange(n_k + 1) * dt
+    return DPSolution(
+        t=t, v=v, v_ref=vr_nodes, lo=lo_c[idx_nodes], hi=hi_c[idx_nodes],
+        energy_J=energy, energy_ref_J=trace_energy(car, table, vr_nodes, dt),
+        distance_m=dist, distance_ref_m=d_ref, lam=float(lam),
+        solve_s=time.perf_counter() - t0, dv_kmh=dv_kmh, dt_s=dt, margin_kmh=margin_kmh,
+    )
+
+
+def problem_key(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams, motor: MotorModel,
+                regen: bool, **options: float) -> str:
+    """A hash of everything a :func:`solve` result depends on (trace, grid, car, motor
+    tables, options, :data:`MODEL_VERSION`): the on-disk cache key."""
+    h = hashlib.sha256()
+    h.update(MODEL_VERSION.encode())
+    h.update(np.ascontiguousarray(np.asarray(v_ref, float)).tobytes())
+    h.update(repr((float(control_dt), bool(regen), sorted(options.items()))).encode())
+    h.update(repr(sorted(vars(vehicle).items())).encode())
+    for arr in (motor.envelope, motor.loss):
+        h.update(np.ascontiguousarray(arr, float).tobytes())
+    h.update(repr((float(motor.speed_max), float(motor.torque_max))).encode())
+    return h.hexdigest()[:32]
+
+
+__all__ = ["DPSolution", "MODEL_VERSION", "QuasiStaticCar", "battery_power_qs", "problem_key",
+           "road_load", "solve", "trace_energy"]
