@@ -400,8 +400,11 @@ def solve(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams | None = 
 
     # bracket the price: D(lambda) is non-decreasing
     lam_lo, lam_hi = 0.0, 200.0
+    def miss(dist: float) -> float:  # |D / D_ref - 1 - target| (0 for a trace that stands still)
+        return abs(dist - target) / d_ref if d_ref > 0.0 else 0.0
+
     res_lo = run(lam_lo)
-    best = (abs(res_lo[0] / target - 1.0), lam_lo, res_lo)
+    best = (miss(res_lo[0]), lam_lo, res_lo)
     if res_lo[0] < target:
         res_hi = run(lam_hi)
         while res_hi[0] < target and lam_hi < 1e6:
@@ -409,7 +412,7 @@ def solve(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams | None = 
             lam_hi *= 2.0
             res_hi = run(lam_hi)
         for lam, res in ((lam_lo, res_lo), (lam_hi, res_hi)):
-            err = abs(res[0] / target - 1.0)
+            err = miss(res[0])
             if err < best[0]:
                 best = (err, lam, res)
         for _ in range(60):
@@ -417,7 +420,7 @@ def solve(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams | None = 
                 break
             lam = 0.5 * (lam_lo + lam_hi)
             res = run(lam)
-            err = abs(res[0] / target - 1.0)
+            err = miss(res[0])
             if err < best[0]:
                 best = (err, lam, res)
             if res[0] < target:
