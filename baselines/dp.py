@@ -83,10 +83,10 @@ class DP:
     oracle = True
 
     def __init__(self, env: Any = None, *, dv_kmh: float = 0.125, dt_s: float = 0.5,
-                 margin_kmh: float = 0.1, distance_target: float = 0.0,
+                 margin_kmh: float = 0.1, distance_target: float = 0.0, coast_s: float = 20.0,
                  cache: bool | str | Path = True) -> None:
         self.options = {"dv_kmh": float(dv_kmh), "dt_s": float(dt_s), "margin_kmh": float(margin_kmh),
-                        "distance_target": float(distance_target)}
+                        "distance_target": float(distance_target), "coast_s": float(coast_s)}
         if cache is True:
             self.cache_dir: Path | None = default_cache_dir()
         elif cache is False or cache is None:
@@ -148,7 +148,7 @@ class DP:
         self.solutions[k], self._keys[k] = sol, key
         return sol
 
-    _FIELDS = ("t", "v", "v_ref", "lo", "hi")
+    _FIELDS = ("t", "v", "v_ref", "lo", "hi", "coast")
     _SCALARS = ("energy_J", "energy_ref_J", "distance_m", "distance_ref_m", "lam", "solve_s", "dv_kmh",
                 "dt_s", "margin_kmh")
 
@@ -177,6 +177,13 @@ class DP:
         os.replace(tmp, path)  # atomic: a concurrent reader sees the old file or the new one
 
     # -- acting ---------------------------------------------------------------------------
+    def coasting(self, k: int) -> bool:
+        """Whether car ``k``'s coming control step lies in one of the profile's coast arcs."""
+        sol = self.solution(k)
+        t = int(self.core.kidx[k]) * self.core.cp[C.CP_DT]
+        step = int(np.searchsorted(sol.t, t + 1e-9, side="right")) - 1
+        return bool(0 <= step < sol.coast.size and sol.coast[step])
+
     def target_shift(self, k: int) -> float:
         """The driver's target shift [m/s] for car ``k``'s next demand (module docstring)."""
         core = self.core
@@ -197,7 +204,8 @@ class DP:
         if vr1 <= 0.0 or vr_ahead <= 0.0:
             self._j[k] = 0.0  # the driver holds the car on the trace (and resets its integrator)
             return 0.0
-        self._j[k] += (v_now - st[V.S_U]) * dt
+        if not self.coasting(k):  # a coast is open loop: the integral follows the driven parts
+            self._j[k] += (v_now - st[V.S_U]) * dt
         v1, v2 = (float(x) for x in sol.speed_at(np.array([t_now + dt, t_now + 2 * dt])))
         kp, ki = dv[2], dv[3]
         a_dp = (v2 - v1) / dt
@@ -207,12 +215,22 @@ class DP:
 
     def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        """Set every car's target shift, then return the OTD's action(s) for ``obs``."""
+        """Set every car's target shift, then return the OTD's action(s) for ``obs`` (zero,
+        all motors idle, for a car inside a coast arc of its profile)."""
         if self.core is None:
             raise RuntimeError("dp (oracle): bind(env) first (or construct DP(env))")
+        idle = np.zeros(self.core.n, np.bool_)
         for k in range(self.core.n):
             self.core.v_offset[k] = self.target_shift(k)
-        return self.otd.predict(obs)
+            idle[k] = self.coasting(k)
+        action, state = self.otd.predict(obs)
+        if idle.any():
+            action = np.array(action, copy=True)
+            if action.ndim == 1:
+                action[:] = 0.0
+            else:
+                action[idle] = 0.0
+        return action, state
 
 
 __all__ = ["DP", "default_cache_dir"]

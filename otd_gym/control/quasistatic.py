@@ -71,7 +71,7 @@ from otd_gym.params import G, VehicleParams
 from otd_gym.physics.motor import MotorModel, envelope_lookup, loss_lookup
 
 #: bump when the model or the programme changes (part of every cache key)
-MODEL_VERSION = "qs-dp-1"
+MODEL_VERSION = "qs-dp-2"
 _INF = 1e300
 
 
@@ -190,16 +190,91 @@ def segment_ranges(imin: np.ndarray, imax: np.ndarray, lo_s: np.ndarray, hi_s: n
 
 
 @njit(cache=True)
-def dp_pass(table: np.ndarray, dmax: int, imin: np.ndarray, imax: np.ndarray, jlo: np.ndarray,
-            jhi: np.ndarray, i_end: int, lam: float, dv: float, dt: float,
-            policy: np.ndarray) -> float:
-    """Backward pass of ``J(lambda)`` (module docstring); fills ``policy[k, i - imin[k]]``
-    with the best next node (-1: no feasible path) and returns ``J`` from the start node."""
+def coast_speed(car: np.ndarray, v0: float, t: float) -> float:
+    """Speed [m/s] after coasting (all motors idle) for ``t`` [s] from ``v0 > 0``:
+    ``m_eq v' = -(c v^2 + F_roll)`` gives ``v = s tan(atan(v0 / s) - w t)`` with
+    ``s = sqrt(F_roll / c)``, ``w = sqrt(c F_roll) / m_eq``, and rest after the stop."""
+    m, c, f = car[0], car[1], car[2]
+    if v0 <= 0.0:
+        return 0.0
+    if c <= 0.0:
+        return max(v0 - f / m * t, 0.0)
+    if f <= 0.0:
+        return v0 / (1.0 + c * v0 * t / m)
+    sc = math.sqrt(f / c)
+    w = math.sqrt(c * f) / m
+    phi = math.atan(v0 / sc) - w * t
+    return sc * math.tan(phi) if phi > 0.0 else 0.0
+
+
+@njit(cache=True)
+def coast_distance(car: np.ndarray, v0: float, t: float) -> float:
+    """Distance [m] coasted in ``t`` [s] from ``v0``: ``(s / w) ln(cos(phi) / cos(phi0))``."""
+    m, c, f = car[0], car[1], car[2]
+    if v0 <= 0.0:
+        return 0.0
+    if c <= 0.0:
+        ts = min(t, v0 * m / f) if f > 0.0 else t
+        return v0 * ts - 0.5 * (f / m) * ts * ts
+    if f <= 0.0:
+        return m / c * math.log(1.0 + c * v0 * t / m)
+    sc = math.sqrt(f / c)
+    w = math.sqrt(c * f) / m
+    phi0 = math.atan(v0 / sc)
+    phi = max(phi0 - w * t, 0.0)
+    return sc / w * math.log(math.cos(phi) / math.cos(phi0))
+
+
+@njit(cache=True)
+def coast_tables(car: np.ndarray, n_nodes: int, n_arc: int, dv: float, dt: float, c_speed: np.ndarray,
+                 c_land: np.ndarray, c_dist: np.ndarray) -> None:
+    """Coast arcs from node i over n = 1..n_arc steps: the exact speed ``c_speed[i, n]``,
+    the node below it ``c_land[i, n]`` (where the programme goes on: it never gains speed
+    from the grid) and the distance ``c_dist[i, n]`` [m]."""
+    for i in range(n_nodes):
+        for n in range(n_arc + 1):
+            v = coast_speed(car, i * dv, n * dt)
+            c_speed[i, n] = v
+            c_land[i, n] = int(math.floor(v / dv + 1e-9))
+            c_dist[i, n] = coast_distance(car, i * dv, n * dt)
+
+
+@njit(cache=True)
+def coast_reach(car: np.ndarray, imin: np.ndarray, imax: np.ndarray, lo_c: np.ndarray, hi_c: np.ndarray,
+                sub: int, control_dt: float, dv: float, n_arc: int, nmax: np.ndarray) -> None:
+    """``nmax[k, i - imin[k]]``: the longest coast arc (in DP steps, <= n_arc) from node i
+    at step k whose exact speed stays inside the band at every control step it covers."""
     n_k = imin.size - 1
-    width = policy.shape[1]
-    v_next = np.full(width, _INF)
-    v_now = np.full(width, _INF)
-    v_next[i_end - imin[n_k]] = 0.0
+    n_c = lo_c.size - 1
+    for k in range(n_k):
+        for i in range(imin[k], imax[k] + 1):
+            best = 0
+            if i > 0:
+                v0 = i * dv
+                for m in range(1, min(n_arc, n_k - k) * sub + 1):
+                    idx = k * sub + m
+                    if idx > n_c:
+                        break
+                    v = coast_speed(car, v0, m * control_dt)
+                    if v < lo_c[idx] - 1e-12 or v > hi_c[idx] + 1e-12:
+                        break
+                    if m % sub == 0:
+                        best = m // sub
+            nmax[k, i - imin[k]] = best
+
+
+@njit(cache=True)
+def dp_pass(table: np.ndarray, dmax: int, imin: np.ndarray, imax: np.ndarray, jlo: np.ndarray,
+            jhi: np.ndarray, i_end: int, lam: float, dv: float, dt: float, nmax: np.ndarray,
+            c_land: np.ndarray, c_dist: np.ndarray, policy: np.ndarray, arc: np.ndarray,
+            value: np.ndarray) -> float:
+    """Backward pass of ``J(lambda)`` (module docstring). A node's choice is a one-step
+    transition to ``policy[k, i - imin[k]]`` (``arc = 0``), or a coast arc of ``arc`` steps
+    (free of battery energy) landing on that node; -1: no feasible path. Returns ``J``
+    from the start node."""
+    n_k = imin.size - 1
+    value[:] = _INF
+    value[n_k, i_end - imin[n_k]] = 0.0
     price = lam * dv * 0.5 * dt  # per unit of the index sum
     for k in range(n_k - 1, -1, -1):
         base = imin[k + 1]
@@ -207,37 +282,71 @@ def dp_pass(table: np.ndarray, dmax: int, imin: np.ndarray, imax: np.ndarray, jl
             r = i - imin[k]
             best = _INF
             arg = -1
+            n_best = 0
             a = max(jlo[k, r], i - dmax)
             b = min(jhi[k, r], i + dmax)
             for j in range(a, b + 1):
                 e = table[i + j, j - i + dmax]
                 if e >= _INF:
                     continue
-                c = v_next[j - base]
+                c = value[k + 1, j - base]
                 if c >= _INF:
                     continue
                 c += e - price * (i + j)
                 if c < best:
                     best = c
                     arg = j
-            v_now[r] = best
+            for n in range(1, nmax[k, r] + 1):
+                j = c_land[i, n]
+                if j < imin[k + n] or j > imax[k + n]:
+                    continue
+                c = value[k + n, j - imin[k + n]]
+                if c >= _INF:
+                    continue
+                c -= lam * c_dist[i, n]
+                if c < best:
+                    best = c
+                    arg = j
+                    n_best = n
+            value[k, r] = best
             policy[k, r] = arg
-        for r in range(width):
-            v_next[r] = v_now[r]
-            v_now[r] = _INF
-    return v_next[0]
+            arc[k, r] = n_best
+    return value[0, 0]
 
 
 @njit(cache=True)
-def follow(policy: np.ndarray, imin: np.ndarray, i0: int, out: np.ndarray) -> bool:
-    """Node indices of the path from ``i0`` (False where the policy has no path)."""
-    out[0] = i0
-    for k in range(imin.size - 1):
-        j = policy[k, out[k] - imin[k]]
+def follow(policy: np.ndarray, arc: np.ndarray, imin: np.ndarray, i0: int, table: np.ndarray, dmax: int,
+           dv: float, dt: float, c_speed: np.ndarray, c_dist: np.ndarray, v_out: np.ndarray,
+           coast_out: np.ndarray) -> tuple[bool, float, float]:
+    """The path from ``i0``: speeds at the grid times (exact inside a coast arc, the node
+    it lands on at its end), which steps coast, and the energy [J] and distance [m]."""
+    n_k = imin.size - 1
+    k = 0
+    i = i0
+    v_out[0] = i0 * dv
+    energy = 0.0
+    dist = 0.0
+    while k < n_k:
+        r = i - imin[k]
+        j = policy[k, r]
         if j < 0:
-            return False
-        out[k + 1] = j
-    return True
+            return False, energy, dist
+        n = arc[k, r]
+        if n == 0:
+            energy += table[i + j, j - i + dmax]
+            dist += (i + j) * 0.5 * dv * dt
+            coast_out[k] = False
+            v_out[k + 1] = j * dv
+            k += 1
+        else:
+            for q in range(1, n + 1):
+                v_out[k + q] = c_speed[i, q]
+                coast_out[k + q - 1] = True
+            v_out[k + n] = j * dv
+            dist += c_dist[i, n]
+            k += n
+        i = j
+    return True, energy, dist
 
 
 @dataclass(frozen=True, eq=False)
@@ -249,7 +358,8 @@ class DPSolution:
     the margin; where the trace stands still both are 0); ``energy_J`` the profile's
     battery energy on the quasi-static model, ``energy_ref_J`` the trace's on the same
     model and grid; ``distance_m`` / ``distance_ref_m`` (trapezoid rule on the grid);
-    ``lam`` [N] the distance price; ``solve_s`` the wall time of the solve [s].
+    ``lam`` [N] the distance price; ``solve_s`` the wall time of the solve [s];
+    ``coast[k]``: the step from ``t[k]`` to ``t[k + 1]`` coasts (all four motors idle).
     """
 
     t: np.ndarray
@@ -257,6 +367,7 @@ class DPSolution:
     v_ref: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
+    coast: np.ndarray
     energy_J: float
     energy_ref_J: float
     distance_m: float
@@ -308,7 +419,7 @@ def trace_energy(car: QuasiStaticCar, table: EconomyTable, v: np.ndarray, dt: fl
 def solve(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams | None = None,
           motor: MotorModel | None = None, regen: bool = True, dv_kmh: float = 0.25,
           dt_s: float = 1.0, margin_kmh: float = 0.5, distance_target: float = 0.0,
-          distance_tol: float = 2e-4) -> DPSolution:
+          distance_tol: float = 2e-4, coast_s: float = 20.0) -> DPSolution:
     """The energy-optimal profile inside the band of the trace ``v_ref`` [m/s] sampled every
     ``control_dt`` [s] (module docstring).
 
@@ -326,6 +437,7 @@ def solve(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams | None = 
     distance_target : aimed ``D / D_ref - 1`` [-], in [-0.005, 0.005]
     distance_tol : accepted ``|D / D_ref - 1 - distance_target|`` [-] of the bisection,
         in (0, 0.005]; if no price lands inside, the closest of the bracket is returned
+    coast_s : the longest coast arc [s], in [0, 60] (0: no coasting, every step on the grid)
     """
     t0 = time.perf_counter()
     dv_kmh = _check_pos("dv_kmh", dv_kmh, 0.0, 2.0)
@@ -337,6 +449,9 @@ def solve(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams | None = 
     if not (math.isfinite(float(distance_target)) and abs(float(distance_target)) <= 0.005):
         raise ValueError(f"distance_target = {distance_target!r}; allowed: a number in [-0.005, 0.005]")
     distance_tol = _check_pos("distance_tol", distance_tol, 0.0, 0.005)
+    coast_s = float(coast_s)
+    if not (math.isfinite(coast_s) and 0.0 <= coast_s <= 60.0):
+        raise ValueError(f"coast_s = {coast_s!r}; allowed: a number in [0, 60] s")
     v_ref = np.asarray(v_ref, float)
     if v_ref.ndim != 1 or v_ref.size < 2 or not np.all(np.isfinite(v_ref)) or np.any(v_ref < 0):
         raise ValueError(f"v_ref: a 1-D trace of >= 2 finite speeds >= 0 is required, got shape "
@@ -392,20 +507,32 @@ def solve(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams | None = 
     n_sum = 2 * int(imax.max()) + 1
     etab = transition_table(cv, table.p, table.envelope, table.loss, table.speed_max,
                             table.torque_max, dv, dt, n_sum, dmax)
+    n_arc = int(round(coast_s / dt))
+    n_nodes = int(imax.max()) + 1
+    c_speed = np.zeros((n_nodes, n_arc + 1))
+    c_land = np.zeros((n_nodes, n_arc + 1), np.int64)
+    c_dist = np.zeros((n_nodes, n_arc + 1))
+    coast_tables(cv, n_nodes, n_arc, dv, dt, c_speed, c_land, c_dist)
+    nmax = np.zeros((n_k, width), np.int64)
+    if n_arc > 0:
+        coast_reach(cv, imin, imax, lo_c, hi_c, sub, control_dt, dv, n_arc, nmax)
     policy = np.empty((n_k, width), np.int64)
-    path = np.empty(n_k + 1, np.int64)
+    arc = np.zeros((n_k, width), np.int64)
+    value = np.empty((n_k + 1, width))
+    v_path = np.empty(n_k + 1)
+    coast_path = np.zeros(n_k, np.bool_)
     d_ref = float(np.sum(0.5 * (vr_nodes[:-1] + vr_nodes[1:])) * dt)
     target = d_ref * (1.0 + float(distance_target))
 
-    def run(lam: float) -> tuple[float, float, np.ndarray]:
-        j = dp_pass(etab, dmax, imin, imax, jlo, jhi, i_end, lam, dv, dt, policy)
-        if j >= _INF or not follow(policy, imin, i0, path):
+    def run(lam: float) -> tuple[float, float, tuple[np.ndarray, np.ndarray]]:
+        j = dp_pass(etab, dmax, imin, imax, jlo, jhi, i_end, lam, dv, dt, nmax, c_land, c_dist,
+                    policy, arc, value)
+        ok, energy, dist = (False, 0.0, 0.0) if j >= _INF else follow(
+            policy, arc, imin, i0, etab, dmax, dv, dt, c_speed, c_dist, v_path, coast_path)
+        if not ok:
             raise ValueError(f"no feasible profile inside the band (dv_kmh = {dv_kmh}, dt_s = {dt_s}, "
                              f"margin_kmh = {margin_kmh}); allowed: a finer grid or a smaller margin")
-        s = path[:-1] + path[1:]
-        dist = float(np.sum(s) * 0.5 * dv * dt)
-        energy = float(np.sum(etab[s, path[1:] - path[:-1] + dmax]))
-        return dist, energy, path.copy()
+        return dist, energy, (v_path.copy(), coast_path.copy())
 
     # bracket the price: D(lambda) is non-decreasing
     lam_lo, lam_hi = 0.0, 200.0
@@ -436,12 +563,11 @@ def solve(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams | None = 
                 lam_lo = lam
             else:
                 lam_hi = lam
-    _, lam, (dist, energy, nodes) = best
-    v = nodes * dv
+    _, lam, (dist, energy, (v, coast)) = best
     v[0], v[-1] = v_ref[0], v_ref[-1]  # the plant starts and ends on the trace (< dv/2 away)
     t = np.arange(n_k + 1) * dt
     return DPSolution(
-        t=t, v=v, v_ref=vr_nodes, lo=lo_c[idx_nodes], hi=hi_c[idx_nodes],
+        t=t, v=v, v_ref=vr_nodes, lo=lo_c[idx_nodes], hi=hi_c[idx_nodes], coast=coast,
         energy_J=energy, energy_ref_J=trace_energy(car, table, vr_nodes, dt),
         distance_m=dist, distance_ref_m=d_ref, lam=float(lam),
         solve_s=time.perf_counter() - t0, dv_kmh=dv_kmh, dt_s=dt, margin_kmh=margin_kmh,
