@@ -34,6 +34,12 @@ which gives exactly (``u`` cancels)
 The driver ignores the shift while the trace stands still now or at its lookahead (it
 holds the car); the profile is at rest there too.
 
+Inside a coast arc of the profile (all motors idle on the coast-down, at no battery energy)
+the agent returns the zero action instead of the OTD's (an allocation of a zero demand): the
+driver's demand there is small but never exactly 0, and any nonzero demand would energise
+a motor pair. The shift is still written, so the driver's first demand after the arc aims
+at the profile; the integral ``J`` only runs while driving.
+
 Cache
 -----
 Solutions are stored as ``<key>.npz`` under ``cache`` (default ``$OTD_GYM_CACHE/dp`` or

@@ -41,14 +41,17 @@ trapezoid rule on the same grid). Because ``(v0 + v1)`` and ``(v1 - v0)`` are in
 times ``dv``, every transition's cost sits in one table over (speed-index sum, index
 difference), computed once; each bisection step is one compiled backward pass.
 
-Coasting. A step is free of battery power only at exactly ``F = 0`` (all four motors idle),
-which the speed grid hits only by chance: near a coast the programme pays the no-load loss
-of the two motors the economy split keeps on (``p = 1``), as the replayed plant does (the
-driver's demand is never exactly 0, so the OTD always energises a motor pair). Letting a
-step time-share between coasting and driving (the lower convex hull of ``P(F)`` through
-``(0, 0)``) raises the predicted NEDC saving from 4.3 % to 5.7 % (margin 0.1 km/h, dv 0.125
-km/h, dt 0.5 s): that much of the band's value needs zero-torque phases that the
-driver-and-OTD replay cannot produce, so this model does not offer them.
+Coasting. A grid step is free of battery power only at exactly ``F = 0`` (all four motors
+idle), which the speed grid hits only by chance; near a coast it pays the no-load loss of the
+motor pair the economy split keeps on (``p = 1``). The programme therefore also offers coast
+arcs: from node ``v_i`` at ``t_k``, ``n = 1 .. coast_s / dt`` steps with the motors idle on the
+exact coast-down ``m_eq v' = -(1/2 rho C_D A_f v^2 + F_roll)`` (:func:`coast_speed`), at no
+battery energy, its distance integrated exactly, the band checked on the exact speed at
+every control step of the arc; it lands on the grid node just below the coasted speed (the
+grid never gives free speed). On NEDC (margin 0.1 km/h, dv 0.125 km/h, dt 0.5 s) the arcs
+raise the predicted saving from 4.3 % to 5.0 %; letting every step time-share freely between
+coasting and driving (the lower convex hull of ``P(F)`` through ``(0, 0)``) would give 5.7 %,
+but a driver following a speed target cannot pulse the torque inside a step.
 
 A profile found with the price is optimal for the distance it lands on (the energy-distance
 frontier's supporting line): the oracle of this model, not of the 7-DOF plant (which adds

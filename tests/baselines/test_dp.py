@@ -85,6 +85,27 @@ def test_constant_speed_cannot_beat_the_physics():
     assert car.f_roll == pytest.approx(veh.mass * G * veh.rolling_resistance)
 
 
+def test_a_coast_down_trace_is_coasted_for_free():
+    """A trace that is itself the car's coast-down (motors idle, ``m_eq v' = -(c v^2 +
+    F_roll)``) is driven by coasting it: zero battery energy, on the trace's distance, while
+    driving it on the grid alone pays the no-load loss of an energised motor pair."""
+    car = Q.QuasiStaticCar.from_params(VehicleParams())
+    cv = car.vector()
+    v0 = 60.0 / 3.6
+    t = np.arange(int(30.0 / DT) + 1) * DT
+    v_ref = np.array([Q.coast_speed(cv, v0, x) for x in t])
+    # the closed form solves the coast-down equation
+    dvdt = np.gradient(v_ref, DT)
+    assert np.allclose(car.m_eq * dvdt[1:-1], -(car.cda_half * v_ref[1:-1] ** 2 + car.f_roll), rtol=1e-4)
+    sol = Q.solve(v_ref, DT, dv_kmh=0.125, dt_s=0.5, margin_kmh=0.1, coast_s=30.0)
+    assert np.all(sol.coast)
+    assert sol.energy_J == 0.0
+    assert abs(sol.distance_error) < 1e-4
+    assert np.max(np.abs(sol.v - sol.v_ref)) <= 0.125 / 3.6 + 1e-9
+    grid_only = Q.solve(v_ref, DT, dv_kmh=0.125, dt_s=0.5, margin_kmh=0.1, coast_s=0.0)
+    assert not grid_only.coast.any() and grid_only.energy_J > 100.0 * 30.0  # > 100 W no-load
+
+
 def test_a_standstill_trace_costs_nothing():
     v_ref = np.zeros(int(30 / DT) + 1)
     sol = Q.solve(v_ref, DT, dt_s=1.0)
@@ -102,7 +123,7 @@ def test_friction_braking_recovers_nothing():
 
 
 @pytest.mark.parametrize("bad", [{"dv_kmh": 0.0}, {"dt_s": -1.0}, {"margin_kmh": 3.0},
-                                 {"distance_target": 0.01}])
+                                 {"distance_target": 0.01}, {"coast_s": -1.0}])
 def test_bad_options_name_the_option(bad):
     v_ref, _ = load_cycle("ece15").profile(DT)
     with pytest.raises(ValueError, match=next(iter(bad))):
@@ -121,7 +142,7 @@ def test_cache_hit_returns_the_identical_profile(tmp_path, monkeypatch):
 
     monkeypatch.setattr(Q, "solve", no_solve)
     again = DP(env, cache=tmp_path, dt_s=1.0, dv_kmh=0.25).solution()
-    for f in ("t", "v", "v_ref", "lo", "hi"):
+    for f in ("t", "v", "v_ref", "lo", "hi", "coast"):
         assert np.array_equal(getattr(first, f), getattr(again, f))
     assert again.energy_J == first.energy_J and again.lam == first.lam
     # other options are another problem: another key
