@@ -4,8 +4,8 @@ Run from the repository root::
 
     python benchmarks/dp_grid.py [--cycle nedc|PATH] [--replay] [--otd-kj E] [--json PATH]
 
-For a coarse grid (``dv = 0.25 km/h``, ``dt = 1 s``) and the halved one (``0.125 km/h``,
-``0.5 s``, the agent's default) it prints the solve time (no cache), the quasi-static
+For the agent's default grid (``dv = 0.125 km/h``, ``dt = 0.5 s``) and the halved one
+(``0.0625 km/h``, ``0.25 s``) it prints the solve time (no cache), the quasi-static
 DP's predicted saving (``1 - E_dp / E_trace``, both on the quasi-static model and grid)
 and the end-distance error; with ``--replay`` also the plant replay's battery energy, its
 saving vs OTD (OTD evaluated on the same env, or ``--otd-kj``), ``trace_valid`` and the
@@ -30,7 +30,7 @@ from baselines.dp import DP  # noqa: E402
 from otd_gym.control import quasistatic as Q  # noqa: E402
 from otd_gym.evaluate import evaluate, make_env  # noqa: E402
 
-GRIDS = ((0.25, 1.0), (0.125, 0.5))  # (dv_kmh, dt_s): coarse, halved
+GRIDS = ((0.125, 0.5), (0.0625, 0.25))  # (dv_kmh, dt_s): the agent's default, halved
 TOL_PP = 0.3
 
 

@@ -74,7 +74,7 @@ from otd_gym.params import G, VehicleParams
 from otd_gym.physics.motor import MotorModel, envelope_lookup, loss_lookup
 
 #: bump when the model or the programme changes (part of every cache key)
-MODEL_VERSION = "qs-dp-2"
+MODEL_VERSION = "qs-dp-3"
 _INF = 1e300
 
 
@@ -537,19 +537,22 @@ def solve(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams | None = 
                              f"margin_kmh = {margin_kmh}); allowed: a finer grid or a smaller margin")
         return dist, energy, (v_path.copy(), coast_path.copy())
 
-    # bracket the price: D(lambda) is non-decreasing
-    lam_lo, lam_hi = 0.0, 200.0
-    def miss(dist: float) -> float:  # |D / D_ref - 1 - target| (0 for a trace that stands still)
+    def miss(dist: float) -> float:  # |D - D_target| / D_ref (0 for a trace that stands still)
         return abs(dist - target) / d_ref if d_ref > 0.0 else 0.0
 
-    res_lo = run(lam_lo)
-    best = (miss(res_lo[0]), lam_lo, res_lo)
-    if res_lo[0] < target:
-        res_hi = run(lam_hi)
-        while res_hi[0] < target and lam_hi < 1e6:
-            lam_lo, res_lo = lam_hi, res_hi
-            lam_hi *= 2.0
-            res_hi = run(lam_hi)
+    # bracket the price: D(lambda) is non-decreasing; a negative price (a car that would
+    # cover more than the trace at no price) is bracketed the same way, downwards
+    res0 = run(0.0)
+    best = (miss(res0[0]), 0.0, res0)
+    if best[0] > distance_tol:
+        step = 200.0 if res0[0] < target else -200.0
+        lam_a, res_a = 0.0, res0
+        lam_b, res_b = step, run(step)
+        while (res_b[0] < target) == (res0[0] < target) and abs(lam_b) < 1e6:
+            lam_a, res_a = lam_b, res_b
+            lam_b *= 2.0
+            res_b = run(lam_b)
+        (lam_lo, res_lo), (lam_hi, res_hi) = sorted(((lam_a, res_a), (lam_b, res_b)), key=lambda x: x[0])
         for lam, res in ((lam_lo, res_lo), (lam_hi, res_hi)):
             err = miss(res[0])
             if err < best[0]:
