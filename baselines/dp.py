@@ -80,8 +80,9 @@ class DP:
     Parameters
     ----------
     env : the env to act on (rebound by :meth:`bind`; may be None until then)
-    dv_kmh, dt_s, margin_kmh, distance_target : the DP's speed and time steps, the band's
-        shrink and the aimed distance error (:func:`otd_gym.control.quasistatic.solve`)
+    dv_kmh, dt_s, margin_kmh, distance_target, coast_s : the DP's speed and time steps, the
+        band's shrink, the aimed distance error and the longest coast arc
+        (:func:`otd_gym.control.quasistatic.solve`; checked here)
     cache : a folder for the solutions, True for :func:`default_cache_dir`, or False
     """
 
@@ -91,8 +92,8 @@ class DP:
     def __init__(self, env: Any = None, *, dv_kmh: float = 0.125, dt_s: float = 0.5,
                  margin_kmh: float = 0.1, distance_target: float = 0.0, coast_s: float = 20.0,
                  cache: bool | str | Path = True) -> None:
-        self.options = {"dv_kmh": float(dv_kmh), "dt_s": float(dt_s), "margin_kmh": float(margin_kmh),
-                        "distance_target": float(distance_target), "coast_s": float(coast_s)}
+        self.options = Q.check_options(dv_kmh=dv_kmh, dt_s=dt_s, margin_kmh=margin_kmh,
+                                       distance_target=distance_target, coast_s=coast_s)
         if cache is True:
             self.cache_dir: Path | None = default_cache_dir()
         elif cache is False or cache is None:
@@ -108,6 +109,7 @@ class DP:
         self._keys: list[str | None] = []
         self._memo: dict[str, Q.DPSolution] = {}
         self._j = np.zeros(0)
+        self._fp: list[bytes | None] = []
         if env is not None:
             self.bind(env)
 
@@ -132,6 +134,7 @@ class DP:
         n = self.core.n
         self.solutions = [None] * n
         self._keys = [None] * n
+        self._fp = [None] * n
         self._j = np.zeros(n)
 
     def _key(self, k: int) -> tuple[str, np.ndarray]:
@@ -139,6 +142,22 @@ class DP:
         v_ref = core.vref[k, : int(core.length[k]) + 1].copy()
         cfg = core.cfg
         return Q.problem_key(v_ref, cfg.control_dt, cfg.vehicle, cfg.motor, cfg.regen, **self.options), v_ref
+
+    def _fingerprint(self, k: int) -> bytes:
+        """A cheap identity of car ``k``'s trace (its length and every 97th sample), checked
+        every step; the full hash is taken only when it changes."""
+        n = int(self.core.length[k])
+        return n.to_bytes(8, "little") + self.core.vref[k, : n + 1 : 97].tobytes()
+
+    def current(self, k: int) -> Q.DPSolution:
+        """Car ``k``'s solution, re-derived (full hash) at an episode's start and whenever
+        its trace's fingerprint changed."""
+        fp = self._fingerprint(k)
+        sol = self.solutions[k]
+        if sol is None or fp != self._fp[k] or int(self.core.kidx[k]) == 0:
+            sol = self.solution(k)
+            self._fp[k] = fp
+        return sol
 
     def solution(self, k: int = 0) -> Q.DPSolution:
         """The DP solution of car ``k``'s current trace (solved, or from memory / disk)."""
@@ -185,7 +204,7 @@ class DP:
     # -- acting ---------------------------------------------------------------------------
     def coasting(self, k: int) -> bool:
         """Whether car ``k``'s coming control step lies in one of the profile's coast arcs."""
-        sol = self.solution(k)
+        sol = self.current(k)
         t = int(self.core.kidx[k]) * self.core.cp[C.CP_DT]
         step = int(np.searchsorted(sol.t, t + 1e-9, side="right")) - 1
         return bool(0 <= step < sol.coast.size and sol.coast[step])
@@ -198,7 +217,7 @@ class DP:
         kidx = int(core.kidx[k])
         if kidx == 0:
             self._j[k] = 0.0
-        sol = self.solution(k)
+        sol = self.current(k)
         st = core.state[k]
         n_col = core.vref.shape[1] - 1
         k1 = min(kidx + 1, n_col)

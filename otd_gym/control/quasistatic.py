@@ -406,6 +406,24 @@ def _check_pos(name: str, value: float, lo: float, hi: float) -> float:
     return v
 
 
+def check_options(*, dv_kmh: float, dt_s: float, margin_kmh: float, distance_target: float,
+                  coast_s: float) -> dict[str, float]:
+    """The grid and band options of :func:`solve` as floats; a bad one raises ValueError
+    naming it, its value and the allowed range."""
+    out = {"dv_kmh": _check_pos("dv_kmh", dv_kmh, 0.0, 2.0), "dt_s": _check_pos("dt_s", dt_s, 0.0, 5.0)}
+    for name, value, lo, hi, unit in (("margin_kmh", margin_kmh, 0.0, 1.5, " km/h"),
+                                      ("distance_target", distance_target, -0.005, 0.005, ""),
+                                      ("coast_s", coast_s, 0.0, 60.0, " s")):
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            v = math.nan
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise ValueError(f"{name} = {value!r}; allowed: a number in [{lo}, {hi}]{unit}")
+        out[name] = v
+    return out
+
+
 def trace_energy(car: QuasiStaticCar, table: EconomyTable, v: np.ndarray, dt: float) -> float:
     """Battery energy [J] of the speed samples ``v`` [m/s] (step ``dt`` [s]) on the model
     (``inf`` if the motors cannot follow them)."""
@@ -443,18 +461,12 @@ def solve(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams | None = 
     coast_s : the longest coast arc [s], in [0, 60] (0: no coasting, every step on the grid)
     """
     t0 = time.perf_counter()
-    dv_kmh = _check_pos("dv_kmh", dv_kmh, 0.0, 2.0)
-    dt_s = _check_pos("dt_s", dt_s, 0.0, 5.0)
     control_dt = _check_pos("control_dt", control_dt, 0.0, 0.5)
-    margin_kmh = float(margin_kmh)
-    if not (math.isfinite(margin_kmh) and 0.0 <= margin_kmh <= 1.5):
-        raise ValueError(f"margin_kmh = {margin_kmh!r}; allowed: a number in [0, 1.5]")
-    if not (math.isfinite(float(distance_target)) and abs(float(distance_target)) <= 0.005):
-        raise ValueError(f"distance_target = {distance_target!r}; allowed: a number in [-0.005, 0.005]")
+    opts = check_options(dv_kmh=dv_kmh, dt_s=dt_s, margin_kmh=margin_kmh, distance_target=distance_target,
+                         coast_s=coast_s)
+    dv_kmh, dt_s, margin_kmh, coast_s = opts["dv_kmh"], opts["dt_s"], opts["margin_kmh"], opts["coast_s"]
+    distance_target = opts["distance_target"]
     distance_tol = _check_pos("distance_tol", distance_tol, 0.0, 0.005)
-    coast_s = float(coast_s)
-    if not (math.isfinite(coast_s) and 0.0 <= coast_s <= 60.0):
-        raise ValueError(f"coast_s = {coast_s!r}; allowed: a number in [0, 60] s")
     v_ref = np.asarray(v_ref, float)
     if v_ref.ndim != 1 or v_ref.size < 2 or not np.all(np.isfinite(v_ref)) or np.any(v_ref < 0):
         raise ValueError(f"v_ref: a 1-D trace of >= 2 finite speeds >= 0 is required, got shape "
@@ -595,5 +607,5 @@ def problem_key(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams, mo
     return h.hexdigest()[:32]
 
 
-__all__ = ["DPSolution", "MODEL_VERSION", "QuasiStaticCar", "battery_power_qs", "problem_key",
-           "road_load", "solve", "trace_energy"]
+__all__ = ["DPSolution", "MODEL_VERSION", "QuasiStaticCar", "battery_power_qs", "check_options",
+           "coast_distance", "coast_speed", "problem_key", "road_load", "solve", "trace_energy"]

@@ -130,6 +130,13 @@ def test_bad_options_name_the_option(bad):
         Q.solve(v_ref, DT, **bad)
 
 
+def test_bad_agent_options_are_refused_at_construction():
+    with pytest.raises(ValueError, match="margin_kmh"):
+        DP(None, margin_kmh=-0.1)
+    with pytest.raises(ValueError, match="cache"):
+        DP(None, cache=3)
+
+
 def test_cache_hit_returns_the_identical_profile(tmp_path, monkeypatch):
     env = gym.make("otd_gym/EVCycle-v0", cycle="ece15")
     env.reset(seed=0)
