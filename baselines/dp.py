@@ -55,6 +55,7 @@ from typing import Any
 
 import numpy as np
 
+from otd_gym import metrics as M
 from otd_gym.control import quasistatic as Q
 from otd_gym.envs import core as C
 from otd_gym.physics import vehicle as V
@@ -64,6 +65,15 @@ def default_cache_dir() -> Path:
     """``$OTD_GYM_CACHE/dp`` when the variable is set, else ``~/.cache/otd_gym/dp``."""
     root = os.environ.get("OTD_GYM_CACHE")
     return (Path(root) if root else Path.home() / ".cache" / "otd_gym") / "dp"
+
+
+def solve(v_ref: np.ndarray, control_dt: float, vehicle: Any = None, motor: Any = None, regen: bool = True,
+          **options: float) -> Q.DPSolution:
+    """:func:`otd_gym.control.quasistatic.solve_band` inside the trace's regulation band
+    (:func:`otd_gym.metrics.tolerance_band`: +-2 km/h, +-1 s, as the env's metrics judge it)."""
+    v_ref = np.asarray(v_ref, float)
+    lo, hi = M.tolerance_band(v_ref, float(control_dt))
+    return Q.solve_band(v_ref, lo, hi, control_dt, vehicle, motor, regen, **options)
 
 
 def _trace_envs() -> list[str]:
@@ -167,7 +177,7 @@ class DP:
         sol = self._memo.get(key) or self._load(key)
         if sol is None:
             cfg = self.core.cfg
-            sol = Q.solve(v_ref, cfg.control_dt, cfg.vehicle, cfg.motor, cfg.regen, **self.options)
+            sol = solve(v_ref, cfg.control_dt, cfg.vehicle, cfg.motor, cfg.regen, **self.options)
             self._store(key, sol)
         self._memo[key] = sol
         self.solutions[k], self._keys[k] = sol, key
@@ -258,4 +268,4 @@ class DP:
         return action, state
 
 
-__all__ = ["DP", "default_cache_dir"]
+__all__ = ["DP", "default_cache_dir", "solve"]

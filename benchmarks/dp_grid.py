@@ -26,8 +26,7 @@ sys.path.insert(0, ROOT)
 
 import numpy as np  # noqa: E402
 
-from baselines.dp import DP  # noqa: E402
-from otd_gym.control import quasistatic as Q  # noqa: E402
+from baselines.dp import DP, solve  # noqa: E402
 from otd_gym.evaluate import evaluate, make_env  # noqa: E402
 
 GRIDS = ((0.125, 0.5), (0.0625, 0.25))  # (dv_kmh, dt_s): the agent's default, halved
@@ -57,10 +56,10 @@ def main() -> int:
           + (f", OTD {otd_kj:.2f} kJ" if otd_kj is not None else ""))
     for dv, dt in GRIDS:
         agent = DP(None, dv_kmh=dv, dt_s=dt, cache=False)
-        Q.solve(v_ref[: int(5 / dt_ctrl) + 1], dt_ctrl, cfg.vehicle, cfg.motor, cfg.regen, dv_kmh=dv,
-                dt_s=dt)  # compile outside the timing
+        solve(v_ref[: int(5 / dt_ctrl) + 1], dt_ctrl, cfg.vehicle, cfg.motor, cfg.regen, dv_kmh=dv,
+              dt_s=dt)  # compile outside the timing
         t0 = time.perf_counter()
-        sol = Q.solve(v_ref, dt_ctrl, cfg.vehicle, cfg.motor, cfg.regen, **agent.options)
+        sol = solve(v_ref, dt_ctrl, cfg.vehicle, cfg.motor, cfg.regen, **agent.options)
         row = {"dv_kmh": dv, "dt_s": dt, "margin_kmh": agent.options["margin_kmh"],
                "solve_s": time.perf_counter() - t0, "dp_energy_kJ": sol.energy_J / 1e3,
                "trace_energy_qs_kJ": sol.energy_ref_J / 1e3, "predicted_saving_pct": 100 * sol.saving,

@@ -30,8 +30,9 @@ On the time grid ``t_k = k dt`` and the speed grid ``v_i = i dv`` the profile mi
     ``J(lambda) = sum_k [ P(v_k, v_k+1) - lambda (v_k + v_k+1) / 2 ] dt``
 
 (energy minus ``lambda`` [N] times distance; a Lagrange multiplier on the distance
-constraint) over speeds inside the trace's tolerance band (:func:`otd_gym.metrics.
-tolerance_band`, shrunk by ``margin_kmh`` on both sides). The band holds at every control
+constraint) over speeds inside the trace's tolerance band (given on the control grid, e.g.
+:func:`otd_gym.metrics.tolerance_band` as :func:`baselines.dp.solve` passes it; shrunk by
+``margin_kmh`` on both sides). A coast arc (below) costs ``-lambda`` times its distance. The band holds at every control
 step: the straight segment between two grid nodes is checked against the band at every
 control-grid time in between. Where the trace is at a standstill the profile is 0 (the
 driver holds the car there whatever its target shift); it starts at the trace's first
@@ -68,7 +69,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from otd_gym import metrics as M
 from otd_gym.control.economy import EconomyTable, economy_split, economy_torques_nb
 from otd_gym.params import G, VehicleParams
 from otd_gym.physics.motor import MotorModel, envelope_lookup, loss_lookup
@@ -437,16 +437,18 @@ def trace_energy(car: QuasiStaticCar, table: EconomyTable, v: np.ndarray, dt: fl
     return e
 
 
-def solve(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams | None = None,
-          motor: MotorModel | None = None, regen: bool = True, dv_kmh: float = 0.25,
-          dt_s: float = 1.0, margin_kmh: float = 0.5, distance_target: float = 0.0,
-          distance_tol: float = 2e-4, coast_s: float = 20.0) -> DPSolution:
-    """The energy-optimal profile inside the band of the trace ``v_ref`` [m/s] sampled every
-    ``control_dt`` [s] (module docstring).
+def solve_band(v_ref: np.ndarray, band_lo: np.ndarray, band_hi: np.ndarray, control_dt: float,
+               vehicle: VehicleParams | None = None,
+               motor: MotorModel | None = None, regen: bool = True, dv_kmh: float = 0.25,
+               dt_s: float = 1.0, margin_kmh: float = 0.5, distance_target: float = 0.0,
+               distance_tol: float = 2e-4, coast_s: float = 20.0) -> DPSolution:
+    """The energy-optimal profile of the trace ``v_ref`` [m/s] inside the band
+    ``[band_lo, band_hi]`` [m/s], both sampled every ``control_dt`` [s] (module docstring).
 
     Parameters
     ----------
     v_ref : the trace on the control grid (``EnvCore.vref`` row, ``length + 1`` samples)
+    band_lo, band_hi : the tolerance band on the same grid
     control_dt : the env's control step [s] (the band and its checks are on this grid)
     vehicle, motor : the car (defaults: paper Table 2, synthetic motor)
     regen : braking through the motors (True) or the friction brakes (False)
@@ -471,6 +473,12 @@ def solve(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams | None = 
     if v_ref.ndim != 1 or v_ref.size < 2 or not np.all(np.isfinite(v_ref)) or np.any(v_ref < 0):
         raise ValueError(f"v_ref: a 1-D trace of >= 2 finite speeds >= 0 is required, got shape "
                          f"{v_ref.shape}")
+    lo_c = np.array(band_lo, float)
+    hi_c = np.array(band_hi, float)
+    if lo_c.shape != v_ref.shape or hi_c.shape != v_ref.shape or not (np.all(np.isfinite(lo_c))
+                                                                      and np.all(np.isfinite(hi_c))):
+        raise ValueError(f"band_lo, band_hi: finite arrays of the trace's shape {v_ref.shape} are required, "
+                         f"got {lo_c.shape} and {hi_c.shape}")
     vehicle = vehicle or VehicleParams()
     car = QuasiStaticCar.from_params(vehicle, regen)
     cv = car.vector()
@@ -484,9 +492,9 @@ def solve(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams | None = 
     if n_k * sub > v_ref.size - 1:
         # the grid ends on a whole DP step: the trace's last value is held (as the env
         # holds it for the driver's preview); the extension is part of both distances
-        v_ref = np.concatenate([v_ref, np.full(n_k * sub - (v_ref.size - 1), v_ref[-1])])
+        pad = n_k * sub - (v_ref.size - 1)
+        v_ref, lo_c, hi_c = (np.concatenate([a, np.full(pad, a[-1])]) for a in (v_ref, lo_c, hi_c))
     dt = sub * control_dt
-    lo_c, hi_c = M.tolerance_band(v_ref, control_dt)
     lo_c = np.maximum(lo_c + margin, 0.0)
     hi_c = hi_c - margin
     still = v_ref <= 0.0
@@ -608,4 +616,4 @@ def problem_key(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams, mo
 
 
 __all__ = ["DPSolution", "MODEL_VERSION", "QuasiStaticCar", "battery_power_qs", "check_options",
-           "coast_distance", "coast_speed", "problem_key", "road_load", "solve", "trace_energy"]
+           "coast_distance", "coast_speed", "problem_key", "road_load", "solve_band", "trace_energy"]

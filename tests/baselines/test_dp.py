@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 import otd_gym  # noqa: F401  (registers the ids)
-from baselines.dp import DP
+from baselines import dp as D
+from baselines.dp import DP, solve
 from otd_gym import metrics as M
 from otd_gym.control import quasistatic as Q
 from otd_gym.control.economy import economy_split
@@ -27,7 +28,7 @@ GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden_otd_nedc.json"
 @pytest.fixture(scope="module")
 def ece15() -> tuple[np.ndarray, Q.DPSolution]:
     v_ref, _ = load_cycle("ece15").profile(DT)
-    return v_ref, Q.solve(v_ref, DT, dv_kmh=0.25, dt_s=0.5, margin_kmh=0.1)
+    return v_ref, solve(v_ref, DT, dv_kmh=0.25, dt_s=0.5, margin_kmh=0.1)
 
 
 def test_profile_inside_the_band_at_every_grid_and_control_step(ece15):
@@ -69,7 +70,7 @@ def test_constant_speed_cannot_beat_the_physics():
     car = Q.QuasiStaticCar.from_params(veh)
     v0, T = 50.0 / 3.6, 120.0
     v_ref = np.full(int(T / DT) + 1, v0)
-    sol = Q.solve(v_ref, DT, veh, motor, dv_kmh=0.25, dt_s=1.0, margin_kmh=0.0)
+    sol = solve(v_ref, DT, veh, motor, dv_kmh=0.25, dt_s=1.0, margin_kmh=0.0)
     cruise = Q.trace_energy(car, economy_split(motor), np.full(sol.t.size, v0), sol.dt_s)
     assert sol.energy_ref_J == pytest.approx(cruise, rel=1e-12)
     # no worse than cruising, up to the price of the distance it lands off the trace's
@@ -97,18 +98,18 @@ def test_a_coast_down_trace_is_coasted_for_free():
     # the closed form solves the coast-down equation
     dvdt = np.gradient(v_ref, DT)
     assert np.allclose(car.m_eq * dvdt[1:-1], -(car.cda_half * v_ref[1:-1] ** 2 + car.f_roll), rtol=1e-4)
-    sol = Q.solve(v_ref, DT, dv_kmh=0.125, dt_s=0.5, margin_kmh=0.1, coast_s=30.0)
+    sol = solve(v_ref, DT, dv_kmh=0.125, dt_s=0.5, margin_kmh=0.1, coast_s=30.0)
     assert np.all(sol.coast)
     assert sol.energy_J == 0.0
     assert abs(sol.distance_error) < 1e-4
     assert np.max(np.abs(sol.v - sol.v_ref)) <= 0.125 / 3.6 + 1e-9
-    grid_only = Q.solve(v_ref, DT, dv_kmh=0.125, dt_s=0.5, margin_kmh=0.1, coast_s=0.0)
+    grid_only = solve(v_ref, DT, dv_kmh=0.125, dt_s=0.5, margin_kmh=0.1, coast_s=0.0)
     assert not grid_only.coast.any() and grid_only.energy_J > 100.0 * 30.0  # > 100 W no-load
 
 
 def test_a_standstill_trace_costs_nothing():
     v_ref = np.zeros(int(30 / DT) + 1)
-    sol = Q.solve(v_ref, DT, dt_s=1.0)
+    sol = solve(v_ref, DT, dt_s=1.0)
     assert np.all(sol.v == 0.0) and sol.energy_J == 0.0 and sol.energy_ref_J == 0.0
 
 
@@ -116,8 +117,8 @@ def test_friction_braking_recovers_nothing():
     """With ``regen=False`` braking is free of battery power and recovers none, so a stop
     from speed costs the same as the cruise before it; with regen the stop gives energy back."""
     v = np.concatenate([np.full(1501, 40 / 3.6), np.linspace(40 / 3.6, 0, 1001)[1:], np.zeros(500)])
-    on = Q.solve(v, DT, regen=True, dt_s=1.0)
-    off = Q.solve(v, DT, regen=False, dt_s=1.0)
+    on = solve(v, DT, regen=True, dt_s=1.0)
+    off = solve(v, DT, regen=False, dt_s=1.0)
     assert on.energy_ref_J < off.energy_ref_J
     assert on.energy_J < off.energy_J
 
@@ -127,7 +128,7 @@ def test_friction_braking_recovers_nothing():
 def test_bad_options_name_the_option(bad):
     v_ref, _ = load_cycle("ece15").profile(DT)
     with pytest.raises(ValueError, match=next(iter(bad))):
-        Q.solve(v_ref, DT, **bad)
+        solve(v_ref, DT, **bad)
 
 
 def test_bad_agent_options_are_refused_at_construction():
@@ -147,7 +148,7 @@ def test_cache_hit_returns_the_identical_profile(tmp_path, monkeypatch):
     def no_solve(*args, **kwargs):
         raise AssertionError("solved again despite the cache")
 
-    monkeypatch.setattr(Q, "solve", no_solve)
+    monkeypatch.setattr(D, "solve", no_solve)
     again = DP(env, cache=tmp_path, dt_s=1.0, dv_kmh=0.25).solution()
     for f in ("t", "v", "v_ref", "lo", "hi", "coast"):
         assert np.array_equal(getattr(first, f), getattr(again, f))
