@@ -64,7 +64,7 @@ def main() -> int:
                "solve_s": time.perf_counter() - t0, "dp_energy_kJ": sol.energy_J / 1e3,
                "trace_energy_qs_kJ": sol.energy_ref_J / 1e3, "predicted_saving_pct": 100 * sol.saving,
                "dp_distance_pct": 100 * sol.distance_error, "lambda_N": sol.lam}
-        line = (f"dv {dv:6.3f} km/h  dt {dt:4.2f} s  solve {row['solve_s']:6.2f} s  "
+        line = (f"dv {dv:6.4f} km/h  dt {dt:4.2f} s  solve {row['solve_s']:6.2f} s  "
                 f"E_dp {row['dp_energy_kJ']:8.2f} kJ (trace {row['trace_energy_qs_kJ']:8.2f})  "
                 f"predicted saving {row['predicted_saving_pct']:5.2f} %  distance {row['dp_distance_pct']:+.3f} %")
         if args.replay:
