@@ -203,6 +203,8 @@ def evaluate(agent_name: Any, env_id: str, env_kwargs: Mapping[str, Any] | None 
                                                                            type(agent_name).__name__)
     result: dict[str, Any] = {
         "agent": str(name),
+        # an oracle (e.g. ``dp``) knows the future: a bound, never a peer (labelled in every table)
+        **({"oracle": True} if getattr(agent, "oracle", False) else {}),
         "env": env_id,
         "env_kwargs": kwargs,
         **({"agent_kwargs": dict(agent_kwargs)} if agent_kwargs else {}),
@@ -237,7 +239,8 @@ def format_table(result: Mapping[str, Any]) -> str:
     """A text table: one row per episode (by seed) and the mean; the columns are the
     evaluate schema's keys (:data:`otd_gym.metrics.METRIC_KEYS`)."""
     kw = " ".join(f"{k}={json.dumps(to_jsonable(v))}" for k, v in result.get("env_kwargs", {}).items())
-    lines = [f"agent: {result['agent']}   env: {result['env']}" + (f"   kwargs: {kw}" if kw else "")]
+    label = f"{result['agent']} [ORACLE: knows the whole trace in advance]" if result.get("oracle") else result["agent"]
+    lines = [f"agent: {label}   env: {result['env']}" + (f"   kwargs: {kw}" if kw else "")]
     header = ["seed"] + [h for _, h, _ in _COLUMNS]
     body = []
     for row in result["episodes"]:

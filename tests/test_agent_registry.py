@@ -71,3 +71,12 @@ def test_cli_errors_are_one_line_without_usage_block():
     assert proc.returncode == 2
     assert "usage:" not in proc.stderr and "Traceback" not in proc.stderr
     assert "unknown agent 'nosuch'; allowed:" in proc.stderr.splitlines()[0]
+
+
+def test_an_oracle_is_labelled_in_the_result_and_the_table():
+    from otd_gym.evaluate import format_table
+
+    res = evaluate("dp", CYCLE, {"window_s": 40}, episodes=1, seed=3)
+    assert res["oracle"] is True
+    assert "ORACLE" in format_table(res).splitlines()[0]
+    assert "oracle" not in evaluate("otd", CYCLE, {"window_s": 5})
