@@ -15,7 +15,8 @@ by its value at the even distribution ``Td/4``:
 * ``Je_hat = sum P_el,i(T_i) / |same at even|``, eq. (22), on the motor map (battery power,
   so regeneration counts with its sign when ``regen=True``).
 
-``w`` is the fuzzy weight of ``|beta/beta_max|`` and ``|a_y/a_y,max|`` (Table 1, eqs. 27-28).
+``w`` is the fuzzy weight of ``|beta/beta_max|`` and ``|a_y/a_y,max|`` (Table 1, eqs. 27-28),
+or a fixed number in [0, 1] given as ``OTD(env, w=...)`` (the trade-off front of eq. 26).
 
 Real time (``otd``): the economy optimum ``T_e`` is the offline SQP table p(n, Td) (eqs.
 23-28, Fig. 6). The blend is solved as the weighted least squares
@@ -119,11 +120,18 @@ def otd_allocate(
     omega: np.ndarray, tmax: np.ndarray, tgen: np.ndarray, regen: bool, mass: float, a: float,
     b: float, track: float, rw: float, gear: float, eta_g: float, fuzzy: np.ndarray,
     p_table: np.ndarray, envelope: np.ndarray, loss: np.ndarray, speed_max: float,
-    torque_max: float, out: np.ndarray,
+    torque_max: float, out: np.ndarray, w_fixed: float = -1.0,
 ) -> float:
-    """Real-time OTD: wheel torques [N m] into ``out``; returns the fuzzy weight w."""
-    mu_mean = 0.25 * (mu[0] + mu[1] + mu[2] + mu[3])
-    w = fuzzy_weight_nb(fuzzy, beta, ay, u, mu_mean)
+    """Real-time OTD: wheel torques [N m] into ``out``; returns the weight w used.
+
+    ``w_fixed`` in [0, 1] replaces the fuzzy weight (eq. 27-28); a negative value (the
+    default) keeps the fuzzy one. Friction braking (``td < 0``, no regeneration) always
+    takes ``w = 1``: there is no battery power to economise."""
+    if w_fixed >= 0.0:
+        w = w_fixed
+    else:
+        mu_mean = 0.25 * (mu[0] + mu[1] + mu[2] + mu[3])
+        w = fuzzy_weight_nb(fuzzy, beta, ay, u, mu_mean)
     if td < 0.0 and not regen:
         w = 1.0  # friction braking: no battery power to economise, stability decides
     lo, hi, cs, js_const, js_norm = otd_problem(fz, mu, ay, tmax, tgen, td, mass, a, b, rw, gear, eta_g)
@@ -163,13 +171,39 @@ def otd_allocate(
     return w
 
 
+def check_weight(w: object) -> float | None:
+    """``w`` as a float in [0, 1], or None; anything else raises ValueError naming it."""
+    if w is None:
+        return None
+    if isinstance(w, bool) or not isinstance(w, (int, float, np.integer, np.floating)):
+        raise ValueError(f"OTD weight w = {w!r}; allowed: None (fuzzy weight) or a number in [0, 1]")
+    wf = float(w)
+    if not (0.0 <= wf <= 1.0):  # also rejects NaN
+        raise ValueError(f"OTD weight w = {w!r} is outside the allowed range [0, 1] "
+                         "(or None for the fuzzy weight)")
+    return wf
+
+
 class OTD(Baseline):
-    """The paper's OTD in real time (see module docstring)."""
+    """The paper's OTD in real time (see module docstring).
+
+    Parameters
+    ----------
+    env : the env (its core's configuration and observation scales are read)
+    w : None (default) for the paper's fuzzy weight ``w(beta, a_y)`` of eqs. (27-28), or
+        a fixed weight in [0, 1] of eq. (26): ``J = w Js_hat + (1 - w) Je_hat``; 0 is the
+        economy end, 1 the tyre-workload (stability) end. Friction braking without
+        regeneration keeps ``w = 1`` whatever is given (no battery power to save).
+    """
 
     name = "otd"
 
-    def __init__(self, env) -> None:
+    def __init__(self, env, w: float | None = None) -> None:
         super().__init__(env)
+        self.w = check_weight(w)
+        self._w_arg = -1.0 if self.w is None else self.w
+        if self.w is not None:
+            self.name = f"otd-w{self.w:g}"
         cfg = self.cfg
         self.model = cfg.motor
         self.table = economy_split(self.model)
@@ -194,7 +228,7 @@ class OTD(Baseline):
         args = self.inputs(o)
         t = self.table
         self.last_w = otd_allocate(*args, *self.consts, self.fuzzy, t.p, t.envelope, t.loss,
-                                   t.speed_max, t.torque_max, self._out)
+                                   t.speed_max, t.torque_max, self._out, self._w_arg)
         return self._out.copy()
 
 
@@ -236,5 +270,5 @@ class OTDExact(OTD):
         return np.asarray(best_t, float)
 
 
-__all__ = ["OTD", "OTDExact", "battery_power", "otd_allocate", "otd_problem"]
+__all__ = ["OTD", "OTDExact", "battery_power", "check_weight", "otd_allocate", "otd_problem"]
 
