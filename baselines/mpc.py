@@ -91,6 +91,7 @@ from typing import Any
 
 import numpy as np
 import osqp
+from numba import njit
 from scipy import sparse
 
 from baselines.base import Baseline
@@ -100,23 +101,317 @@ from otd_gym.control.reference import U_MIN_CONTROL, desired_motion, reference_v
 from otd_gym.envs import spaces as S
 from otd_gym.params import G
 
-_T_SCALE = 100.0  # [N m] torque unit of the QP's variables (conditioning)
-_P_SCALE = 1000.0  # [W] power unit of the epigraph variables
+T_SCALE = 100.0  # [N m] torque unit of the QP's variables (conditioning)
+P_SCALE = 1000.0  # [W] power unit of the epigraph variables
 
 
-def _expm(a: np.ndarray) -> np.ndarray:
-    """Matrix exponential by scaling and squaring with a Taylor series (small matrices)."""
-    norm = np.abs(a).sum(axis=1).max()
-    s = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
-    x = a / (2.0 ** s)
-    out = np.eye(a.shape[0])
-    term = np.eye(a.shape[0])
+# layout of the kernel's input vector ``x`` (what the observation gives, SI)
+X_U, X_BETA, X_R, X_AY, X_TD, X_REGEN, X_FDIST, X_HASPREV = range(8)
+X_TPREV, X_FZ, X_MU, X_OMEGA, X_TMAX, X_TGEN, X_ALPHA = 8, 12, 16, 20, 24, 28, 32
+X_STEER, X_SREF = 36, 39
+N_X = 43
+# layout of the constants vector ``c``
+(K_M, K_IZ, K_A, K_B, K_RW, K_MEQ, K_CDA, K_FROLL, K_GEAR, K_ETA, K_BY, K_CY, K_EY, K_KCU,
+ K_HCURV, K_TRACK, K_QR, K_QB, K_QU, K_QTD, K_LAM, K_QDT, K_RHO, K_UMIN) = range(24)
+N_K = 24
+# layout of the kernel's ``info`` output
+I_LO, I_HI, I_TE, I_CAP, I_FY, I_CF, I_CR, I_FRES = 0, 4, 8, 12, 16, 20, 21, 22
+N_INFO = 23
+
+
+@njit(cache=True)
+def _expm4(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential of a 4 x 4 matrix (scaling and squaring, Taylor to order 9)."""
+    norm = 0.0
+    for i in range(4):
+        s = 0.0
+        for j in range(4):
+            s += abs(a[i, j])
+        norm = max(norm, s)
+    sq = 0
+    if norm > 0.5:
+        sq = int(math.ceil(math.log2(norm))) + 1
+    x = a / (2.0 ** sq)
+    out = np.eye(4)
+    term = np.eye(4)
     for k in range(1, 10):
-        term = term @ x / k
-        out = out + term
-    for _ in range(s):
+        term = (term @ x) / k
+        out += term
+    for _ in range(sq):
         out = out @ out
     return out
+
+
+@njit(cache=True)
+def _wheel_power(loss: np.ndarray, speed_max: float, torque_max: float, t: float, om: float,
+                 gear: float, eta_g: float, regen: bool) -> float:
+    """Battery power [W] of one wheel at wheel torque ``t`` [N m], wheel speed ``om`` [rad/s]."""
+    tw = np.zeros(4)
+    w = np.full(4, om)
+    tw[0] = t
+    return battery_power(loss, speed_max, torque_max, tw, w, gear, eta_g, regen)
+
+
+@njit(cache=True)
+def qp_kernel(x: np.ndarray, c: np.ndarray, refv: np.ndarray, h: np.ndarray, t_mid: np.ndarray,
+              t_end: np.ndarray, blk: np.ndarray, block_start: np.ndarray, block_dur: np.ndarray,
+              fc: np.ndarray, fs: np.ndarray, p_tab: np.ndarray, env_tab: np.ndarray,
+              loss: np.ndarray, speed_max: float, torque_max: float,
+              P: np.ndarray, q: np.ndarray, A: np.ndarray, lo_c: np.ndarray, up_c: np.ndarray,
+              info: np.ndarray) -> None:
+    """Linearise at the measured state ``x`` and write the QP of the module docstring into
+    the dense ``P`` (nz x nz, symmetric), ``q``, ``A`` (n_con x nz), ``lo_c``, ``up_c``, in
+    the QP's variables ``z = (T / T_SCALE, s, p / P_SCALE)`` (all overwritten). ``info``
+    receives ``lo, hi, te, cap, fy_est`` (4 each) [N m, N], ``Cf, Cr`` [N/rad], ``F_res`` [N]."""
+    n = h.size
+    nb = block_dur.size
+    nf = fc.size
+    nt = 4 * nb
+    m, iz, a, b, rw = c[K_M], c[K_IZ], c[K_A], c[K_B], c[K_RW]
+    gear, eta = c[K_GEAR], c[K_ETA]
+    u_min = c[K_UMIN]
+    u_meas = x[X_U]
+    u = max(u_meas, u_min)
+    lateral = u_meas >= u_min
+    td = x[X_TD]
+    regen = x[X_REGEN] > 0.5
+    fz = x[X_FZ:X_FZ + 4]
+    mu = x[X_MU:X_MU + 4]
+    omega = x[X_OMEGA:X_OMEGA + 4]
+    lo = np.empty(4)
+    hi = np.empty(4)
+    for i in range(4):
+        hi[i] = x[X_TMAX + i] * gear * eta
+        lo[i] = -x[X_TGEN + i] * gear / eta
+    mu_mean = 0.25 * (mu[0] + mu[1] + mu[2] + mu[3])
+    v0 = u_meas * math.tan(x[X_BETA])
+    r0 = x[X_R]
+    # secant cornering stiffness of each tyre at its slip angle (eq. 15)
+    cw = np.empty(4)
+    for i in range(4):
+        al = x[X_ALPHA + i]
+        d = mu[i] * max(fz[i], 0.0)
+        bb = c[K_BY] / max(mu[i], 1e-3)
+        c0 = bb * c[K_CY] * d
+        xx = bb * math.tan(al)
+        if abs(xx) < 1e-4:
+            cw[i] = c0
+        else:
+            fy = d * math.sin(c[K_CY] * math.atan(xx - c[K_EY] * (xx - math.atan(xx))))
+            cw[i] = max(fy / math.tan(al), 0.05 * c0)
+    cf, cr = cw[0] + cw[1], cw[2] + cw[3]
+    # lateral model; augmented with the inputs (M_z, delta) for the zero-order hold
+    E = np.zeros((4, 4))
+    E[0, 0] = -(cf + cr) / (m * u)
+    E[0, 1] = (b * cr - a * cf) / (m * u) - u
+    E[1, 0] = (b * cr - a * cf) / (iz * u)
+    E[1, 1] = -(a * a * cf + b * b * cr) / (iz * u)
+    E[1, 2] = 1.0 / iz
+    E[0, 3] = cf / m
+    E[1, 3] = a * cf / iz
+    # previews (linear between the given times, held after)
+    st_t = np.array([0.0, 0.25, 0.5])
+    st_v = x[X_STEER:X_STEER + 3].copy()
+    sp_t = np.array([0.0, 0.5, 1.0, 2.0])
+    sp_v = x[X_SREF:X_SREF + 4].copy()
+    d_mid = np.interp(t_mid, st_t, st_v)
+    d_end = np.interp(t_end, st_t, st_v)
+    u_ref = np.interp(t_end, sp_t, sp_v)
+    # free response Y0 and sensitivities L (per unit M_z of each block) at the step ends
+    yv, yr = v0, r0
+    Lv = np.zeros(nb)
+    Lr = np.zeros(nb)
+    Y0 = np.empty((n, 2))
+    L = np.empty((n, 2, nb))
+    h_last = -1.0
+    Ed = np.eye(4)
+    for k in range(n):
+        if h[k] != h_last:
+            Ed = _expm4(E * h[k])
+            h_last = h[k]
+        nv = Ed[0, 0] * yv + Ed[0, 1] * yr + Ed[0, 3] * d_mid[k]
+        nr = Ed[1, 0] * yv + Ed[1, 1] * yr + Ed[1, 3] * d_mid[k]
+        yv, yr = nv, nr
+        for j in range(nb):
+            lv = Ed[0, 0] * Lv[j] + Ed[0, 1] * Lr[j]
+            lr = Ed[1, 0] * Lv[j] + Ed[1, 1] * Lr[j]
+            Lv[j], Lr[j] = lv, lr
+        Lv[blk[k]] += Ed[0, 2]
+        Lr[blk[k]] += Ed[1, 2]
+        Y0[k, 0], Y0[k, 1] = yv, yr
+        L[k, 0, :] = Lv
+        L[k, 1, :] = Lr
+    # longitudinal: u_k = u0 - t_k F_res / m_eq + sum_b tau_kb S_b / (r_w m_eq)
+    f_res = c[K_CDA] * u_meas * abs(u_meas) + (c[K_FROLL] if u_meas > 0.05 else 0.0) + x[X_FDIST]
+    tau = np.zeros((n, nb))
+    acc = np.zeros(nb)
+    for k in range(n):
+        acc[blk[k]] += h[k]
+        tau[k, :] = acc
+    # quadratic cost in the block moments (Hm, gm) and the block torque sums (Hs, gs)
+    Hm = np.zeros((nb, nb))
+    gm = np.zeros(nb)
+    Hs = np.zeros((nb, nb))
+    gs = np.zeros(nb)
+    kk = 1.0 / (rw * c[K_MEQ])
+    for k in range(n):
+        if lateral:
+            r_ref = desired_motion(refv, u, d_end[k], mu_mean)[0]
+            wr = h[k] * c[K_QR]
+            wb = h[k] * c[K_QB] / (u * u)
+            er = Y0[k, 1] - r_ref
+            ev = Y0[k, 0]
+            for i in range(nb):
+                gm[i] += wr * L[k, 1, i] * er + wb * L[k, 0, i] * ev
+                for j in range(nb):
+                    Hm[i, j] += wr * L[k, 1, i] * L[k, 1, j] + wb * L[k, 0, i] * L[k, 0, j]
+        wu = h[k] * c[K_QU]
+        eu = u_meas - t_end[k] * f_res / c[K_MEQ] - u_ref[k]
+        for i in range(nb):
+            gs[i] += wu * tau[k, i] * kk * eu
+            for j in range(nb):
+                Hs[i, j] += wu * tau[k, i] * tau[k, j] * kk * kk
+    for i in range(nb):
+        wtd = block_dur[i] * c[K_QTD]
+        Hs[i, i] += wtd
+        gs[i] -= wtd * td
+    kM = np.array([-1.0, 1.0, -1.0, 1.0]) * c[K_TRACK] / (2.0 * rw)  # M_z per wheel torque
+    H = np.zeros((nt, nt))
+    g = np.zeros(nt)
+    for bi in range(nb):
+        for i in range(4):
+            g[4 * bi + i] += kM[i] * gm[bi] + gs[bi]
+            for bj in range(nb):
+                for j in range(4):
+                    H[4 * bi + i, 4 * bj + j] += kM[i] * kM[j] * Hm[bi, bj] + Hs[bi, bj]
+    # economy: energy-optimal split of the demand, local power model of each wheel
+    wm = omega * gear
+    te = np.zeros(4)
+    if td >= 0.0:
+        tm_e = economy_torques_nb(p_tab, env_tab, loss, speed_max, torque_max, td / eta, wm, gear)
+        for i in range(4):
+            te[i] = tm_e[i] * gear * eta
+    else:
+        tm_e = economy_torques_nb(p_tab, env_tab, loss, speed_max, torque_max, td * eta, wm, gear)
+        for i in range(4):
+            te[i] = tm_e[i] * gear / eta
+    hc = c[K_HCURV]
+    kap = np.empty(4)
+    s_pos = np.empty(4)
+    s_neg = np.empty(4)
+    for i in range(4):
+        sg = 1.0 if te[i] >= 0.0 else -1.0
+        t0 = te[i] if abs(te[i]) > hc else sg * hc
+        p0 = _wheel_power(loss, speed_max, torque_max, t0, omega[i], gear, eta, regen)
+        p1 = _wheel_power(loss, speed_max, torque_max, t0 + sg * hc, omega[i], gear, eta, regen)
+        p2 = _wheel_power(loss, speed_max, torque_max, t0 + 2.0 * sg * hc, omega[i], gear, eta, regen)
+        kap[i] = max((p0 - 2.0 * p1 + p2) / (hc * hc), c[K_KCU])
+        s_pos[i] = _wheel_power(loss, speed_max, torque_max, hc, omega[i], gear, eta, regen) / hc
+        s_neg[i] = -_wheel_power(loss, speed_max, torque_max, -hc, omega[i], gear, eta, regen) / hc
+        if s_neg[i] > s_pos[i]:  # keep the epigraph convex (reverse rotation)
+            s_neg[i] = s_pos[i]
+    lam = c[K_LAM]
+    for bi in range(nb):
+        for i in range(4):
+            k = 4 * bi + i
+            wgt = block_dur[bi] * lam * 0.5 * kap[i]
+            s_ref = s_pos[i] if td >= 0.0 else s_neg[i]
+            H[k, k] += wgt
+            g[k] += -wgt * te[i] - 0.5 * block_dur[bi] * lam * s_ref
+    # move penalty |T_0 - T_prev|^2 + sum_b |T_b - T_b-1|^2
+    qdt = c[K_QDT]
+    if qdt > 0.0:
+        for bi in range(nb):
+            for i in range(4):
+                k = 4 * bi + i
+                if bi == 0:
+                    if x[X_HASPREV] > 0.5:
+                        H[k, k] += qdt
+                        g[k] -= qdt * x[X_TPREV + i]
+                else:
+                    kp = k - 4
+                    H[k, k] += qdt
+                    H[kp, kp] += qdt
+                    H[k, kp] -= qdt
+                    H[kp, k] -= qdt
+    # -- write P, q in z (H, g are the cost 1/2 z' P z + q' z up to the factor 2) -----------
+    P[:, :] = 0.0
+    q[:] = 0.0
+    A[:, :] = 0.0
+    for i in range(nt):
+        q[i] = 2.0 * g[i] * T_SCALE
+        for j in range(nt):
+            P[i, j] = 2.0 * H[i, j] * T_SCALE * T_SCALE
+    for i in range(4):
+        P[nt + i, nt + i] = 2.0 * c[K_RHO] / 100.0
+        q[nt + i] = c[K_RHO]
+    for bi in range(nb):
+        for i in range(4):
+            q[nt + 4 + 4 * bi + i] = block_dur[bi] * lam * P_SCALE
+    # torque box and slack >= 0
+    for k in range(nt):
+        A[k, k] = T_SCALE
+        lo_c[k] = lo[k % 4]
+        up_c[k] = hi[k % 4]
+    for i in range(4):
+        A[nt + i, nt + i] = 1.0
+        lo_c[nt + i] = 0.0
+        up_c[nt + i] = np.inf
+    # friction polygon: Fy = OTD's estimate + the predicted change of the axle force
+    l_ax = a + b
+    ay = x[X_AY]
+    fyf, fyr = m * ay * b / l_ax, m * ay * a / l_ax
+    sf, sr = max(fz[0] + fz[1], 1.0), max(fz[2] + fz[3], 1.0)
+    share = np.array([fz[0] / sf, fz[1] / sf, fz[2] / sr, fz[3] / sr])
+    fy_est = np.array([fyf * share[0], fyf * share[1], fyr * share[2], fyr * share[3]])
+    cosn = math.cos(math.pi / nf)
+    r0w = nt + 4
+    dfy_c = np.zeros(4)
+    dfy_m = np.zeros((4, nb))  # d Fy_i / d M_z of each block
+    for bi in range(nb):
+        sb = block_start[bi]
+        dfy_c[:] = 0.0
+        dfy_m[:, :] = 0.0
+        if sb > 0 and lateral:
+            dv, dr = Y0[sb - 1, 0] - v0, Y0[sb - 1, 1] - r0
+            dd = d_end[sb - 1] - st_v[0]
+            dff = cf * (dd - (dv + a * dr) / u)
+            dfr = -cr * (dv - b * dr) / u
+            dfy_c[0], dfy_c[1] = share[0] * dff, share[1] * dff
+            dfy_c[2], dfy_c[3] = share[2] * dfr, share[3] * dfr
+            for j in range(nb):
+                smf = -cf * (L[sb - 1, 0, j] + a * L[sb - 1, 1, j]) / u
+                smr = -cr * (L[sb - 1, 0, j] - b * L[sb - 1, 1, j]) / u
+                dfy_m[0, j], dfy_m[1, j] = share[0] * smf, share[1] * smf
+                dfy_m[2, j], dfy_m[3, j] = share[2] * smr, share[3] * smr
+        for i in range(4):
+            cap = mu[i] * max(fz[i], 0.0)
+            fy0 = fy_est[i] + dfy_c[i]
+            for jf in range(nf):
+                row = r0w + (bi * 4 + i) * nf + jf
+                for bj in range(bi):
+                    for w in range(4):
+                        A[row, 4 * bj + w] = fs[jf] * dfy_m[i, bj] * kM[w] * T_SCALE
+                A[row, 4 * bi + i] = fc[jf] / rw * T_SCALE
+                A[row, nt + i] = -1.0
+                lo_c[row] = -np.inf
+                up_c[row] = cap * cosn - fs[jf] * fy0
+            info[I_CAP + i] = cap
+    # epigraph of each wheel's battery power: p >= s_+ T, p >= s_- T
+    r1 = r0w + nb * 4 * nf
+    for k in range(nt):
+        for side in range(2):
+            row = r1 + 2 * k + side
+            A[row, k] = (s_pos[k % 4] if side == 0 else s_neg[k % 4]) * T_SCALE
+            A[row, nt + 4 + k] = -P_SCALE
+            lo_c[row] = -np.inf
+            up_c[row] = 0.0
+    for i in range(4):
+        info[I_LO + i] = lo[i]
+        info[I_HI + i] = hi[i]
+        info[I_TE + i] = te[i]
+        info[I_FY + i] = fy_est[i]
+    info[I_CF], info[I_CR], info[I_FRES] = cf, cr, f_res
 
 
 def _check_num(name: str, value: Any, lo: float, hi: float, lo_open: bool = False) -> float:
@@ -215,6 +510,15 @@ class MPC(Baseline):
         self.kM = self.track / (2.0 * self.rw) * np.array([-1.0, 1.0, -1.0, 1.0])  # M_z per N m
         th = np.pi / self.n_facets + 2.0 * np.pi * np.arange(self.n_facets) / self.n_facets
         self.fc, self.fs = np.cos(th), np.sin(th)
+        k = np.zeros(N_K)
+        k[K_M], k[K_IZ], k[K_A], k[K_B], k[K_RW] = v.mass, v.yaw_inertia, v.a, v.b, v.wheel_radius
+        k[K_MEQ], k[K_CDA], k[K_FROLL] = self.m_eq, self.cda, self.f_roll
+        k[K_GEAR], k[K_ETA] = self.gear, self.eta_g
+        k[K_BY], k[K_CY], k[K_EY] = cfg.tyre.by, cfg.tyre.cy, cfg.tyre.ey
+        k[K_KCU], k[K_HCURV], k[K_TRACK] = self.k_copper_w, self.h_curv, v.track
+        k[K_QR], k[K_QB], k[K_QU], k[K_QTD] = self.q_r, self.q_beta, self.q_u, self.q_td
+        k[K_LAM], k[K_QDT], k[K_RHO], k[K_UMIN] = self.lam_e, self.q_dT, self.rho_slack, U_MIN_CONTROL
+        self._consts = k
         self._setup_qp()
         self.reset()
 
@@ -255,6 +559,12 @@ class MPC(Baseline):
         self._a_rows = np.concatenate(rows)
         self._a_cols = np.concatenate(cols)
         self.n_con = r1 + 2 * nt
+        self._P = np.zeros((self.nz, self.nz))
+        self._q = np.zeros(self.nz)
+        self._A = np.zeros((self.n_con, self.nz))
+        self._l = np.zeros(self.n_con)
+        self._u = np.zeros(self.n_con)
+        self._info = np.zeros(N_INFO)
         self._pmap = self._csc_order(self._p_rows, self._p_cols, self.nz, self.nz)
         self._amap = self._csc_order(self._a_rows, self._a_cols, self.n_con, self.nz)
         # placeholder values (diagonally dominant, no structural zero); the first step updates them
@@ -283,243 +593,47 @@ class MPC(Baseline):
             self.reset()
         return super().predict(obs, state, episode_start, deterministic)
 
-    def _stiffness(self, o: dict[str, np.ndarray], fz: np.ndarray, mu: np.ndarray) -> tuple[float, float]:
-        """Secant axle cornering stiffnesses [N/rad] at the observed slip angles (eq. 15)."""
-        ty = self.tyre
-        c = np.empty(4)
-        for i, w in enumerate(S.WHEELS):
-            al = float(o[f"slip_angle_{w}"])
-            d = mu[i] * max(fz[i], 0.0)
-            bb = ty.by / max(mu[i], 1e-3)
-            c0 = bb * ty.cy * d
-            x = bb * math.tan(al)
-            if abs(x) < 1e-4:
-                c[i] = c0
-            else:
-                fy = d * math.sin(ty.cy * math.atan(x - ty.ey * (x - math.atan(x))))
-                c[i] = max(fy / math.tan(al), 0.05 * c0)
-        return c[0] + c[1], c[2] + c[3]
-
-    def _power_model(self, te: np.ndarray, omega: np.ndarray, regen: bool
-                     ) -> tuple[np.ndarray, np.ndarray]:
-        """Each wheel's battery power ``P_i(T)`` [W] (motor map and reducer) as a convex
-        model: the slopes ``s_+ = P(h) / h`` (driving) and ``s_- = P(-h) / (-h)`` (braking)
-        of the piecewise-linear part and the one-sided chord curvature ``kappa`` around
-        ``te`` [W/(N m)^2] (on the side of ``te``), floored at the copper-loss curvature.
-        Returns ``kappa (4,)`` and ``slope (2, 4)`` (row 0 ``s_+``, row 1 ``s_-``)."""
-        tb = self.table
-        h = self.h_curv
-        one = np.zeros(4)
-        om = np.zeros(4)
-
-        def pw(i: int, t: float) -> float:
-            one[:] = 0.0
-            one[0] = t
-            om[:] = omega[i]
-            return battery_power(tb.loss, tb.speed_max, tb.torque_max, one, om, self.gear,
-                                 self.eta_g, regen)
-
-        kap = np.empty(4)
-        slope = np.empty((2, 4))
-        for i in range(4):
-            sg = 1.0 if te[i] >= 0.0 else -1.0
-            t0 = te[i] if abs(te[i]) > h else sg * h
-            c = (pw(i, t0) - 2.0 * pw(i, t0 + sg * h) + pw(i, t0 + 2.0 * sg * h)) / (h * h)
-            kap[i] = max(c, self.k_copper_w)
-            slope[0, i] = pw(i, h) / h
-            slope[1, i] = -pw(i, -h) / h
-            if slope[1, i] > slope[0, i]:  # keep the epigraph convex (reverse rotation)
-                slope[1, i] = slope[0, i]
-        return kap, slope
+    def kernel_input(self, o: dict[str, np.ndarray]) -> np.ndarray:
+        """The observation's quantities (SI) and this controller's memory as the kernel's ``x``."""
+        W = S.WHEELS
+        x = np.empty(N_X)
+        x[X_U], x[X_BETA], x[X_R] = o["speed"], o["sideslip"], o["yaw_rate"]
+        x[X_AY], x[X_TD] = o["accel_y"], o["driver_torque_demand"]
+        x[X_REGEN] = 1.0 if o["regen"] > 0.5 else 0.0
+        x[X_FDIST] = self.f_dist
+        x[X_HASPREV] = 0.0 if self.t_prev is None else 1.0
+        x[X_TPREV:X_TPREV + 4] = 0.0 if self.t_prev is None else self.t_prev
+        for i, w in enumerate(W):
+            x[X_FZ + i] = o[f"load_{w}"]
+            x[X_MU + i] = o[f"mu_{w}"]
+            x[X_OMEGA + i] = o[f"wheel_speed_{w}"] / self.rw
+            x[X_TMAX + i] = o[f"motor_torque_max_{w}"]
+            x[X_TGEN + i] = o[f"motor_regen_max_{w}"]
+            x[X_ALPHA + i] = o[f"slip_angle_{w}"]
+        x[X_STEER:X_STEER + 3] = (o["steer"], o["steer_0.25s"], o["steer_0.5s"])
+        x[X_SREF:X_SREF + 4] = (o["speed_ref"], o["speed_ref_0.5s"], o["speed_ref_1s"],
+                                o["speed_ref_2s"])
+        return x
 
     def qp_data(self, o: dict[str, np.ndarray]) -> dict[str, Any]:
-        """Linearise at the observed state and build the QP (dense pieces, SI torques).
+        """Linearise at the observed state and build the QP (:func:`qp_kernel`).
 
-        Returns a dict with ``P`` (nz x nz, full symmetric, in QP variables), ``q``, ``A``
-        (dense), ``l``, ``u`` and the bounds ``lo``, ``hi`` [N m] and facts used by the tests.
+        Returns ``P`` (dense, symmetric), ``q``, ``A`` (dense), ``l``, ``u`` in the QP's
+        variables ``z = (T / T_SCALE, s, p / P_SCALE)``, and ``lo``, ``hi`` (torque bounds),
+        ``te`` (economy split) [N m], ``cap`` (mu Fz), ``fy_est`` [N], ``cf``, ``cr``
+        [N/rad], ``f_res`` [N].
         """
-        W = S.WHEELS
-        nb, nf, n = self.n_blocks, self.n_facets, self.n_steps
-        nt, nz = self.nt, self.nz
-        u_meas = float(o["speed"])
-        u = max(u_meas, U_MIN_CONTROL)
-        lateral = u_meas >= U_MIN_CONTROL
-        fz = np.array([o[f"load_{w}"] for w in W])
-        mu = np.array([o[f"mu_{w}"] for w in W])
-        omega = np.array([o[f"wheel_speed_{w}"] for w in W]) / self.rw
-        tmax = np.array([o[f"motor_torque_max_{w}"] for w in W])
-        tgen = np.array([o[f"motor_regen_max_{w}"] for w in W])
-        regen = bool(o["regen"] > 0.5)
-        td = float(o["driver_torque_demand"])
-        hi = tmax * self.gear * self.eta_g
-        lo = -tgen * self.gear / self.eta_g
-        mu_mean = float(mu.mean())
-        beta = float(o["sideslip"])
-        v0 = u_meas * math.tan(beta)
-        r0 = float(o["yaw_rate"])
-        # -- lateral model (v, r) with inputs (M_z, delta) ------------------------------
-        cf, cr = self._stiffness(o, fz, mu)
-        m, iz, a, b = self.m, self.iz, self.a, self.b
-        A = np.array([[-(cf + cr) / (m * u), (b * cr - a * cf) / (m * u) - u],
-                      [(b * cr - a * cf) / (iz * u), -(a * a * cf + b * b * cr) / (iz * u)]])
-        B = np.array([[0.0, cf / m], [1.0 / iz, a * cf / iz]])
-        disc = {}
-        for hk in np.unique(self.h):
-            E = np.zeros((4, 4))
-            E[:2, :2], E[:2, 2:] = A, B
-            Ed = _expm(E * hk)
-            disc[hk] = (Ed[:2, :2], Ed[:2, 2], Ed[:2, 3])
-        # steer and speed previews
-        st_t = np.array([0.0, 0.25, 0.5])
-        st_v = np.array([o["steer"], o["steer_0.25s"], o["steer_0.5s"]], dtype=float)
-        delta_mid = np.interp(self.t_mid, st_t, st_v)
-        delta_end = np.interp(self.t_end, st_t, st_v)
-        sp_t = np.array([0.0, 0.5, 1.0, 2.0])
-        sp_v = np.array([o["speed_ref"], o["speed_ref_0.5s"], o["speed_ref_1s"], o["speed_ref_2s"]],
-                        dtype=float)
-        u_ref = np.interp(self.t_end, sp_t, sp_v)
-        # free response y0_k and the sensitivity L_k (per unit M_z of each block)
-        y = np.array([v0, r0])
-        Ls = np.zeros((2, nb))
-        Y0 = np.empty((n, 2))
-        L = np.empty((n, 2, nb))
-        for k in range(n):
-            Ad, bm, bd = disc[self.h[k]]
-            y = Ad @ y + bd * delta_mid[k]
-            Ls = Ad @ Ls
-            Ls[:, self.blk[k]] += bm
-            Y0[k], L[k] = y, Ls
-        r_ref = np.array([desired_motion(self.refv, u, float(d), mu_mean)[0] for d in delta_end])
-        # -- longitudinal: u_k = u0 + sum_b tau_kb (S_b / r_w - F_res) / m_eq ---------
-        f_res = self.cda * u_meas * abs(u_meas) + (self.f_roll if u_meas > 0.05 else 0.0) + self.f_dist
-        tau = np.zeros((n, nb))
-        acc = np.zeros(nb)
-        for k in range(n):
-            acc[self.blk[k]] += self.h[k]
-            tau[k] = acc
-        U0 = u_meas - self.t_end * f_res / self.m_eq
-        Lu = tau / (self.rw * self.m_eq)  # du_k / dS_b
-        # -- maps from torques (SI) to block yaw moments and sums -----------------------
-        EM = np.zeros((nb, nt))
-        ES = np.zeros((nb, nt))
-        for bb in range(nb):
-            EM[bb, 4 * bb:4 * bb + 4] = self.kM
-            ES[bb, 4 * bb:4 * bb + 4] = 1.0
-        H = np.zeros((nt, nt))
-        g = np.zeros(nt)
-        if lateral:
-            wr = self.h * self.q_r
-            wb = self.h * self.q_beta / (u * u)
-            Lr = L[:, 1, :]  # (n, nb)
-            Lv = L[:, 0, :]
-            er = Y0[:, 1] - r_ref
-            ev = Y0[:, 0]
-            Hm = Lr.T @ (wr[:, None] * Lr) + Lv.T @ (wb[:, None] * Lv)
-            gm = Lr.T @ (wr * er) + Lv.T @ (wb * ev)
-            H += EM.T @ Hm @ EM
-            g += EM.T @ gm
-        wu = self.h * self.q_u
-        eu = U0 - u_ref
-        H += ES.T @ (Lu.T @ (wu[:, None] * Lu)) @ ES
-        g += ES.T @ (Lu.T @ (wu * eu))
-        wtd = self.block_dur * self.q_td
-        H += ES.T @ np.diag(wtd) @ ES
-        g += ES.T @ (-wtd * td)
-        # economy: quadratic around the energy-optimal split of the driver's demand
         tb = self.table
-        wm = omega * self.gear
-        if td >= 0.0:
-            tm_e = economy_torques_nb(tb.p, tb.envelope, tb.loss, tb.speed_max, tb.torque_max,
-                                      td / self.eta_g, wm, self.gear)
-            te = tm_e * self.gear * self.eta_g
-        else:
-            tm_e = economy_torques_nb(tb.p, tb.envelope, tb.loss, tb.speed_max, tb.torque_max,
-                                      td * self.eta_g, wm, self.gear)
-            te = tm_e * self.gear / self.eta_g
-        kap, slope = self._power_model(te, omega, regen)
-        # the linear part of the power on the demand's side is the propulsion the driver
-        # asks for: it is taken out (cost p - s_ref T), so only circulating power costs
-        s_ref = slope[0] if td >= 0.0 else slope[1]
-        for bb in range(nb):
-            sl = slice(4 * bb, 4 * bb + 4)
-            wgt = self.block_dur[bb] * self.lam_e * 0.5 * kap
-            H[sl, sl] += np.diag(wgt)
-            g[sl] += -wgt * te - 0.5 * self.block_dur[bb] * self.lam_e * s_ref
-        # move penalty
-        if self.q_dT > 0.0:
-            D = np.zeros((4 * nb, nt))
-            D[:4, :4] = np.eye(4)
-            for bb in range(1, nb):
-                D[4 * bb:4 * bb + 4, 4 * bb:4 * bb + 4] = np.eye(4)
-                D[4 * bb:4 * bb + 4, 4 * (bb - 1):4 * bb] = -np.eye(4)
-            ref = np.zeros(4 * nb)
-            if self.t_prev is not None:
-                ref[:4] = self.t_prev
-            else:
-                D[:4, :4] = 0.0
-            H += self.q_dT * D.T @ D
-            g += -self.q_dT * D.T @ ref
-        # -- friction polygon -------------------------------------------------------------
-        l_ax = a + b
-        ay = float(o["accel_y"])
-        fyf, fyr = m * ay * b / l_ax, m * ay * a / l_ax
-        sf, sr = max(fz[0] + fz[1], 1.0), max(fz[2] + fz[3], 1.0)
-        share = np.array([fz[0] / sf, fz[1] / sf, fz[2] / sr, fz[3] / sr])
-        fy_est = np.array([fyf, fyf, fyr, fyr]) * share
-        cap = mu * np.maximum(fz, 0.0)
-        cosn = math.cos(math.pi / nf)
-        # predicted axle-force change at each block's start (step index s_b, state before it)
-        Aineq = np.zeros((nb * 4 * nf, nz))
-        bineq = np.zeros(nb * 4 * nf)
-        for bb in range(nb):
-            s_b = self.block_start[bb]
-            if s_b == 0 or not lateral:
-                dfy_const = np.zeros(4)
-                dfy_lin = np.zeros((4, nt))
-            else:
-                yk, Lk = Y0[s_b - 1], L[s_b - 1]
-                dv, dr = yk[0] - v0, yk[1] - r0
-                dd = delta_end[s_b - 1] - st_v[0]
-                dff = cf * (dd - (dv + a * dr) / u)
-                dfr = -cr * (dv - b * dr) / u
-                # sensitivities of dFy_axle to block moments
-                sf_m = -cf * (Lk[0] + a * Lk[1]) / u
-                sr_m = -cr * (Lk[0] - b * Lk[1]) / u
-                dfy_const = share * np.array([dff, dff, dfr, dfr])
-                ax_m = np.array([sf_m, sf_m, sr_m, sr_m]) * share[:, None]  # (4, nb)
-                dfy_lin = ax_m @ EM
-            for i in range(4):
-                rows = slice((bb * 4 + i) * nf, (bb * 4 + i + 1) * nf)
-                fy0 = fy_est[i] + dfy_const[i]
-                Aineq[rows, :nt] = np.outer(self.fs, dfy_lin[i])
-                Aineq[rows, 4 * bb + i] += self.fc / self.rw
-                Aineq[rows, nt + i] = -1.0
-                bineq[rows] = cap[i] * cosn - self.fs * fy0
-        # -- assemble in QP variables z = (T / T_SCALE, s) -----------------------------
-        sc = np.concatenate([np.full(nt, _T_SCALE), np.ones(4), np.full(nt, _P_SCALE)])
-        P = np.zeros((nz, nz))
-        P[:nt, :nt] = 2.0 * H
-        P[nt:nt + 4, nt:nt + 4] = np.eye(4) * 2.0 * self.rho_slack / 100.0
-        q = np.concatenate([2.0 * g, np.full(4, self.rho_slack),
-                            np.repeat(self.block_dur, 4) * self.lam_e])
-        P = P * sc[:, None] * sc[None, :]
-        q = q * sc
-        Abox = np.zeros((nt + 4, nz))
-        Abox[:nt, :nt] = np.eye(nt)
-        Abox[nt:, nt:nt + 4] = np.eye(4)
-        lbox = np.concatenate([np.tile(lo, nb), np.zeros(4)])
-        ubox = np.concatenate([np.tile(hi, nb), np.full(4, np.inf)])
-        Aepi = np.zeros((2 * nt, nz))
-        for k in range(nt):
-            for side in range(2):
-                Aepi[2 * k + side, k] = slope[side, k % 4]
-                Aepi[2 * k + side, nt + 4 + k] = -1.0
-        Afull = np.vstack([Abox, Aineq, Aepi]) * sc[None, :]
-        lfull = np.concatenate([lbox, np.full(len(bineq) + 2 * nt, -np.inf)])
-        ufull = np.concatenate([ubox, bineq, np.zeros(2 * nt)])
-        return {"P": P, "q": q, "A": Afull, "l": lfull, "u": ufull, "lo": lo, "hi": hi, "te": te,
-                "td": td, "cap": cap, "fy_est": fy_est, "r_ref": r_ref, "u_ref": u_ref,
-                "cf": cf, "cr": cr, "f_res": f_res}
+        qp_kernel(self.kernel_input(o), self._consts, self.refv, self.h, self.t_mid, self.t_end,
+                  self.blk, self.block_start, self.block_dur, self.fc, self.fs, tb.p, tb.envelope,
+                  tb.loss, tb.speed_max, tb.torque_max, self._P, self._q, self._A, self._l,
+                  self._u, self._info)
+        inf = self._info
+        return {"P": self._P, "q": self._q, "A": self._A, "l": self._l, "u": self._u,
+                "lo": inf[I_LO:I_LO + 4].copy(), "hi": inf[I_HI:I_HI + 4].copy(),
+                "te": inf[I_TE:I_TE + 4].copy(), "cap": inf[I_CAP:I_CAP + 4].copy(),
+                "fy_est": inf[I_FY:I_FY + 4].copy(), "cf": inf[I_CF], "cr": inf[I_CR],
+                "f_res": inf[I_FRES]}
 
     def solve(self, o: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, Any]]:
         """Build, update and solve the QP; returns all blocks' torques (nb, 4) [N m] and the data."""
@@ -542,7 +656,7 @@ class MPC(Baseline):
             self.last_z = None
             return np.tile(t, (self.n_blocks, 1)), d
         self.last_z = z
-        t = np.clip(z[:self.nt].reshape(self.n_blocks, 4) * _T_SCALE, d["lo"], d["hi"])
+        t = np.clip(z[:self.nt].reshape(self.n_blocks, 4) * T_SCALE, d["lo"], d["hi"])
         return t, d
 
     def wheel_torques(self, o: dict[str, np.ndarray]) -> np.ndarray:
