@@ -105,6 +105,9 @@ T_SCALE = 100.0  # [N m] torque unit of the QP's variables (conditioning)
 P_SCALE = 1000.0  # [W] power unit of the epigraph variables
 
 
+#: columns: total, yaw (right minus left), front minus rear, diagonal; orthonormal
+HADAMARD = 0.5 * np.array([[1.0, -1.0, 1.0, -1.0], [1.0, 1.0, 1.0, 1.0], [1.0, -1.0, -1.0, 1.0],
+                           [1.0, 1.0, -1.0, -1.0]])
 # layout of the kernel's input vector ``x`` (what the observation gives, SI)
 X_U, X_BETA, X_R, X_AY, X_TD, X_REGEN, X_FDIST, X_HASPREV = range(8)
 X_TPREV, X_FZ, X_MU, X_OMEGA, X_TMAX, X_TGEN, X_ALPHA = 8, 12, 16, 20, 24, 28, 32
@@ -412,6 +415,27 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, refv: np.ndarray, h: np.ndarray, t_m
         info[I_TE + i] = te[i]
         info[I_FY + i] = fy_est[i]
     info[I_CF], info[I_CR], info[I_FRES] = cf, cr, f_res
+    # -- modal torque coordinates: T_b = HADAMARD y_b (sum, yaw, front-rear, diagonal) ----
+    # an orthogonal change of variables; the cost's strong directions (yaw moment, total)
+    # and its weak one (the economy split) become separate coordinates, which OSQP's
+    # diagonal scaling can then equilibrate
+    Hd = HADAMARD
+    tmp = np.empty((4, 4))
+    row4 = np.empty(4)
+    for bi in range(nb):
+        s0 = 4 * bi
+        for bj in range(nb):
+            t0 = 4 * bj
+            tmp[:, :] = Hd.T @ np.ascontiguousarray(P[s0:s0 + 4, t0:t0 + 4]) @ Hd
+            P[s0:s0 + 4, t0:t0 + 4] = tmp
+        q[s0:s0 + 4] = Hd.T @ np.ascontiguousarray(q[s0:s0 + 4])
+        for r in range(A.shape[0]):
+            for j in range(4):
+                acc4 = 0.0
+                for w in range(4):
+                    acc4 += A[r, s0 + w] * Hd[w, j]
+                row4[j] = acc4
+            A[r, s0:s0 + 4] = row4
 
 
 def _check_num(name: str, value: Any, lo: float, hi: float, lo_open: bool = False) -> float:
@@ -540,22 +564,30 @@ class MPC(Baseline):
         pc = np.concatenate([pc, np.arange(nt, nt + 4)])
         self._p_rows, self._p_cols = pr, pc
         # A rows: [torque box (nt); slack >= 0 (4); polygon (nb * 4 * nf)]
-        rows, cols = [np.arange(nt), nt + np.arange(4)], [np.arange(nt), nt + np.arange(4)]
+        # A pattern in the modal coordinates: a row that touches one torque of block b
+        # touches all four coordinates of block b
+        def blk_cols(b: int) -> list[int]:
+            return [4 * b + w for w in range(4)]
+
+        rows, cols = [], []
+        for k in range(nt):  # torque box
+            rows.append(np.full(4, k))
+            cols.append(np.array(blk_cols(k // 4)))
+        rows.append(nt + np.arange(4))  # slack >= 0
+        cols.append(nt + np.arange(4))
         r0 = nt + 4
-        poly_rows = []
         for b in range(nb):
             for i in range(4):
                 for j in range(nf):
                     row = r0 + (b * 4 + i) * nf + j
-                    cs = [4 * b + i] + [4 * bb + w for bb in range(b) for w in range(4)] + [nt + i]
+                    cs = [c for bb in range(b + 1) for c in blk_cols(bb)] + [nt + i]
                     rows.append(np.full(len(cs), row))
                     cols.append(np.array(cs))
-                    poly_rows.append((row, b, i, j))
         r1 = r0 + nb * 4 * nf
         for k in range(nt):  # epigraph of the wheel's battery power: p >= s_side T
             for side in range(2):
-                rows.append(np.full(2, r1 + 2 * k + side))
-                cols.append(np.array([k, nt + 4 + k]))
+                rows.append(np.full(5, r1 + 2 * k + side))
+                cols.append(np.array(blk_cols(k // 4) + [nt + 4 + k]))
         self._a_rows = np.concatenate(rows)
         self._a_cols = np.concatenate(cols)
         self.n_con = r1 + 2 * nt
@@ -573,8 +605,8 @@ class MPC(Baseline):
                               shape=(self.n_con, self.nz))
         self.solver = osqp.OSQP()
         self.solver.setup(P, np.zeros(self.nz), A, -np.ones(self.n_con), np.ones(self.n_con),
-                          verbose=False, warm_starting=True, polishing=False, eps_abs=1e-4,
-                          eps_rel=1e-4, max_iter=400, adaptive_rho=True, check_termination=10)
+                          verbose=False, warm_starting=True, polishing=True, eps_abs=1e-3,
+                          eps_rel=1e-3, max_iter=4000, adaptive_rho=True, check_termination=10)
 
     @staticmethod
     def _csc_order(rows: np.ndarray, cols: np.ndarray, nr: int, nc: int) -> np.ndarray:
@@ -646,18 +678,43 @@ class MPC(Baseline):
             z0[:self.nt - 4] = self.last_z[4:self.nt]  # shift by one block
             z0[self.nt + 4:-4] = self.last_z[self.nt + 8:]
             self.solver.warm_start(x=z0)
-        res = self.solver.solve()
+        else:  # cold start: from the economy split of the demand, every block
+            y = HADAMARD.T @ np.clip(d["te"], d["lo"], d["hi"]) / T_SCALE
+            z0 = np.zeros(self.nz)
+            z0[:self.nt] = np.tile(y, self.n_blocks)
+            self.solver.warm_start(x=z0, y=np.zeros(self.n_con))
+        res = self.solver.solve(raise_error=False)
         self.last_status = str(res.info.status)
         self.last_solve_iter = int(res.info.iter)
         z = res.x
+        lo0, hi0 = self.applied_bounds(d)
         if z is None or not np.all(np.isfinite(z)):
-            # no usable solution: the economy split clipped to the bounds
-            t = np.clip(d["te"], d["lo"], d["hi"])
+            # no usable solution: the economy split within the hard limits
             self.last_z = None
-            return np.tile(t, (self.n_blocks, 1)), d
+            return np.tile(np.clip(d["te"], lo0, hi0), (self.n_blocks, 1)), d
         self.last_z = z
-        t = np.clip(z[:self.nt].reshape(self.n_blocks, 4) * T_SCALE, d["lo"], d["hi"])
+        t = np.clip(self.qp_torques(z), d["lo"], d["hi"])
+        # the applied block within the hard limits whatever the solver's accuracy
+        t[0] = np.clip(t[0], lo0, hi0)
         return t, d
+
+    def qp_torques(self, z: np.ndarray) -> np.ndarray:
+        """The wheel torques (n_blocks, 4) [N m] of a QP solution ``z`` (modal coordinates)."""
+        return z[:self.nt].reshape(self.n_blocks, 4) @ HADAMARD.T * T_SCALE
+
+    def applied_bounds(self, d: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds [N m] of the applied block: the motor envelope and the friction polygon at
+        the estimated lateral force, ``cos(th_j) T / r_w <= mu Fz cos(pi/n) - sin(th_j) Fy``
+        for every facet (no slack: a wheel whose lateral force alone is outside the
+        polygon gets no torque)."""
+        nf = self.n_facets
+        rhs = d["cap"][:, None] * math.cos(math.pi / nf) - self.fs[None, :] * d["fy_est"][:, None]
+        pos, neg = self.fc > 1e-12, self.fc < -1e-12
+        fx_hi = np.min(rhs[:, pos] / self.fc[pos], axis=1)
+        fx_lo = np.max(rhs[:, neg] / self.fc[neg], axis=1)
+        hi = np.minimum(d["hi"], np.maximum(fx_hi, 0.0) * self.rw)
+        lo = np.maximum(d["lo"], np.minimum(fx_lo, 0.0) * self.rw)
+        return lo, hi
 
     def wheel_torques(self, o: dict[str, np.ndarray]) -> np.ndarray:
         # disturbance estimate from the last step's torques and the measured u' = a_x + v r

@@ -1,0 +1,210 @@
+"""The MPC torque-vectoring baseline (baselines/mpc.py): limits, balances, quality, errors."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import otd_gym  # noqa: F401
+from baselines.mpc import MPC
+from baselines.otd import OTD
+from otd_gym.envs import spaces as S
+from otd_gym.evaluate import evaluate
+
+LC = "otd_gym/EVLaneChange-v0"
+NAMES = [n for n, _, _, _ in S.OBS_FIELDS]
+
+
+@pytest.fixture(scope="module")
+def env():
+    return gym.make(LC)
+
+
+@pytest.fixture(scope="module")
+def base_obs(env):
+    """Observations of a real lane change (OTD driving): every 10th step."""
+    agent = OTD(env)
+    obs, _ = env.reset(seed=0)
+    out = [obs]
+    for k in range(200):
+        obs, _, te, tr, _ = env.step(agent.predict(obs)[0])
+        if k % 10 == 0:
+            out.append(obs)
+        if te or tr:
+            break
+    return out
+
+
+def encode(o: dict, scales: np.ndarray) -> np.ndarray:
+    return np.array([float(o[n]) for n in NAMES]) / scales
+
+
+def random_state(o: dict, rng: np.random.Generator) -> dict:
+    """A perturbed observation: loads, mu, motor limits, demand, lateral state, steer."""
+    o = dict(o)
+    mu = rng.uniform(0.15, 1.0)
+    for w in S.WHEELS:
+        o[f"load_{w}"] = rng.uniform(1500.0, 4500.0)
+        o[f"mu_{w}"] = mu
+        o[f"motor_torque_max_{w}"] = rng.uniform(20.0, 100.0)
+        o[f"motor_regen_max_{w}"] = rng.uniform(20.0, 100.0)
+        o[f"slip_angle_{w}"] = rng.uniform(-0.05, 0.05)
+    o["driver_torque_demand"] = rng.uniform(-2000.0, 2000.0)
+    o["accel_y"] = rng.uniform(-1.0, 1.0) * mu * 9.81
+    o["yaw_rate"] = rng.uniform(-0.4, 0.4)
+    o["sideslip"] = rng.uniform(-0.05, 0.05)
+    for k in ("steer", "steer_0.25s", "steer_0.5s"):
+        o[k] = rng.uniform(-0.1, 0.1)
+    return o
+
+
+def test_qp_respects_motor_envelope_and_friction_polygon(env, base_obs):
+    agent = MPC(env)
+    rng = np.random.default_rng(1)
+    nf, rw = agent.n_facets, agent.rw
+    binding = 0
+    statuses: dict[str, int] = {}
+    for trial in range(60):
+        o0 = S.decode(np.asarray(base_obs[trial % len(base_obs)], float), agent.obs_scales)
+        o = random_state(o0, rng)
+        agent.reset()
+        t, d = agent.solve(o)
+        assert agent.last_z is not None, agent.last_status
+        raw = agent.qp_torques(agent.last_z)  # the QP's solution, before any clip
+        slack = agent.last_z[agent.nt:agent.nt + 4]
+        solved = agent.last_status == "solved"
+        statuses[agent.last_status] = statuses.get(agent.last_status, 0) + 1
+        tol = 5e-3 * np.maximum(d["hi"] - d["lo"], 1.0)  # OSQP eps 1e-3: the QP to 0.5 %
+        # the motor envelope as the plant applies it (Baseline.to_action's conversion)
+        tmax = np.array([o[f"motor_torque_max_{w}"] for w in S.WHEELS]) * agent.gear * agent.eta_g
+        tgen = np.array([o[f"motor_regen_max_{w}"] for w in S.WHEELS]) * agent.gear / agent.eta_g
+        assert np.all(t[0] <= tmax + 1e-9) and np.all(t[0] >= -tgen - 1e-9)  # applied: exact
+        if solved:  # the QP itself, every block
+            assert np.all(raw <= tmax + tol) and np.all(raw >= -tgen - tol)
+        # friction polygon of the applied block: the lateral force is the OTD estimate
+        fx, fy, cap = t[0] / rw, d["fy_est"], d["cap"]
+        th = np.pi / nf + 2 * np.pi * np.arange(nf) / nf
+        for i in range(4):
+            lhs = np.cos(th) * fx[i] + np.sin(th) * fy[i]
+            if abs(fy[i]) >= cap[i]:  # the polygon's vertices (0, +-mu Fz) are its Fy extremes
+                assert fx[i] == 0.0  # lateral force alone beyond the polygon: no torque
+                continue
+            assert np.all(lhs <= cap[i] * math.cos(math.pi / nf) + 1e-6 * cap[i])
+            # hence inside the friction circle (the polygon is inscribed)
+            assert fx[i] ** 2 + fy[i] ** 2 <= (cap[i] * (1 + 1e-6)) ** 2
+            if solved and slack[i] < 1e-3:
+                fxr = raw[0, i] / rw
+                assert np.all(np.cos(th) * fxr + np.sin(th) * fy[i]
+                              <= cap[i] * math.cos(math.pi / nf) + 5e-3 * cap[i])
+            grip = math.sqrt(max(cap[i] ** 2 - fy[i] ** 2, 0.0)) * rw
+            binding += grip < min(tmax[i], tgen[i])
+        a = agent.to_action(t[0], o)
+        assert np.all(np.abs(a) <= 1.0)
+    assert binding > 10  # the friction limit, not only the motors, was tested
+    assert statuses.get("solved", 0) >= 45, statuses
+
+
+def test_friction_limits_torque_below_the_motor_envelope(env, base_obs):
+    """Ice, a large demand: the torque is held by the friction polygon, not the motor."""
+    agent = MPC(env)
+    o = S.decode(np.asarray(base_obs[0], float), agent.obs_scales)
+    for w in S.WHEELS:
+        o[f"mu_{w}"] = 0.1
+    o["driver_torque_demand"] = 2500.0
+    t, d = agent.solve(o)
+    fx_cap = d["cap"] * agent.rw  # [N m] friction circle at Fy ~ 0
+    assert np.all(d["hi"] > 2.0 * fx_cap)  # the motors could give far more
+    assert np.all(agent.qp_torques(agent.last_z)[0] <= fx_cap * 1.01 + 1.0)
+    assert t[0].sum() <= fx_cap.sum() * 1.01 + 1.0 < 2500.0
+
+
+def straight(agent: MPC, o: dict, speed: float) -> dict:
+    """A straight road at constant speed: no steer, no yaw, no lateral force."""
+    o = dict(o)
+    o["speed"] = speed
+    for k in ("speed_ref", "speed_ref_0.5s", "speed_ref_1s", "speed_ref_2s"):
+        o[k] = speed
+    for k in ("steer", "steer_0.25s", "steer_0.5s", "yaw_rate", "yaw_rate_ref", "sideslip",
+              "sideslip_ref", "accel_y", "accel_x"):
+        o[k] = 0.0
+    for w in S.WHEELS:
+        o[f"slip_angle_{w}"] = 0.0
+        o[f"wheel_speed_{w}"] = speed
+    # the demand that holds the speed: road load F = 1/2 rho C_D A u^2 + m g f_r at the wheels
+    o["driver_torque_demand"] = agent.rw * (agent.cda * speed**2 + agent.f_roll)
+    return o
+
+
+@pytest.mark.parametrize("speed", [8.0, 11.1, 25.0])
+def test_straight_constant_speed_meets_the_demand_with_no_yaw_moment(env, base_obs, speed):
+    agent = MPC(env)
+    o = straight(agent, S.decode(np.asarray(base_obs[0], float), agent.obs_scales), speed)
+    t, d = agent.solve(o)
+    td = o["driver_torque_demand"]
+    m_yaw = float(agent.kM @ t[0])
+    assert abs(m_yaw) < 2.0  # [N m]
+    assert t[0].sum() == pytest.approx(td, abs=0.01 * td + 1.0)
+    # unconstrained: the longitudinal balance holds and the split is the economy split
+    assert t[0] == pytest.approx(d["te"], abs=0.02 * td + 1.0)
+    # below the reference speed the MPC adds torque to the driver's demand
+    agent.reset()
+    slow = dict(o, speed=speed - 1.0)
+    t_slow, _ = agent.solve(slow)
+    assert t_slow[0].sum() > td + 10.0
+
+
+def test_kernel_writes_only_the_fixed_sparsity_pattern(env, base_obs):
+    agent = MPC(env)
+    rng = np.random.default_rng(2)
+    pat_p = np.zeros((agent.nz, agent.nz), bool)
+    pat_p[agent._p_rows, agent._p_cols] = True
+    pat_a = np.zeros((agent.n_con, agent.nz), bool)
+    pat_a[agent._a_rows, agent._a_cols] = True
+    for k in range(10):
+        o = random_state(S.decode(np.asarray(base_obs[k], float), agent.obs_scales), rng)
+        d = agent.qp_data(o)
+        assert not np.any(np.triu(d["P"])[~pat_p])
+        assert not np.any(d["A"][~pat_a])
+        assert np.allclose(d["P"], d["P"].T)
+        assert np.all(np.linalg.eigvalsh(d["P"][:agent.nt, :agent.nt]) > 0)
+
+
+def test_bind_reads_the_new_env():
+    from otd_gym.params import VehicleParams
+
+    a = MPC(gym.make(LC))
+    heavy = gym.make(LC, vehicle=VehicleParams(mass=1600.0))
+    a.bind(heavy)
+    assert a.m == 1600.0
+    assert np.array_equal(a.obs_scales, heavy.unwrapped.obs_scales)
+
+
+def test_lane_change_beats_otd_yaw_rate_tracking():
+    """The headline case (mu 0.55, 40 km/h): lower yaw-rate RMSE than OTD, no larger peak
+    sideslip, the speed held."""
+    env = gym.make(LC)
+    mpc = evaluate(MPC(env), LC, {})["mean"]
+    otd = evaluate("otd", LC, {})["mean"]
+    assert mpc["yaw_rate_rmse"] < otd["yaw_rate_rmse"]
+    assert mpc["max_abs_sideslip_rad"] <= otd["max_abs_sideslip_rad"]
+    assert mpc["speed_rmse_kmh"] <= otd["speed_rmse_kmh"] + 1.0
+    assert mpc["trace_valid"]
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    ({"horizon_s": 0.1}, "horizon_s"), ({"horizon_s": "long"}, "horizon_s"),
+    ({"n_steps": 1}, "n_steps"), ({"n_steps": 2.5}, "n_steps"), ({"n_blocks": 0}, "n_blocks"),
+    ({"n_blocks": 20}, "n_blocks"), ({"q_r": 0.0}, "q_r"), ({"q_beta": -1.0}, "q_beta"),
+    ({"lam_e": float("nan")}, "lam_e"), ({"q_u": True}, "q_u"), ({"n_facets": 7}, "n_facets"),
+    ({"n_facets": 2}, "n_facets"), ({"rho_slack": 0.0}, "rho_slack"),
+])
+def test_bad_kwargs_are_named_errors(env, kwargs, name):
+    with pytest.raises(ValueError, match=name) as exc:
+        MPC(env, **kwargs)
+    value = next(iter(kwargs.values()))
+    assert repr(value) in str(exc.value) and ("allowed" in str(exc.value))
+    with pytest.raises(TypeError):
+        MPC(env, horizon=0.5)
