@@ -32,19 +32,21 @@ with ``F_dist`` [N] a disturbance estimate (offset-free MPC): the measured
 ``u' = a_x + v r`` against the torques applied last step, low-pass filtered over
 ``0.25 s``.
 
-QP (decision variables: the four wheel torques in each of ``n_blocks`` blocks, plus one
-friction slack per wheel)
+QP (decision variables: the four wheel torques in each of ``n_blocks`` blocks, one
+friction slack per wheel, and one battery-power epigraph variable per wheel and block)
 -------------------------------------------------------------------------------------
 ::
 
     min  sum_k h_k [ q_r (r_k - r_ref,k)^2 + q_beta (v_k / u)^2 + q_u (u_k - u_ref,k)^2 ]
-       + sum_b d_b [ q_td (sum_i T_b,i - T_d)^2 + lam_e sum_i 1/2 kappa_i (T_b,i - T_e,i)^2 ]
-       + q_dT [ |T_0 - T_prev|^2 + sum_b |T_b - T_b-1|^2 ] + rho_1 sum s_i + rho_2 sum s_i^2
+       + sum_b d_b [ q_td (sum_i T_b,i - T_d)^2
+                     + lam_e sum_i ( 1/2 kappa_i (T_b,i - T_e,i)^2 + p_b,i - s_ref,i T_b,i ) ]
+       + q_dT [ |T_0 - T_prev|^2 + sum_b |T_b - T_b-1|^2 ] + rho (sum_i s_i + sum_i s_i^2 / 100)
+    s.t. p_b,i >= s_+,i T_b,i,   p_b,i >= s_-,i T_b,i,   limits below
 
 over the prediction steps ``k`` (length ``h_k`` [s]) and the blocks ``b`` (duration ``d_b``
 [s]); units: ``q_r`` [1/((rad/s)^2 s)], ``q_beta`` [1/(rad^2 s)], ``q_u`` [1/((m/s)^2 s)],
-``q_td`` [1/((N m)^2 s)], ``lam_e`` [1/(W s)] (a watt of extra battery power per second
-costs ``lam_e``), ``q_dT`` [1/(N m)^2].
+``q_td`` [1/((N m)^2 s)], ``lam_e`` [1/(W s)] (a watt of extra battery power for one second
+costs ``lam_e``), ``q_dT`` [1/(N m)^2], ``rho`` [1/N].
 
 * ``r_ref,k``: the 2-DOF reference (:func:`otd_gym.control.reference.desired_motion`, the
   same model the observation's ``yaw_rate_ref`` comes from, saturated at ``mu g / u``)
@@ -53,14 +55,21 @@ costs ``lam_e``), ``q_dT`` [1/(N m)^2].
 * ``T_d``: the driver's total wheel-torque demand (the pedal). The longitudinal balance
   is soft: the total follows the driver's demand, corrected only as far as the speed error
   of the model asks (at the reference speed with a consistent demand, ``sum T = T_d``).
-* Economy: ``T_e`` is the energy-optimal split of ``T_d``
-  (:func:`otd_gym.control.economy.economy_split`, paper eqs. 23-28) and ``kappa_i``
-  [W/(N m)^2] the local curvature of the wheel's battery power ``P_i(T)`` (motor map
-  and reducer efficiency, :func:`baselines.otd.battery_power`) around ``T_e,i``, the
-  chord ``(P(T_e + h) - 2 P(T_e) + P(T_e - h)) / h^2`` over ``h = 0.1 T_max beta_g``
-  (it sees the reducer's kink at ``T = 0``, where driving costs ``T w / eta_g`` and
-  regenerating returns only ``T w eta_g``, and an idle motor's switch-on losses), floored
-  at the copper-loss curvature ``2 k_copper / beta_g^2``.
+* Economy, a convex model of each wheel's battery power ``P_i(T)`` [W] (motor map and
+  reducer, :func:`baselines.otd.battery_power`) around the energy-optimal split ``T_e`` of
+  ``T_d`` (:func:`otd_gym.control.economy.economy_split`, paper eqs. 23-28):
+
+  - the reducer's kink at ``T = 0`` (driving costs ``T w / (eta_g eta_m)``, regenerating
+    returns only ``T w eta_g eta_m``) as the epigraph ``p >= s_+ T``, ``p >= s_- T`` with
+    the secant slopes ``s_+ = P(h) / h``, ``s_- = -P(-h) / h`` [W/(N m)] over
+    ``h = 0.1 T_max beta_g``; the slope on the demand's side, ``s_ref`` (``s_+`` when
+    ``T_d >= 0``), is taken out, because that power is the propulsion the driver asks
+    for: what is priced is the power that circulates when a wheel works against the
+    demand (one side braking to make a yaw moment);
+  - the motor losses as the quadratic deviation from ``T_e`` with ``kappa_i``
+    [W/(N m)^2] the one-sided chord curvature ``(P(t0) - 2 P(t0 + h) + P(t0 + 2h)) / h^2``
+    on the side of ``T_e`` (``t0 = T_e``, or ``+-h`` for an idle motor), floored at the
+    copper-loss curvature ``2 k_copper / beta_g^2``.
 
 Hard limits, every block:
 
@@ -75,12 +84,20 @@ Hard limits, every block:
   axle's wheels by load; :func:`baselines.otd.otd_problem`) plus the model's predicted
   change of the axle force, ``dFy_f = Cf (d delta - (dv + a dr) / u)``,
   ``dFy_r = -Cr (dv - b dr) / u``, affine in the torques of earlier blocks. The slack
-  ``s_i >= 0`` (heavily priced) keeps the QP feasible when the lateral force alone
-  already exceeds the polygon; it cannot be used to gain longitudinal force.
+  ``s_i >= 0`` (priced ``rho`` per N) keeps the QP feasible when the lateral force alone
+  already exceeds the polygon. The applied block is then clipped to the polygon without
+  slack at the estimated ``Fy`` and to the envelope (:meth:`MPC.applied_bounds`), so the
+  hard limits hold whatever the solver's accuracy.
 
-The QP's sparsity is fixed at construction; each step updates ``P``, ``q``, ``A``, ``l``,
-``u`` in place (``OSQP.update``) and warm-starts from the previous solution shifted by one
-block.
+Solution
+--------
+The torques of each block enter as the orthonormal modal coordinates ``T_b = H y_b``
+(total, yaw, front-rear, diagonal; :data:`HADAMARD`), which separates the cost's strong
+directions (yaw moment, total) from its weak one (the economy split). Variables are
+scaled (``T_SCALE`` N m, ``P_SCALE`` W). The QP's sparsity is fixed at construction; each
+step the compiled :func:`qp_kernel` writes the values and ``OSQP.update(q, l, u, Px, Ax)``
+replaces them in place; the solve is warm-started from the previous solution shifted by
+one block (the first from the economy split). ``eps_abs = eps_rel = 1e-3`` (in N m, N, W).
 """
 
 from __future__ import annotations
