@@ -9,7 +9,8 @@ Evaluates on ``otd_gym/EVLaneChange-v0`` (40 km/h, one episode, seed 0) at each 
 * ``otd`` with a fixed weight ``w = 0, 0.1, ..., 1`` of eq. (26), ``J = w Js_hat + (1 - w)
   Je_hat`` (``baselines.otd.OTD(env, w=...)``), and with the paper's fuzzy weight;
 * ``even`` (:class:`baselines.simple.Even`), ``fwd`` (:class:`baselines.simple.FrontWheelDrive`)
-  and ``mpc`` (:class:`baselines.mpc.MPC`);
+  and ``mpc`` (:class:`baselines.mpc.MPC`, its defaults), plus the MPC at a few other
+  yaw weights / energy prices (:data:`MPC_FRONT`), its own trade-off front;
 * any extra agents given with ``--agents`` (a trained model's ``.zip`` path, optionally
   ``label=path``), evaluated through :func:`otd_gym.evaluate.evaluate` as given.
 
@@ -38,6 +39,8 @@ from otd_gym.evaluate import evaluate, make_env  # noqa: E402
 
 ENV_ID = "otd_gym/EVLaneChange-v0"
 WEIGHTS = tuple(round(0.1 * k, 1) for k in range(11))
+#: MPC variants (yaw weight q_r, energy price lam_e) beside the default (1e6, 1e-2): its own front
+MPC_FRONT = ((3e6, 3e-2), (7e5, 3e-2), (5e5, 3e-2), (3e5, 3e-2))
 KEYS = (("energy_kJ", "energy [kJ]", "{:.3f}"), ("yaw_rate_rmse", "yaw RMSE [rad/s]", "{:.5f}"),
         ("max_abs_sideslip_rad", "peak |beta| [rad]", "{:.5f}"),
         ("speed_rmse_kmh", "speed RMSE [km/h]", "{:.3f}"))
@@ -72,6 +75,8 @@ def run_mu(mu: float, extra: list[tuple[str, str]]) -> list[dict]:
     add("even", "other", Even(env))
     add("fwd", "other", FrontWheelDrive(env))
     add("mpc", "mpc", MPC(env))
+    for q_r, lam_e in MPC_FRONT:
+        add(f"mpc q_r={q_r:g} lam_e={lam_e:g}", "mpc-front", MPC(env, q_r=q_r, lam_e=lam_e))
     for label, path in extra:
         add(label, "model", path)
     env.close()
@@ -90,28 +95,42 @@ def plot(results: dict[float, list[dict]], path: Path) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(6.5 * len(results), 5.0), layout="constrained")
+    fig = Figure(figsize=(6.5 * len(results), 9.0), layout="constrained")
     FigureCanvasAgg(fig)
-    axs = np.atleast_1d(fig.subplots(1, len(results)))
+    axs = np.array(fig.subplots(2, len(results))).reshape(2, -1)
     markers = {"otd": ("*", "C1"), "mpc": ("D", "C3"), "even": ("s", "C2"), "fwd": ("^", "C4")}
-    for ax, (mu, rows) in zip(axs, results.items()):
-        front = [r for r in rows if r["kind"] == "otd-w"]
-        ax.plot([r["yaw_rate_rmse"] for r in front], [r["energy_kJ"] for r in front], "o-", color="C0",
-                ms=4, lw=1.2, label="otd, fixed w (eq. 26)")
-        for r in front:
-            if r["w"] in (0.0, 0.5, 1.0):
-                ax.annotate(f"w={r['w']:g}", (r["yaw_rate_rmse"], r["energy_kJ"]), fontsize=8,
-                            textcoords="offset points", xytext=(4, 4))
-        for r in rows:
-            if r["kind"] == "otd-w":
-                continue
-            key = r["label"].split()[0]
-            mk, col = markers.get(key, ("P", "C5"))
-            ax.plot(r["yaw_rate_rmse"], r["energy_kJ"], mk, color=col, ms=9, ls="none", label=r["label"])
-        ax.set(xlabel="yaw-rate RMSE [rad/s]", ylabel="battery energy [kJ]",
-               title=f"lane change 40 km/h, mu = {mu:g}")
-        ax.grid(True, lw=0.3)
-        ax.legend(loc="best", fontsize=8)
+    for col, (mu, rows) in enumerate(results.items()):
+        for row in range(2):
+            ax = axs[row, col]
+            front = [r for r in rows if r["kind"] == "otd-w"]
+            ax.plot([r["yaw_rate_rmse"] for r in front], [r["energy_kJ"] for r in front], "o-",
+                    color="C0", ms=4, lw=1.2, label="otd, fixed w = 0, 0.1, ..., 1 (eq. 26)")
+            for r in front:
+                if r["w"] in (0.0, 1.0):
+                    ax.annotate(f"w={r['w']:g}", (r["yaw_rate_rmse"], r["energy_kJ"]), fontsize=8,
+                                textcoords="offset points", xytext=(5, -10 if r["w"] == 0 else 5))
+            mf = [r for r in rows if r["kind"] in ("mpc", "mpc-front")]
+            mf.sort(key=lambda r: r["yaw_rate_rmse"])
+            ax.plot([r["yaw_rate_rmse"] for r in mf], [r["energy_kJ"] for r in mf], "--", color="C3",
+                    lw=0.8, label="mpc, other q_r / lam_e")
+            for r in rows:
+                if r["kind"] in ("otd-w", "mpc-front"):
+                    continue
+                key = r["label"].split()[0]
+                mk, colr = markers.get(key, ("P", "C5"))
+                ax.plot(r["yaw_rate_rmse"], r["energy_kJ"], mk, color=colr, ms=9, ls="none",
+                        label=r["label"] + (" (defaults)" if key == "mpc" else ""))
+            if row == 1:  # zoom on OTD and the MPC
+                pts = [r for r in rows if r["kind"] in ("otd-w", "otd", "mpc", "mpc-front")]
+                xs = [r["yaw_rate_rmse"] for r in pts]
+                ys = [r["energy_kJ"] for r in pts]
+                dx, dy = max(xs) - min(xs), max(ys) - min(ys)
+                ax.set_xlim(min(xs) - 0.1 * dx, max(xs) + 0.1 * dx)
+                ax.set_ylim(min(ys) - 0.1 * dy, max(ys) + 0.1 * dy)
+            ax.set(xlabel="yaw-rate RMSE [rad/s]", ylabel="battery energy [kJ]",
+                   title=f"lane change 40 km/h, mu = {mu:g}" + (" (zoom)" if row else ""))
+            ax.grid(True, lw=0.3)
+            ax.legend(loc="best", fontsize=7)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
 
