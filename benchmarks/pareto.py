@@ -10,7 +10,7 @@ Evaluates on ``otd_gym/EVLaneChange-v0`` (40 km/h, one episode, seed 0) at each 
   Je_hat`` (``baselines.otd.OTD(env, w=...)``), and with the paper's fuzzy weight;
 * ``even`` (:class:`baselines.simple.Even`), ``fwd`` (:class:`baselines.simple.FrontWheelDrive`)
   and ``mpc`` (:class:`baselines.mpc.MPC`, its defaults), plus the MPC at a few other
-  yaw weights / energy prices (:data:`MPC_FRONT`), its own trade-off front;
+  yaw weights / energy prices / demand weights (:data:`MPC_FRONT`), its own trade-off front;
 * any extra agents given with ``--agents`` (a trained model's ``.zip`` path, optionally
   ``label=path``), evaluated through :func:`otd_gym.evaluate.evaluate` as given.
 
@@ -39,8 +39,10 @@ from otd_gym.evaluate import evaluate, make_env  # noqa: E402
 
 ENV_ID = "otd_gym/EVLaneChange-v0"
 WEIGHTS = tuple(round(0.1 * k, 1) for k in range(11))
-#: MPC variants (yaw weight q_r, energy price lam_e) beside the default (1e6, 1e-2): its own front
-MPC_FRONT = ((3e6, 3e-2), (7e5, 3e-2), (5e5, 3e-2), (3e5, 3e-2))
+#: MPC variants (yaw weight q_r, energy price lam_e, demand weight q_td) beside the defaults
+#: (1e6, 1e-2, 1e-4): its own trade-off front
+MPC_FRONT = ((3e6, 3e-2, 1e-4), (7e5, 3e-2, 1e-4), (5e5, 3e-2, 1e-4), (3e5, 3e-2, 1e-4),
+             (7e5, 3e-2, 1e-3), (5e5, 3e-2, 1e-3))
 KEYS = (("energy_kJ", "energy [kJ]", "{:.3f}"), ("yaw_rate_rmse", "yaw RMSE [rad/s]", "{:.5f}"),
         ("max_abs_sideslip_rad", "peak |beta| [rad]", "{:.5f}"),
         ("speed_rmse_kmh", "speed RMSE [km/h]", "{:.3f}"))
@@ -75,8 +77,9 @@ def run_mu(mu: float, extra: list[tuple[str, str]]) -> list[dict]:
     add("even", "other", Even(env))
     add("fwd", "other", FrontWheelDrive(env))
     add("mpc", "mpc", MPC(env))
-    for q_r, lam_e in MPC_FRONT:
-        add(f"mpc q_r={q_r:g} lam_e={lam_e:g}", "mpc-front", MPC(env, q_r=q_r, lam_e=lam_e))
+    for q_r, lam_e, q_td in MPC_FRONT:
+        add(f"mpc q_r={q_r:g} lam_e={lam_e:g} q_td={q_td:g}", "mpc-front",
+            MPC(env, q_r=q_r, lam_e=lam_e, q_td=q_td))
     for label, path in extra:
         add(label, "model", path)
     env.close()
@@ -110,9 +113,8 @@ def plot(results: dict[float, list[dict]], path: Path) -> None:
                     ax.annotate(f"w={r['w']:g}", (r["yaw_rate_rmse"], r["energy_kJ"]), fontsize=8,
                                 textcoords="offset points", xytext=(5, -10 if r["w"] == 0 else 5))
             mf = [r for r in rows if r["kind"] in ("mpc", "mpc-front")]
-            mf.sort(key=lambda r: r["yaw_rate_rmse"])
-            ax.plot([r["yaw_rate_rmse"] for r in mf], [r["energy_kJ"] for r in mf], "--", color="C3",
-                    lw=0.8, label="mpc, other q_r / lam_e")
+            ax.plot([r["yaw_rate_rmse"] for r in mf], [r["energy_kJ"] for r in mf], "x", color="C3",
+                    ms=6, label="mpc, other q_r / lam_e / q_td")
             for r in rows:
                 if r["kind"] in ("otd-w", "mpc-front"):
                     continue
