@@ -527,7 +527,6 @@ class MPC(Baseline):
         self.m_eq = v.mass + 4.0 * v.wheel_inertia / v.wheel_radius**2
         self.cda = 0.5 * v.air_density * v.drag_coefficient * v.frontal_area
         self.f_roll = v.mass * G * v.rolling_resistance
-        self.tyre = cfg.tyre
         self.refv = reference_vector(v, cfg.tyre)
         self.table = economy_split(cfg.motor)
         self.k_copper_w = 2.0 * float(getattr(cfg.motor, "k_copper", 0.08)) / self.gear**2
@@ -546,6 +545,8 @@ class MPC(Baseline):
             for b in range(1, nb):
                 blk[edges[b - 1]:(edges[b] if b < nb - 1 else n)] = b
         self.blk = blk
+        if len(set(blk.tolist())) != nb:  # cannot happen for 1 <= nb <= n (spacing >= 1)
+            raise RuntimeError(f"empty torque block for n_steps = {n}, n_blocks = {nb}")
         self.block_start = np.array([int(np.argmax(blk == b)) for b in range(nb)])
         self.block_dur = np.array([self.h[blk == b].sum() for b in range(nb)])
         self.kM = self.track / (2.0 * self.rw) * np.array([-1.0, 1.0, -1.0, 1.0])  # M_z per N m
@@ -580,8 +581,8 @@ class MPC(Baseline):
         pr = np.concatenate([pr, np.arange(nt, nt + 4)])
         pc = np.concatenate([pc, np.arange(nt, nt + 4)])
         self._p_rows, self._p_cols = pr, pc
-        # A rows: [torque box (nt); slack >= 0 (4); polygon (nb * 4 * nf)]
-        # A pattern in the modal coordinates: a row that touches one torque of block b
+        # A rows: [torque box (nt); slack >= 0 (4); polygon (nb * 4 * nf); epigraph (2 nt)],
+        # in the modal coordinates: a row that touches one torque of block b
         # touches all four coordinates of block b
         def blk_cols(b: int) -> list[int]:
             return [4 * b + w for w in range(4)]
@@ -638,6 +639,9 @@ class MPC(Baseline):
     # -- the controller --------------------------------------------------------------------
     def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        if np.ndim(obs) == 2 and np.shape(obs)[0] > 1:
+            raise ValueError(f"MPC controls one car (it keeps its previous torques and warm "
+                             f"start); got a batch of {np.shape(obs)[0]} observations; allowed: 1")
         if episode_start is not None and bool(np.any(episode_start)):
             self.reset()
         return super().predict(obs, state, episode_start, deterministic)

@@ -208,3 +208,11 @@ def test_bad_kwargs_are_named_errors(env, kwargs, name):
     assert repr(value) in str(exc.value) and ("allowed" in str(exc.value))
     with pytest.raises(TypeError):
         MPC(env, horizon=0.5)
+
+
+def test_one_car_only(env, base_obs):
+    agent = MPC(env)
+    a, _ = agent.predict(np.stack([base_obs[0]]))
+    assert a.shape == (1, 4)
+    with pytest.raises(ValueError, match="one car"):
+        agent.predict(np.stack([base_obs[0], base_obs[1]]))
