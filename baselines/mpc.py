@@ -1,0 +1,755 @@
+"""Model-predictive torque vectoring (``mpc``): a linear time-varying MPC solved by OSQP.
+
+Each control step the controller re-linearises a single-track (2-DOF bicycle) model plus
+the longitudinal balance at the measured state, predicts over a horizon of ``horizon_s``
+(default 0.5 s) and solves one convex QP in the four wheel torques ``T = (T_FL, T_FR,
+T_RL, T_RR)`` [N m] (at the wheel, after the reducer) with move blocking; the first
+block is applied (receding horizon). It reads only the observation, decoded to SI with
+the env's scales (:func:`otd_gym.envs.spaces.decode`), like every baseline.
+
+Prediction model (re-linearised each step)
+------------------------------------------
+Lateral velocity ``v`` [m/s] and yaw rate ``r`` [rad/s] at the measured speed ``u`` [m/s],
+with effective axle cornering stiffnesses ``Cf``, ``Cr`` [N/rad]::
+
+    m v' = -(Cf + Cr)/u v + ((b Cr - a Cf)/u - m u) r + Cf delta
+    Iz r' = (b Cr - a Cf)/u v - (a^2 Cf + b^2 Cr)/u r + a Cf delta + M_z
+    M_z  = B / (2 r_w) (-T_FL + T_FR - T_RL + T_RR)                      (paper eq. 18)
+
+``Cf``, ``Cr`` are the secant stiffnesses ``sum_i Fy_i(alpha_i) / alpha_i`` of the Magic
+Formula (paper eq. 15, ``D = mu Fz``, ``B = B_y0 / mu``) at the observed slip angles and
+loads (the small-angle slope ``B C D`` when ``alpha ~ 0``): they fall as the tyres near
+their peak, which is what the linearisation must see on a low-mu road. Each step of the
+horizon is discretised exactly (zero-order hold, matrix exponential); the steer ``delta``
+over the horizon is the observation's preview (now, 0.25 s, 0.5 s ahead, linear between,
+held after), taken at each prediction step's midpoint.
+
+Longitudinal balance (rotating wheels in ``m_eq = m + 4 J_w / r_w^2``)::
+
+    m_eq u' = sum_i T_i / r_w - F_res,      F_res = 1/2 rho C_D A u^2 + m g f_r + F_dist
+
+with ``F_dist`` [N] a disturbance estimate (offset-free MPC): the measured
+``u' = a_x + v r`` against the torques applied last step, low-pass filtered over
+``0.25 s``.
+
+QP (decision variables: the four wheel torques in each of ``n_blocks`` blocks, one
+friction slack per wheel, and one battery-power epigraph variable per wheel and block)
+-------------------------------------------------------------------------------------
+::
+
+    min  sum_k h_k [ q_r (r_k - r_ref,k)^2 + q_beta (v_k / u)^2 + q_u (u_k - u_ref,k)^2 ]
+       + sum_b d_b [ q_td (sum_i T_b,i - T_d)^2
+                     + lam_e sum_i ( 1/2 kappa_i (T_b,i - T_e,i)^2 + p_b,i - s_ref,i T_b,i ) ]
+       + q_dT [ |T_0 - T_prev|^2 + sum_b |T_b - T_b-1|^2 ] + rho (sum_i s_i + sum_i s_i^2 / 100)
+    s.t. p_b,i >= s_+,i T_b,i,   p_b,i >= s_-,i T_b,i,   limits below
+
+over the prediction steps ``k`` (length ``h_k`` [s]) and the blocks ``b`` (duration ``d_b``
+[s]); units: ``q_r`` [1/((rad/s)^2 s)], ``q_beta`` [1/(rad^2 s)], ``q_u`` [1/((m/s)^2 s)],
+``q_td`` [1/((N m)^2 s)], ``lam_e`` [1/(W s)] (a watt of extra battery power for one second
+costs ``lam_e``), ``q_dT`` [1/(N m)^2], ``rho`` [1/N].
+
+* ``r_ref,k``: the 2-DOF reference (:func:`otd_gym.control.reference.desired_motion`, the
+  same model the observation's ``yaw_rate_ref`` comes from, saturated at ``mu g / u``)
+  propagated with the steer preview; ``u_ref,k`` the reference-speed preview (now, 0.5 s,
+  1 s, 2 s ahead, linear between).
+* ``T_d``: the driver's total wheel-torque demand (the pedal). The longitudinal balance
+  is soft: the total follows the driver's demand, corrected only as far as the speed error
+  of the model asks (at the reference speed with a consistent demand, ``sum T = T_d``).
+* Economy, a convex model of each wheel's battery power ``P_i(T)`` [W] (motor map and
+  reducer, :func:`baselines.otd.battery_power`) around the energy-optimal split ``T_e`` of
+  ``T_d`` (:func:`otd_gym.control.economy.economy_split`, paper eqs. 23-28):
+
+  - the reducer's kink at ``T = 0`` (driving costs ``T w / (eta_g eta_m)``, regenerating
+    returns only ``T w eta_g eta_m``) as the epigraph ``p >= s_+ T``, ``p >= s_- T`` with
+    the secant slopes ``s_+ = P(h) / h``, ``s_- = -P(-h) / h`` [W/(N m)] over
+    ``h = 0.1 T_max beta_g``; the slope on the demand's side, ``s_ref`` (``s_+`` when
+    ``T_d >= 0``), is taken out, because that power is the propulsion the driver asks
+    for: what is priced is the power that circulates when a wheel works against the
+    demand (one side braking to make a yaw moment);
+  - the motor losses as the quadratic deviation from ``T_e`` with ``kappa_i``
+    [W/(N m)^2] the one-sided chord curvature ``(P(t0) - 2 P(t0 + h) + P(t0 + 2h)) / h^2``
+    on the side of ``T_e`` (``t0 = T_e``, or ``+-h`` for an idle motor), floored at the
+    copper-loss curvature ``2 k_copper / beta_g^2``.
+
+Hard limits, every block:
+
+* the motor envelope at the observed wheel speed, converted to wheel torque as
+  :meth:`baselines.base.Baseline.to_action` applies it:
+  ``-T_gen beta_g / eta_g <= T_i <= T_max beta_g eta_g``;
+* each wheel's friction circle ``Fx^2 + Fy^2 <= (mu Fz)^2`` (paper eq. 21), as the inner
+  regular ``n_facets``-gon with vertices at ``(+-mu Fz, 0)``:
+  ``cos(th_j) Fx + sin(th_j) Fy <= mu Fz cos(pi / n_facets) + s_i``,
+  ``th_j = pi/n_facets + 2 pi j / n_facets``, ``Fx = T_i / r_w``. ``Fy`` is the OTD
+  estimate (measured ``a_y`` split over the axles by the static moment balance, over an
+  axle's wheels by load; :func:`baselines.otd.otd_problem`) plus the model's predicted
+  change of the axle force, ``dFy_f = Cf (d delta - (dv + a dr) / u)``,
+  ``dFy_r = -Cr (dv - b dr) / u``, affine in the torques of earlier blocks. The slack
+  ``s_i >= 0`` (priced ``rho`` per N) keeps the QP feasible when the lateral force alone
+  already exceeds the polygon. The applied block is then clipped to the polygon without
+  slack at the estimated ``Fy`` and to the envelope (:meth:`MPC.applied_bounds`), so the
+  hard limits hold whatever the solver's accuracy.
+
+Solution
+--------
+The torques of each block enter as the orthonormal modal coordinates ``T_b = H y_b``
+(total, yaw, front-rear, diagonal; :data:`HADAMARD`), which separates the cost's strong
+directions (yaw moment, total) from its weak one (the economy split). Variables are
+scaled (``T_SCALE`` N m, ``P_SCALE`` W). The QP's sparsity is fixed at construction; each
+step the compiled :func:`qp_kernel` writes the values and ``OSQP.update(q, l, u, Px, Ax)``
+replaces them in place; the solve is warm-started from the previous solution shifted by
+one block (the first from the economy split). ``eps_abs = eps_rel = 1e-3`` (in N m, N, W).
+"""
+
+from __future__ import annotations
+
+import math
+from numbers import Real
+from typing import Any
+
+import numpy as np
+import osqp
+from numba import njit
+from scipy import sparse
+
+from baselines.base import Baseline
+from baselines.otd import battery_power
+from otd_gym.control.economy import economy_split, economy_torques_nb
+from otd_gym.control.reference import U_MIN_CONTROL, desired_motion, reference_vector
+from otd_gym.envs import spaces as S
+from otd_gym.params import G
+
+T_SCALE = 100.0  # [N m] torque unit of the QP's variables (conditioning)
+P_SCALE = 1000.0  # [W] power unit of the epigraph variables
+
+
+#: columns: total, yaw (right minus left), front minus rear, diagonal; orthonormal
+HADAMARD = 0.5 * np.array([[1.0, -1.0, 1.0, -1.0], [1.0, 1.0, 1.0, 1.0], [1.0, -1.0, -1.0, 1.0],
+                           [1.0, 1.0, -1.0, -1.0]])
+# layout of the kernel's input vector ``x`` (what the observation gives, SI)
+X_U, X_BETA, X_R, X_AY, X_TD, X_REGEN, X_FDIST, X_HASPREV = range(8)
+X_TPREV, X_FZ, X_MU, X_OMEGA, X_TMAX, X_TGEN, X_ALPHA = 8, 12, 16, 20, 24, 28, 32
+X_STEER, X_SREF = 36, 39
+N_X = 43
+# layout of the constants vector ``c``
+(K_M, K_IZ, K_A, K_B, K_RW, K_MEQ, K_CDA, K_FROLL, K_GEAR, K_ETA, K_BY, K_CY, K_EY, K_KCU,
+ K_HCURV, K_TRACK, K_QR, K_QB, K_QU, K_QTD, K_LAM, K_QDT, K_RHO, K_UMIN) = range(24)
+N_K = 24
+# layout of the kernel's ``info`` output
+I_LO, I_HI, I_TE, I_CAP, I_FY, I_CF, I_CR, I_FRES = 0, 4, 8, 12, 16, 20, 21, 22
+N_INFO = 23
+
+
+@njit(cache=True)
+def _expm4(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential of a 4 x 4 matrix (scaling and squaring, Taylor to order 9)."""
+    norm = 0.0
+    for i in range(4):
+        s = 0.0
+        for j in range(4):
+            s += abs(a[i, j])
+        norm = max(norm, s)
+    sq = 0
+    if norm > 0.5:
+        sq = int(math.ceil(math.log2(norm))) + 1
+    x = a / (2.0 ** sq)
+    out = np.eye(4)
+    term = np.eye(4)
+    for k in range(1, 10):
+        term = (term @ x) / k
+        out += term
+    for _ in range(sq):
+        out = out @ out
+    return out
+
+
+@njit(cache=True)
+def _wheel_power(loss: np.ndarray, speed_max: float, torque_max: float, t: float, om: float,
+                 gear: float, eta_g: float, regen: bool) -> float:
+    """Battery power [W] of one wheel at wheel torque ``t`` [N m], wheel speed ``om`` [rad/s]."""
+    tw = np.zeros(4)
+    w = np.full(4, om)
+    tw[0] = t
+    return battery_power(loss, speed_max, torque_max, tw, w, gear, eta_g, regen)
+
+
+@njit(cache=True)
+def qp_kernel(x: np.ndarray, c: np.ndarray, refv: np.ndarray, h: np.ndarray, t_mid: np.ndarray,
+              t_end: np.ndarray, blk: np.ndarray, block_start: np.ndarray, block_dur: np.ndarray,
+              fc: np.ndarray, fs: np.ndarray, p_tab: np.ndarray, env_tab: np.ndarray,
+              loss: np.ndarray, speed_max: float, torque_max: float,
+              P: np.ndarray, q: np.ndarray, A: np.ndarray, lo_c: np.ndarray, up_c: np.ndarray,
+              info: np.ndarray) -> None:
+    """Linearise at the measured state ``x`` and write the QP of the module docstring into
+    the dense ``P`` (nz x nz, symmetric), ``q``, ``A`` (n_con x nz), ``lo_c``, ``up_c``, in
+    the QP's variables ``z = (T / T_SCALE, s, p / P_SCALE)`` (all overwritten). ``info``
+    receives ``lo, hi, te, cap, fy_est`` (4 each) [N m, N], ``Cf, Cr`` [N/rad], ``F_res`` [N]."""
+    n = h.size
+    nb = block_dur.size
+    nf = fc.size
+    nt = 4 * nb
+    m, iz, a, b, rw = c[K_M], c[K_IZ], c[K_A], c[K_B], c[K_RW]
+    gear, eta = c[K_GEAR], c[K_ETA]
+    u_min = c[K_UMIN]
+    u_meas = x[X_U]
+    u = max(u_meas, u_min)
+    lateral = u_meas >= u_min
+    td = x[X_TD]
+    regen = x[X_REGEN] > 0.5
+    fz = x[X_FZ:X_FZ + 4]
+    mu = x[X_MU:X_MU + 4]
+    omega = x[X_OMEGA:X_OMEGA + 4]
+    lo = np.empty(4)
+    hi = np.empty(4)
+    for i in range(4):
+        hi[i] = x[X_TMAX + i] * gear * eta
+        lo[i] = -x[X_TGEN + i] * gear / eta
+    mu_mean = 0.25 * (mu[0] + mu[1] + mu[2] + mu[3])
+    v0 = u_meas * math.tan(x[X_BETA])
+    r0 = x[X_R]
+    # secant cornering stiffness of each tyre at its slip angle (eq. 15)
+    cw = np.empty(4)
+    for i in range(4):
+        al = x[X_ALPHA + i]
+        d = mu[i] * max(fz[i], 0.0)
+        bb = c[K_BY] / max(mu[i], 1e-3)
+        c0 = bb * c[K_CY] * d
+        xx = bb * math.tan(al)
+        if abs(xx) < 1e-4:
+            cw[i] = c0
+        else:
+            fy = d * math.sin(c[K_CY] * math.atan(xx - c[K_EY] * (xx - math.atan(xx))))
+            cw[i] = max(fy / math.tan(al), 0.05 * c0)
+    cf, cr = cw[0] + cw[1], cw[2] + cw[3]
+    # lateral model; augmented with the inputs (M_z, delta) for the zero-order hold
+    E = np.zeros((4, 4))
+    E[0, 0] = -(cf + cr) / (m * u)
+    E[0, 1] = (b * cr - a * cf) / (m * u) - u
+    E[1, 0] = (b * cr - a * cf) / (iz * u)
+    E[1, 1] = -(a * a * cf + b * b * cr) / (iz * u)
+    E[1, 2] = 1.0 / iz
+    E[0, 3] = cf / m
+    E[1, 3] = a * cf / iz
+    # previews (linear between the given times, held after)
+    st_t = np.array([0.0, 0.25, 0.5])
+    st_v = x[X_STEER:X_STEER + 3].copy()
+    sp_t = np.array([0.0, 0.5, 1.0, 2.0])
+    sp_v = x[X_SREF:X_SREF + 4].copy()
+    d_mid = np.interp(t_mid, st_t, st_v)
+    d_end = np.interp(t_end, st_t, st_v)
+    u_ref = np.interp(t_end, sp_t, sp_v)
+    # free response Y0 and sensitivities L (per unit M_z of each block) at the step ends
+    yv, yr = v0, r0
+    Lv = np.zeros(nb)
+    Lr = np.zeros(nb)
+    Y0 = np.empty((n, 2))
+    L = np.empty((n, 2, nb))
+    h_last = -1.0
+    Ed = np.eye(4)
+    for k in range(n):
+        if h[k] != h_last:
+            Ed = _expm4(E * h[k])
+            h_last = h[k]
+        nv = Ed[0, 0] * yv + Ed[0, 1] * yr + Ed[0, 3] * d_mid[k]
+        nr = Ed[1, 0] * yv + Ed[1, 1] * yr + Ed[1, 3] * d_mid[k]
+        yv, yr = nv, nr
+        for j in range(nb):
+            lv = Ed[0, 0] * Lv[j] + Ed[0, 1] * Lr[j]
+            lr = Ed[1, 0] * Lv[j] + Ed[1, 1] * Lr[j]
+            Lv[j], Lr[j] = lv, lr
+        Lv[blk[k]] += Ed[0, 2]
+        Lr[blk[k]] += Ed[1, 2]
+        Y0[k, 0], Y0[k, 1] = yv, yr
+        L[k, 0, :] = Lv
+        L[k, 1, :] = Lr
+    # longitudinal: u_k = u0 - t_k F_res / m_eq + sum_b tau_kb S_b / (r_w m_eq)
+    f_res = c[K_CDA] * u_meas * abs(u_meas) + (c[K_FROLL] if u_meas > 0.05 else 0.0) + x[X_FDIST]
+    tau = np.zeros((n, nb))
+    acc = np.zeros(nb)
+    for k in range(n):
+        acc[blk[k]] += h[k]
+        tau[k, :] = acc
+    # quadratic cost in the block moments (Hm, gm) and the block torque sums (Hs, gs)
+    Hm = np.zeros((nb, nb))
+    gm = np.zeros(nb)
+    Hs = np.zeros((nb, nb))
+    gs = np.zeros(nb)
+    kk = 1.0 / (rw * c[K_MEQ])
+    for k in range(n):
+        if lateral:
+            r_ref = desired_motion(refv, u, d_end[k], mu_mean)[0]
+            wr = h[k] * c[K_QR]
+            wb = h[k] * c[K_QB] / (u * u)
+            er = Y0[k, 1] - r_ref
+            ev = Y0[k, 0]
+            for i in range(nb):
+                gm[i] += wr * L[k, 1, i] * er + wb * L[k, 0, i] * ev
+                for j in range(nb):
+                    Hm[i, j] += wr * L[k, 1, i] * L[k, 1, j] + wb * L[k, 0, i] * L[k, 0, j]
+        wu = h[k] * c[K_QU]
+        eu = u_meas - t_end[k] * f_res / c[K_MEQ] - u_ref[k]
+        for i in range(nb):
+            gs[i] += wu * tau[k, i] * kk * eu
+            for j in range(nb):
+                Hs[i, j] += wu * tau[k, i] * tau[k, j] * kk * kk
+    for i in range(nb):
+        wtd = block_dur[i] * c[K_QTD]
+        Hs[i, i] += wtd
+        gs[i] -= wtd * td
+    kM = np.array([-1.0, 1.0, -1.0, 1.0]) * c[K_TRACK] / (2.0 * rw)  # M_z per wheel torque
+    H = np.zeros((nt, nt))
+    g = np.zeros(nt)
+    for bi in range(nb):
+        for i in range(4):
+            g[4 * bi + i] += kM[i] * gm[bi] + gs[bi]
+            for bj in range(nb):
+                for j in range(4):
+                    H[4 * bi + i, 4 * bj + j] += kM[i] * kM[j] * Hm[bi, bj] + Hs[bi, bj]
+    # economy: energy-optimal split of the demand, local power model of each wheel
+    wm = omega * gear
+    te = np.zeros(4)
+    if td >= 0.0:
+        tm_e = economy_torques_nb(p_tab, env_tab, loss, speed_max, torque_max, td / eta, wm, gear)
+        for i in range(4):
+            te[i] = tm_e[i] * gear * eta
+    else:
+        tm_e = economy_torques_nb(p_tab, env_tab, loss, speed_max, torque_max, td * eta, wm, gear)
+        for i in range(4):
+            te[i] = tm_e[i] * gear / eta
+    hc = c[K_HCURV]
+    kap = np.empty(4)
+    s_pos = np.empty(4)
+    s_neg = np.empty(4)
+    for i in range(4):
+        sg = 1.0 if te[i] >= 0.0 else -1.0
+        t0 = te[i] if abs(te[i]) > hc else sg * hc
+        p0 = _wheel_power(loss, speed_max, torque_max, t0, omega[i], gear, eta, regen)
+        p1 = _wheel_power(loss, speed_max, torque_max, t0 + sg * hc, omega[i], gear, eta, regen)
+        p2 = _wheel_power(loss, speed_max, torque_max, t0 + 2.0 * sg * hc, omega[i], gear, eta, regen)
+        kap[i] = max((p0 - 2.0 * p1 + p2) / (hc * hc), c[K_KCU])
+        s_pos[i] = _wheel_power(loss, speed_max, torque_max, hc, omega[i], gear, eta, regen) / hc
+        s_neg[i] = -_wheel_power(loss, speed_max, torque_max, -hc, omega[i], gear, eta, regen) / hc
+        if s_neg[i] > s_pos[i]:  # keep the epigraph convex (reverse rotation)
+            s_neg[i] = s_pos[i]
+    lam = c[K_LAM]
+    for bi in range(nb):
+        for i in range(4):
+            k = 4 * bi + i
+            wgt = block_dur[bi] * lam * 0.5 * kap[i]
+            s_ref = s_pos[i] if td >= 0.0 else s_neg[i]
+            H[k, k] += wgt
+            g[k] += -wgt * te[i] - 0.5 * block_dur[bi] * lam * s_ref
+    # move penalty |T_0 - T_prev|^2 + sum_b |T_b - T_b-1|^2
+    qdt = c[K_QDT]
+    if qdt > 0.0:
+        for bi in range(nb):
+            for i in range(4):
+                k = 4 * bi + i
+                if bi == 0:
+                    if x[X_HASPREV] > 0.5:
+                        H[k, k] += qdt
+                        g[k] -= qdt * x[X_TPREV + i]
+                else:
+                    kp = k - 4
+                    H[k, k] += qdt
+                    H[kp, kp] += qdt
+                    H[k, kp] -= qdt
+                    H[kp, k] -= qdt
+    # -- write P, q in z (H, g are the cost 1/2 z' P z + q' z up to the factor 2) -----------
+    P[:, :] = 0.0
+    q[:] = 0.0
+    A[:, :] = 0.0
+    for i in range(nt):
+        q[i] = 2.0 * g[i] * T_SCALE
+        for j in range(nt):
+            P[i, j] = 2.0 * H[i, j] * T_SCALE * T_SCALE
+    for i in range(4):
+        P[nt + i, nt + i] = 2.0 * c[K_RHO] / 100.0
+        q[nt + i] = c[K_RHO]
+    for bi in range(nb):
+        for i in range(4):
+            q[nt + 4 + 4 * bi + i] = block_dur[bi] * lam * P_SCALE
+    # torque box and slack >= 0
+    for k in range(nt):
+        A[k, k] = T_SCALE
+        lo_c[k] = lo[k % 4]
+        up_c[k] = hi[k % 4]
+    for i in range(4):
+        A[nt + i, nt + i] = 1.0
+        lo_c[nt + i] = 0.0
+        up_c[nt + i] = np.inf
+    # friction polygon: Fy = OTD's estimate + the predicted change of the axle force
+    l_ax = a + b
+    ay = x[X_AY]
+    fyf, fyr = m * ay * b / l_ax, m * ay * a / l_ax
+    sf, sr = max(fz[0] + fz[1], 1.0), max(fz[2] + fz[3], 1.0)
+    share = np.array([fz[0] / sf, fz[1] / sf, fz[2] / sr, fz[3] / sr])
+    fy_est = np.array([fyf * share[0], fyf * share[1], fyr * share[2], fyr * share[3]])
+    cosn = math.cos(math.pi / nf)
+    r0w = nt + 4
+    dfy_c = np.zeros(4)
+    dfy_m = np.zeros((4, nb))  # d Fy_i / d M_z of each block
+    for bi in range(nb):
+        sb = block_start[bi]
+        dfy_c[:] = 0.0
+        dfy_m[:, :] = 0.0
+        if sb > 0 and lateral:
+            dv, dr = Y0[sb - 1, 0] - v0, Y0[sb - 1, 1] - r0
+            dd = d_end[sb - 1] - st_v[0]
+            dff = cf * (dd - (dv + a * dr) / u)
+            dfr = -cr * (dv - b * dr) / u
+            dfy_c[0], dfy_c[1] = share[0] * dff, share[1] * dff
+            dfy_c[2], dfy_c[3] = share[2] * dfr, share[3] * dfr
+            for j in range(nb):
+                smf = -cf * (L[sb - 1, 0, j] + a * L[sb - 1, 1, j]) / u
+                smr = -cr * (L[sb - 1, 0, j] - b * L[sb - 1, 1, j]) / u
+                dfy_m[0, j], dfy_m[1, j] = share[0] * smf, share[1] * smf
+                dfy_m[2, j], dfy_m[3, j] = share[2] * smr, share[3] * smr
+        for i in range(4):
+            cap = mu[i] * max(fz[i], 0.0)
+            fy0 = fy_est[i] + dfy_c[i]
+            for jf in range(nf):
+                row = r0w + (bi * 4 + i) * nf + jf
+                for bj in range(bi):
+                    for w in range(4):
+                        A[row, 4 * bj + w] = fs[jf] * dfy_m[i, bj] * kM[w] * T_SCALE
+                A[row, 4 * bi + i] = fc[jf] / rw * T_SCALE
+                A[row, nt + i] = -1.0
+                lo_c[row] = -np.inf
+                up_c[row] = cap * cosn - fs[jf] * fy0
+            info[I_CAP + i] = cap
+    # epigraph of each wheel's battery power: p >= s_+ T, p >= s_- T
+    r1 = r0w + nb * 4 * nf
+    for k in range(nt):
+        for side in range(2):
+            row = r1 + 2 * k + side
+            A[row, k] = (s_pos[k % 4] if side == 0 else s_neg[k % 4]) * T_SCALE
+            A[row, nt + 4 + k] = -P_SCALE
+            lo_c[row] = -np.inf
+            up_c[row] = 0.0
+    for i in range(4):
+        info[I_LO + i] = lo[i]
+        info[I_HI + i] = hi[i]
+        info[I_TE + i] = te[i]
+        info[I_FY + i] = fy_est[i]
+    info[I_CF], info[I_CR], info[I_FRES] = cf, cr, f_res
+    # -- modal torque coordinates: T_b = HADAMARD y_b (sum, yaw, front-rear, diagonal) ----
+    # an orthogonal change of variables; the cost's strong directions (yaw moment, total)
+    # and its weak one (the economy split) become separate coordinates, which OSQP's
+    # diagonal scaling can then equilibrate
+    Hd = HADAMARD
+    tmp = np.empty((4, 4))
+    row4 = np.empty(4)
+    for bi in range(nb):
+        s0 = 4 * bi
+        for bj in range(nb):
+            t0 = 4 * bj
+            tmp[:, :] = Hd.T @ np.ascontiguousarray(P[s0:s0 + 4, t0:t0 + 4]) @ Hd
+            P[s0:s0 + 4, t0:t0 + 4] = tmp
+        q[s0:s0 + 4] = Hd.T @ np.ascontiguousarray(q[s0:s0 + 4])
+        for r in range(A.shape[0]):
+            for j in range(4):
+                acc4 = 0.0
+                for w in range(4):
+                    acc4 += A[r, s0 + w] * Hd[w, j]
+                row4[j] = acc4
+            A[r, s0:s0 + 4] = row4
+
+
+def _check_num(name: str, value: Any, lo: float, hi: float, lo_open: bool = False) -> float:
+    """``value`` as a float within the range, else ValueError naming it, the value and the range."""
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise ValueError(f"MPC {name} = {value!r}; allowed: a number in "
+                         f"{'(' if lo_open else '['}{lo}, {hi}]")
+    v = float(value)
+    ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi
+    if not ok:
+        raise ValueError(f"MPC {name} = {value!r} is outside the allowed range "
+                         f"{'(' if lo_open else '['}{lo}, {hi}]")
+    return v
+
+
+class MPC(Baseline):
+    """Linear time-varying MPC torque vectoring on the 2-DOF bicycle (module docstring).
+
+    Parameters
+    ----------
+    env : the env whose observation it reads (scales, vehicle and motor are taken from
+        it; :meth:`bind` rebinds to another env, as :func:`otd_gym.evaluate.evaluate` does)
+    horizon_s : prediction horizon [s], in [0.3, 2]
+    n_steps : prediction steps over the horizon (the first is one control step long, the
+        others share the rest equally), integer in [2, 50]
+    n_blocks : torque blocks (move blocking; block 0 is the first step), integer in
+        [1, n_steps]
+    q_r, q_beta, q_u, q_td, lam_e, q_dT : cost weights (module docstring), >= 0 (q_r > 0)
+    n_facets : sides of the friction polygon, even integer in [4, 32]
+    rho_slack : price of the friction slack per N of violation [1/N] (the quadratic part
+        is ``rho_slack / 100`` [1/N^2]), > 0
+    """
+
+    name = "mpc"
+
+    def __init__(self, env: Any, horizon_s: float = 0.5, n_steps: int = 9, n_blocks: int = 4,
+                 q_r: float = 1.0e6, q_beta: float = 1.0 / 0.05**2,
+                 q_u: float = 1.0 / 0.5**2, q_td: float = 1.0 / 100.0**2,
+                 lam_e: float = 1.0e-2, q_dT: float = 1.0 / 200.0**2,
+                 n_facets: int = 8, rho_slack: float = 10.0) -> None:
+        for name, val, lo, hi in (("n_steps", n_steps, 2, 50), ("n_facets", n_facets, 4, 32)):
+            if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or not lo <= val <= hi:
+                raise ValueError(f"MPC {name} = {val!r}; allowed: an integer in [{lo}, {hi}]")
+        if n_facets % 2:
+            raise ValueError(f"MPC n_facets = {n_facets!r}; allowed: an even integer in [4, 32]")
+        if (isinstance(n_blocks, bool) or not isinstance(n_blocks, (int, np.integer))
+                or not 1 <= n_blocks <= n_steps):
+            raise ValueError(f"MPC n_blocks = {n_blocks!r}; allowed: an integer in [1, n_steps = {n_steps}]")
+        self.horizon_s = _check_num("horizon_s", horizon_s, 0.3, 2.0)
+        self.q_r = _check_num("q_r", q_r, 0.0, 1e12, lo_open=True)
+        self.q_beta = _check_num("q_beta", q_beta, 0.0, 1e12)
+        self.q_u = _check_num("q_u", q_u, 0.0, 1e12)
+        self.q_td = _check_num("q_td", q_td, 0.0, 1e6)
+        self.lam_e = _check_num("lam_e", lam_e, 0.0, 1e6)
+        self.q_dT = _check_num("q_dT", q_dT, 0.0, 1e6)
+        self.rho_slack = _check_num("rho_slack", rho_slack, 0.0, 1e9, lo_open=True)
+        self.n_steps, self.n_blocks, self.n_facets = int(n_steps), int(n_blocks), int(n_facets)
+        self.bind(env)
+
+    # -- set-up ----------------------------------------------------------------------------
+    def bind(self, env: Any) -> None:
+        """Read the car, the motor and the observation scales from ``env`` and set up the QP."""
+        Baseline.__init__(self, env)
+        cfg = self.cfg
+        v = cfg.vehicle
+        self.dt = float(cfg.control_dt)
+        if self.horizon_s <= self.dt:
+            raise ValueError(f"MPC horizon_s = {self.horizon_s!r}; allowed: longer than the "
+                             f"control step {self.dt} s")
+        self.m, self.iz, self.a, self.b = v.mass, v.yaw_inertia, v.a, v.b
+        self.track, self.rw = v.track, v.wheel_radius
+        self.m_eq = v.mass + 4.0 * v.wheel_inertia / v.wheel_radius**2
+        self.cda = 0.5 * v.air_density * v.drag_coefficient * v.frontal_area
+        self.f_roll = v.mass * G * v.rolling_resistance
+        self.refv = reference_vector(v, cfg.tyre)
+        self.table = economy_split(cfg.motor)
+        self.k_copper_w = 2.0 * float(getattr(cfg.motor, "k_copper", 0.08)) / self.gear**2
+        self.h_curv = 0.1 * float(self.table.torque_max) * self.gear
+        # prediction grid: the first step is the control step (the action applied now)
+        n = self.n_steps
+        rest = (self.horizon_s - self.dt) / (n - 1)
+        self.h = np.array([self.dt] + [rest] * (n - 1))
+        self.t_mid = np.cumsum(self.h) - 0.5 * self.h  # [s] midpoints of the steps
+        self.t_end = np.cumsum(self.h)
+        # blocks: block 0 is step 0; the other steps split as evenly as possible
+        nb = self.n_blocks
+        blk = np.zeros(n, dtype=int)
+        if nb > 1:
+            edges = np.linspace(1, n, nb).round().astype(int)
+            for b in range(1, nb):
+                blk[edges[b - 1]:(edges[b] if b < nb - 1 else n)] = b
+        self.blk = blk
+        if len(set(blk.tolist())) != nb:  # cannot happen for 1 <= nb <= n (spacing >= 1)
+            raise RuntimeError(f"empty torque block for n_steps = {n}, n_blocks = {nb}")
+        self.block_start = np.array([int(np.argmax(blk == b)) for b in range(nb)])
+        self.block_dur = np.array([self.h[blk == b].sum() for b in range(nb)])
+        self.kM = self.track / (2.0 * self.rw) * np.array([-1.0, 1.0, -1.0, 1.0])  # M_z per N m
+        th = np.pi / self.n_facets + 2.0 * np.pi * np.arange(self.n_facets) / self.n_facets
+        self.fc, self.fs = np.cos(th), np.sin(th)
+        k = np.zeros(N_K)
+        k[K_M], k[K_IZ], k[K_A], k[K_B], k[K_RW] = v.mass, v.yaw_inertia, v.a, v.b, v.wheel_radius
+        k[K_MEQ], k[K_CDA], k[K_FROLL] = self.m_eq, self.cda, self.f_roll
+        k[K_GEAR], k[K_ETA] = self.gear, self.eta_g
+        k[K_BY], k[K_CY], k[K_EY] = cfg.tyre.by, cfg.tyre.cy, cfg.tyre.ey
+        k[K_KCU], k[K_HCURV], k[K_TRACK] = self.k_copper_w, self.h_curv, v.track
+        k[K_QR], k[K_QB], k[K_QU], k[K_QTD] = self.q_r, self.q_beta, self.q_u, self.q_td
+        k[K_LAM], k[K_QDT], k[K_RHO], k[K_UMIN] = self.lam_e, self.q_dT, self.rho_slack, U_MIN_CONTROL
+        self._consts = k
+        self._setup_qp()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous step (torques, disturbance estimate, warm start)."""
+        self.t_prev = None
+        self.f_dist = 0.0
+        self.last_z = None
+        self.last_status = ""
+        self.last_solve_iter = 0
+
+    def _setup_qp(self) -> None:
+        nb, nf = self.n_blocks, self.n_facets
+        nt = 4 * nb
+        self.nt, self.nz = nt, 2 * nt + 4  # z = (T / T_SCALE, s, p / P_SCALE)
+        # P pattern: full upper triangle over the torques, diagonal over the slacks
+        pr, pc = np.triu_indices(nt)
+        pr = np.concatenate([pr, np.arange(nt, nt + 4)])
+        pc = np.concatenate([pc, np.arange(nt, nt + 4)])
+        self._p_rows, self._p_cols = pr, pc
+        # A rows: [torque box (nt); slack >= 0 (4); polygon (nb * 4 * nf); epigraph (2 nt)],
+        # in the modal coordinates: a row that touches one torque of block b
+        # touches all four coordinates of block b
+        def blk_cols(b: int) -> list[int]:
+            return [4 * b + w for w in range(4)]
+
+        rows, cols = [], []
+        for k in range(nt):  # torque box
+            rows.append(np.full(4, k))
+            cols.append(np.array(blk_cols(k // 4)))
+        rows.append(nt + np.arange(4))  # slack >= 0
+        cols.append(nt + np.arange(4))
+        r0 = nt + 4
+        for b in range(nb):
+            for i in range(4):
+                for j in range(nf):
+                    row = r0 + (b * 4 + i) * nf + j
+                    cs = [c for bb in range(b + 1) for c in blk_cols(bb)] + [nt + i]
+                    rows.append(np.full(len(cs), row))
+                    cols.append(np.array(cs))
+        r1 = r0 + nb * 4 * nf
+        for k in range(nt):  # epigraph of the wheel's battery power: p >= s_side T
+            for side in range(2):
+                rows.append(np.full(5, r1 + 2 * k + side))
+                cols.append(np.array(blk_cols(k // 4) + [nt + 4 + k]))
+        self._a_rows = np.concatenate(rows)
+        self._a_cols = np.concatenate(cols)
+        self.n_con = r1 + 2 * nt
+        self._P = np.zeros((self.nz, self.nz))
+        self._q = np.zeros(self.nz)
+        self._A = np.zeros((self.n_con, self.nz))
+        self._l = np.zeros(self.n_con)
+        self._u = np.zeros(self.n_con)
+        self._info = np.zeros(N_INFO)
+        self._pmap = self._csc_order(self._p_rows, self._p_cols, self.nz, self.nz)
+        self._amap = self._csc_order(self._a_rows, self._a_cols, self.n_con, self.nz)
+        # placeholder values (diagonally dominant, no structural zero); the first step updates them
+        P = sparse.csc_matrix((np.where(pr == pc, 1.0, 1e-9), (pr, pc)), shape=(self.nz, self.nz))
+        A = sparse.csc_matrix((np.ones(len(self._a_rows)), (self._a_rows, self._a_cols)),
+                              shape=(self.n_con, self.nz))
+        self.solver = osqp.OSQP()
+        self.solver.setup(P, np.zeros(self.nz), A, -np.ones(self.n_con), np.ones(self.n_con),
+                          verbose=False, warm_starting=True, polishing=True, eps_abs=1e-3,
+                          eps_rel=1e-3, max_iter=4000, adaptive_rho=True, check_termination=10)
+
+    @staticmethod
+    def _csc_order(rows: np.ndarray, cols: np.ndarray, nr: int, nc: int) -> np.ndarray:
+        """Permutation taking entries given in (rows, cols) order to CSC data order."""
+        m = sparse.csc_matrix((np.arange(1, len(rows) + 1, dtype=float), (rows, cols)), shape=(nr, nc))
+        m.sort_indices()
+        order = m.data.astype(int) - 1
+        if len(order) != len(rows):
+            raise RuntimeError("duplicate entries in the QP pattern")
+        return order
+
+    # -- the controller --------------------------------------------------------------------
+    def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        if np.ndim(obs) == 2 and np.shape(obs)[0] > 1:
+            raise ValueError(f"MPC controls one car (it keeps its previous torques and warm "
+                             f"start); got a batch of {np.shape(obs)[0]} observations; allowed: 1")
+        if episode_start is not None and bool(np.any(episode_start)):
+            self.reset()
+        return super().predict(obs, state, episode_start, deterministic)
+
+    def kernel_input(self, o: dict[str, np.ndarray]) -> np.ndarray:
+        """The observation's quantities (SI) and this controller's memory as the kernel's ``x``."""
+        W = S.WHEELS
+        x = np.empty(N_X)
+        x[X_U], x[X_BETA], x[X_R] = o["speed"], o["sideslip"], o["yaw_rate"]
+        x[X_AY], x[X_TD] = o["accel_y"], o["driver_torque_demand"]
+        x[X_REGEN] = 1.0 if o["regen"] > 0.5 else 0.0
+        x[X_FDIST] = self.f_dist
+        x[X_HASPREV] = 0.0 if self.t_prev is None else 1.0
+        x[X_TPREV:X_TPREV + 4] = 0.0 if self.t_prev is None else self.t_prev
+        for i, w in enumerate(W):
+            x[X_FZ + i] = o[f"load_{w}"]
+            x[X_MU + i] = o[f"mu_{w}"]
+            x[X_OMEGA + i] = o[f"wheel_speed_{w}"] / self.rw
+            x[X_TMAX + i] = o[f"motor_torque_max_{w}"]
+            x[X_TGEN + i] = o[f"motor_regen_max_{w}"]
+            x[X_ALPHA + i] = o[f"slip_angle_{w}"]
+        x[X_STEER:X_STEER + 3] = (o["steer"], o["steer_0.25s"], o["steer_0.5s"])
+        x[X_SREF:X_SREF + 4] = (o["speed_ref"], o["speed_ref_0.5s"], o["speed_ref_1s"],
+                                o["speed_ref_2s"])
+        return x
+
+    def qp_data(self, o: dict[str, np.ndarray]) -> dict[str, Any]:
+        """Linearise at the observed state and build the QP (:func:`qp_kernel`).
+
+        Returns ``P`` (dense, symmetric), ``q``, ``A`` (dense), ``l``, ``u`` in the QP's
+        variables ``z = (T / T_SCALE, s, p / P_SCALE)``, and ``lo``, ``hi`` (torque bounds),
+        ``te`` (economy split) [N m], ``cap`` (mu Fz), ``fy_est`` [N], ``cf``, ``cr``
+        [N/rad], ``f_res`` [N].
+        """
+        tb = self.table
+        qp_kernel(self.kernel_input(o), self._consts, self.refv, self.h, self.t_mid, self.t_end,
+                  self.blk, self.block_start, self.block_dur, self.fc, self.fs, tb.p, tb.envelope,
+                  tb.loss, tb.speed_max, tb.torque_max, self._P, self._q, self._A, self._l,
+                  self._u, self._info)
+        inf = self._info
+        return {"P": self._P, "q": self._q, "A": self._A, "l": self._l, "u": self._u,
+                "lo": inf[I_LO:I_LO + 4].copy(), "hi": inf[I_HI:I_HI + 4].copy(),
+                "te": inf[I_TE:I_TE + 4].copy(), "cap": inf[I_CAP:I_CAP + 4].copy(),
+                "fy_est": inf[I_FY:I_FY + 4].copy(), "cf": inf[I_CF], "cr": inf[I_CR],
+                "f_res": inf[I_FRES]}
+
+    def solve(self, o: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, Any]]:
+        """Build, update and solve the QP; returns all blocks' torques (nb, 4) [N m] and the data."""
+        d = self.qp_data(o)
+        Px = d["P"][self._p_rows, self._p_cols][self._pmap]
+        Ax = d["A"][self._a_rows, self._a_cols][self._amap]
+        self.solver.update(q=d["q"], l=d["l"], u=d["u"], Px=Px, Ax=Ax)
+        if self.last_z is not None:
+            z0 = self.last_z.copy()
+            z0[:self.nt - 4] = self.last_z[4:self.nt]  # shift by one block
+            z0[self.nt + 4:-4] = self.last_z[self.nt + 8:]
+            self.solver.warm_start(x=z0)
+        else:  # cold start: from the economy split of the demand, every block
+            y = HADAMARD.T @ np.clip(d["te"], d["lo"], d["hi"]) / T_SCALE
+            z0 = np.zeros(self.nz)
+            z0[:self.nt] = np.tile(y, self.n_blocks)
+            self.solver.warm_start(x=z0, y=np.zeros(self.n_con))
+        res = self.solver.solve(raise_error=False)
+        self.last_status = str(res.info.status)
+        self.last_solve_iter = int(res.info.iter)
+        z = res.x
+        lo0, hi0 = self.applied_bounds(d)
+        if z is None or not np.all(np.isfinite(z)):
+            # no usable solution: the economy split within the hard limits
+            self.last_z = None
+            return np.tile(np.clip(d["te"], lo0, hi0), (self.n_blocks, 1)), d
+        self.last_z = z
+        t = np.clip(self.qp_torques(z), d["lo"], d["hi"])
+        # the applied block within the hard limits whatever the solver's accuracy
+        t[0] = np.clip(t[0], lo0, hi0)
+        return t, d
+
+    def qp_torques(self, z: np.ndarray) -> np.ndarray:
+        """The wheel torques (n_blocks, 4) [N m] of a QP solution ``z`` (modal coordinates)."""
+        return z[:self.nt].reshape(self.n_blocks, 4) @ HADAMARD.T * T_SCALE
+
+    def applied_bounds(self, d: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds [N m] of the applied block: the motor envelope and the friction polygon at
+        the estimated lateral force, ``cos(th_j) T / r_w <= mu Fz cos(pi/n) - sin(th_j) Fy``
+        for every facet (no slack: a wheel whose lateral force alone is outside the
+        polygon gets no torque)."""
+        nf = self.n_facets
+        rhs = d["cap"][:, None] * math.cos(math.pi / nf) - self.fs[None, :] * d["fy_est"][:, None]
+        pos, neg = self.fc > 1e-12, self.fc < -1e-12
+        fx_hi = np.min(rhs[:, pos] / self.fc[pos], axis=1)
+        fx_lo = np.max(rhs[:, neg] / self.fc[neg], axis=1)
+        hi = np.minimum(d["hi"], np.maximum(fx_hi, 0.0) * self.rw)
+        lo = np.maximum(d["lo"], np.minimum(fx_lo, 0.0) * self.rw)
+        return lo, hi
+
+    def wheel_torques(self, o: dict[str, np.ndarray]) -> np.ndarray:
+        # disturbance estimate from the last step's torques and the measured u' = a_x + v r
+        if self.t_prev is not None:
+            u = float(o["speed"])
+            v = u * math.tan(float(o["sideslip"]))
+            du = float(o["accel_x"]) + v * float(o["yaw_rate"])
+            f_model = self.cda * u * abs(u) + (self.f_roll if u > 0.05 else 0.0)
+            f_meas = self.t_prev.sum() / self.rw - self.m_eq * du - f_model
+            alpha = self.dt / (0.25 + self.dt)
+            self.f_dist += alpha * (f_meas - self.f_dist)
+        t, _ = self.solve(o)
+        self.t_prev = t[0].copy()
+        return t[0].copy()
+
+
+__all__ = ["MPC"]
