@@ -24,13 +24,16 @@ import os
 import sys
 import time
 from collections.abc import Iterable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from otd_gym.envs import core as C
+from otd_gym.envs import layout as L
 from otd_gym.physics import vehicle as V
+
+if TYPE_CHECKING:  # the renderer reads an EnvCore's arrays through the layout, never calls it
+    from otd_gym.envs.core import EnvCore
 
 LANE_WIDTH_M = 3.5
 LANE_OFFSET_M = LANE_WIDTH_M / 2  # markings at y = +-1.75 + 3.5 k: the car starts mid-lane
@@ -114,7 +117,7 @@ class EVRenderer:
         self._human_ok: bool | None = None
 
     # -- public -----------------------------------------------------------------------------
-    def render(self, core: C.EnvCore, path: Iterable[tuple[float, float, float, float]] | None = None,
+    def render(self, core: EnvCore, path: Iterable[tuple[float, float, float, float]] | None = None,
                cones: Any = None, k: int = 0) -> np.ndarray | None:
         """Frame of car ``k``: uint8 (H, W, 3), or None in human mode (shown if possible)."""
         if self.human:
@@ -126,7 +129,7 @@ class EVRenderer:
             return None
         return self.draw(core, path, cones, k)
 
-    def draw(self, core: C.EnvCore, path: Iterable[tuple[float, float, float, float]] | None = None,
+    def draw(self, core: EnvCore, path: Iterable[tuple[float, float, float, float]] | None = None,
              cones: Any = None, k: int = 0) -> np.ndarray:
         st, info = core.state[k], core.info[k]
         img = Image.new("RGB", (self.width, self.height), BG_ROAD)
@@ -205,11 +208,11 @@ class EVRenderer:
                             [-length / 2, -width / 2], [-length / 2, width / 2]])
         return center + corners @ _rot(theta).T
 
-    def _car(self, d: ImageDraw.ImageDraw, core: C.EnvCore, k: int, xc: float, yc: float) -> None:
+    def _car(self, d: ImageDraw.ImageDraw, core: EnvCore, k: int, xc: float, yc: float) -> None:
         veh = core.cfg.vehicle
         st = core.state[k]
         psi = float(st[V.S_PSI])
-        delta = float(core.info[k, C.I_DELTA])
+        delta = float(core.info[k, L.I_DELTA])
         R = _rot(psi)
         cg = np.array([xc, yc])
         length, width = veh.a + veh.b + 1.0, veh.track + 0.3
@@ -247,12 +250,12 @@ class EVRenderer:
                     by = tip[1] - h * (uy * 0.87 + sgn * ux * 0.5)
                     d.line([tip, (bx, by)], fill=FORCE, width=2)
 
-    def _overlay(self, d: ImageDraw.ImageDraw, core: C.EnvCore, k: int) -> None:
+    def _overlay(self, d: ImageDraw.ImageDraw, core: EnvCore, k: int) -> None:
         info = core.info[k]
         mu = core.mu[k]
         mu_txt = f"{mu[0]:.2f}" if np.all(mu == mu[0]) else "/".join(f"{m:.2f}" for m in mu)
-        txt = (f"t {info[C.I_T]:6.2f} s   mu {mu_txt}   steer {math.degrees(info[C.I_DELTA]):5.2f} deg"
-               f"   beta {math.degrees(info[C.I_B]):5.2f} deg   e_lat {info[C.I_ELAT]:5.2f} m")
+        txt = (f"t {info[L.I_T]:6.2f} s   mu {mu_txt}   steer {math.degrees(info[L.I_DELTA]):5.2f} deg"
+               f"   beta {math.degrees(info[L.I_B]):5.2f} deg   e_lat {info[L.I_ELAT]:5.2f} m")
         d.rectangle([0, 0, self.width, 18], fill=(30, 31, 36))
         d.text((6, 3), txt, fill=TEXT, font=self.font)
         # legend and a 5 m scale bar
@@ -283,14 +286,14 @@ class EVRenderer:
         r = sx(ref)
         d.line([(r, y - 11), (r, y + 11)], fill=REF_PATH, width=3)
 
-    def _strip(self, d: ImageDraw.ImageDraw, core: C.EnvCore, info: np.ndarray) -> None:
+    def _strip(self, d: ImageDraw.ImageDraw, core: EnvCore, info: np.ndarray) -> None:
         top = self.view_h
         d.rectangle([0, top, self.width, self.height], fill=STRIP_BG)
         third = self.width / 3
         for xs in (third, 2 * third):
             d.line([(xs, top + 4), (xs, self.height - 4)], fill=(60, 60, 70), width=1)
         # speed
-        u, uref = 3.6 * float(info[C.I_U]), 3.6 * float(info[C.I_UREF])
+        u, uref = 3.6 * float(info[L.I_U]), 3.6 * float(info[L.I_UREF])
         x0, x1 = 10, third - 12
         d.text((x0, top + 6), "speed [km/h]", fill=DIM, font=self.font)
         d.text((x0, top + 24), f"{u:6.1f}", fill=TEXT, font=self.font_big)
@@ -300,7 +303,7 @@ class EVRenderer:
         d.text((x0, top + 78), "0", fill=DIM, font=self.font)
         d.text((x1 - 24, top + 78), f"{hi:.0f}", fill=DIM, font=self.font)
         # yaw rate
-        r, rref = float(info[C.I_R]), float(info[C.I_RREF])
+        r, rref = float(info[L.I_R]), float(info[L.I_RREF])
         x0, x1 = third + 10, 2 * third - 12
         d.text((x0, top + 6), "yaw rate [rad/s]", fill=DIM, font=self.font)
         d.text((x0, top + 24), f"{r:+6.3f}", fill=TEXT, font=self.font_big)
@@ -310,8 +313,8 @@ class EVRenderer:
         d.text((x0, top + 78), f"-{lim:.1f}", fill=DIM, font=self.font)
         d.text((x1 - 22, top + 78), f"+{lim:.1f}", fill=DIM, font=self.font)
         # motor torques
-        tq = info[C.I_TQ:C.I_TQ + 4]
-        tpk = float(core.cp[C.CP_TPEAK]) if core.cp[C.CP_TPEAK] > 0 else max(1.0, float(np.abs(tq).max()))
+        tq = info[L.I_TQ:L.I_TQ + 4]
+        tpk = float(core.cp[L.CP_TPEAK]) if core.cp[L.CP_TPEAK] > 0 else max(1.0, float(np.abs(tq).max()))
         x0 = 2 * third + 10
         d.text((x0, top + 6), f"motor torque [N m] (+-{tpk:.0f})", fill=DIM, font=self.font)
         y_mid, half = top + 52, 22

@@ -24,40 +24,28 @@ from otd_gym.control.reference import (
     reference_vector,
     yaw_moment_demand,
 )
-from otd_gym.params import G, MotorParams, SimParams, TyreParams, VehicleParams
+from otd_gym.envs import layout as L
+from otd_gym.params import MotorParams, SimParams, TyreParams, VehicleParams
 from otd_gym.physics import vehicle as V
 from otd_gym.physics.motor import MotorModel
 
-# ---- env columns appended to the plant state ------------------------------------------
-C_DRV_I = V.N_STATE  # driver integrator [m]
-C_TD = C_DRV_I + 1  # driver wheel-torque demand [N m]
-C_MYAW = C_DRV_I + 2  # yaw-moment demand [N m]
-C_RREF = C_DRV_I + 3  # desired yaw rate [rad/s]
-C_BREF = C_DRV_I + 4  # desired sideslip [rad]
-C_XD, C_YD, C_PSID = C_DRV_I + 5, C_DRV_I + 6, C_DRV_I + 7  # desired path
-C_ELAT = C_DRV_I + 8  # lateral error to the desired path [m]
-C_ACC = C_DRV_I + 9  # metrics accumulators (metrics.N_ACC)
-N_COLS = C_ACC + M.N_ACC
 
-# ---- control-parameter vector -----------------------------------------------------------
-(CP_DT, CP_LOOK, CP_PV1, CP_PV2, CP_PV3, CP_PS1, CP_PS2, CP_W_E, CP_W_V, CP_W_R, CP_W_B,
- CP_W_T, CP_BETA_LIM, CP_P_REF, CP_V_SCALE, CP_R_SCALE, CP_B_SCALE, CP_TPEAK, CP_TD_SCALE,
- CP_M_SCALE, CP_OBS_CLIP, CP_LOOK_S, CP_W_TR, CP_FZ_SCALE, CP_W_PG) = range(25)
-N_CP = 25
+def __getattr__(name: str) -> object:
+    """The layout constants stay readable from here for existing importers (``C.C_TD``,
+    ``C.I_U``, ``C.CP_TPEAK``, ...); they are defined in :mod:`otd_gym.envs.layout`."""
+    if name.isupper() and hasattr(L, name):
+        return getattr(L, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-# ---- observation layout (see otd_gym.envs.spaces for the documented table) --------------
-N_OBS = 48
-# ---- info vector layout -------------------------------------------------------------------
-(I_T, I_U, I_UREF, I_R, I_RREF, I_B, I_BREF, I_AX, I_AY, I_X, I_Y, I_XD, I_YD, I_TD, I_MYAW,
- I_PB, I_EB, I_DELTA, I_ELAT) = range(19)
-I_TQ, I_TMAX, I_TGEN, I_OMEGA, I_FZ = 19, 23, 27, 31, 35
-I_PSI = 39
-N_INFO = 40
-# ---- scenario meta vector per car (closed-loop steering path, road friction along x) -----
-(SM_PATH_ON, SM_PATH_X0, SM_PATH_DX, SM_PATH_N, SM_ROAD_N, SM_PREVIEW_S, SM_PREVIEW_MIN) = range(7)
-N_SM = 7
-# ---- reward terms -------------------------------------------------------------------------
-REWARD_TERMS = ("energy", "speed", "yaw", "sideslip", "termination", "trace", "progress")
+
+# Argument bundles of the compiled calls (plain tuples: numba types them as fast as single
+# arguments; the Python side builds them per call from the EnvCore's arrays, so an array that
+# is replaced or grown is picked up):
+#   plant    (p, envelope, loss, speed_max, torque_max, n_sub, h, regen)  the car and motors
+#   control  (dv, refv, gains, cp, obs_scale)  driver, yaw controller, reward/observation constants
+#   scenario (length, vref, steer, band_lo, band_hi, sm, path, road)  per-car profiles
+#   cars     (state, kidx, mu, avail, active, v_offset)  per-car state and inputs
+#   out      (obs, info, reward, terms, terminated, truncated)  per-car outputs
 
 
 @njit(cache=True)
@@ -86,13 +74,13 @@ def pursuit_steer(st: np.ndarray, p: np.ndarray, sm: np.ndarray, path: np.ndarra
     u preview_s)`` from the front axle; the steer is ``atan(2 L sin(alpha) / l_d)`` with
     ``alpha`` the angle, seen from the rear axle, between the heading and the target point
     (kinematic pure pursuit), limited to +-0.6 rad."""
-    n = int(sm[SM_PATH_N])
-    x0, dx = sm[SM_PATH_X0], sm[SM_PATH_DX]
+    n = int(sm[L.SM_PATH_N])
+    x0, dx = sm[L.SM_PATH_X0], sm[L.SM_PATH_DX]
     psi = st[V.S_PSI]
     a, b = p[V.P_A], p[V.P_B]
     c, s_ = math.cos(psi), math.sin(psi)
     xr, yr = st[V.S_X] - b * c, st[V.S_Y] - b * s_
-    ld = max(sm[SM_PREVIEW_MIN], abs(st[V.S_U]) * sm[SM_PREVIEW_S])
+    ld = max(sm[L.SM_PREVIEW_MIN], abs(st[V.S_U]) * sm[L.SM_PREVIEW_S])
     xt = st[V.S_X] + a * c + ld
     yt = _interp_uniform(path, n, x0, dx, xt)
     ddx, ddy = xt - xr, yt - yr
@@ -106,7 +94,7 @@ def pursuit_steer(st: np.ndarray, p: np.ndarray, sm: np.ndarray, path: np.ndarra
 def road_mu(st: np.ndarray, p: np.ndarray, sm: np.ndarray, road: np.ndarray, mu: np.ndarray) -> None:
     """Each wheel's mu from the road table: ``road[0, j]`` the start x [m] of segment j,
     ``road[1, j]`` / ``road[2, j]`` its mu on the left (FL, RL) / right (FR, RR) side."""
-    n = int(sm[SM_ROAD_N])
+    n = int(sm[L.SM_ROAD_N])
     c = math.cos(st[V.S_PSI])
     for i in range(4):
         xw = st[V.S_X] + (p[V.P_A] if i < 2 else -p[V.P_B]) * c
@@ -116,171 +104,237 @@ def road_mu(st: np.ndarray, p: np.ndarray, sm: np.ndarray, road: np.ndarray, mu:
         mu[i] = road[1 + (i % 2), j]
 
 
+# ---- the parts of a step, in the order post_step calls them -------------------------------
 @njit(cache=True)
-def post_step(
-    k: int, st: np.ndarray, kidx: int, length: int, vref: np.ndarray, steer: np.ndarray,
-    band_lo: np.ndarray, band_hi: np.ndarray, mu: np.ndarray, regen: bool, p: np.ndarray,
-    dv: np.ndarray, refv: np.ndarray, gains: np.ndarray, cp: np.ndarray, first: bool,
-    obs: np.ndarray, info: np.ndarray, terms: np.ndarray, sm: np.ndarray, path: np.ndarray,
-    road: np.ndarray, voff: float,
-) -> tuple[float, bool, bool]:
-    """References, demands, metrics, reward, observation and info of car ``k`` at step
-    index ``kidx`` (the state is at time ``kidx dt``). Returns (reward, terminated,
-    truncated). ``first``: called at reset (no metrics, no path integration).
+def scenario_inputs(st: np.ndarray, p: np.ndarray, cp: np.ndarray, kidx: int, steer: np.ndarray,
+                    mu: np.ndarray, sm: np.ndarray, path: np.ndarray, road: np.ndarray) -> float:
+    """The road and the steer at step ``kidx``; returns the front-wheel steer [rad].
 
     With a road table (``sm[SM_ROAD_N] > 0``) each wheel's mu is set from its position
     along x; with a path (``sm[SM_PATH_ON]``) the steer of the coming step is the
-    path-following driver's (:func:`pursuit_steer`), written into ``steer`` (the held
-    value is also the preview). ``voff`` [m/s] shifts the driver's target speed (a
-    residual's speed-target correction; the metrics keep the reference)."""
-    dt = cp[CP_DT]
-    u, v, r = st[V.S_U], st[V.S_V], st[V.S_R]
-    beta = math.atan2(v, max(abs(u), 0.1))
-    if first:
-        st[V.S_PSI] = 0.0
-    if sm[SM_ROAD_N] > 0:
+    path-following driver's (:func:`pursuit_steer`), written into ``steer`` and held over
+    the steer preview (the held value is what the observation previews)."""
+    if sm[L.SM_ROAD_N] > 0:
         road_mu(st, p, sm, road, mu)
-    if sm[SM_PATH_ON] > 0:
+    if sm[L.SM_PATH_ON] > 0:
         d = pursuit_steer(st, p, sm, path)
-        hold = min(steer.size, kidx + int(cp[CP_PS2]) + 1)
+        hold = min(steer.size, kidx + int(cp[L.CP_PS2]) + 1)
         for j in range(kidx, hold):
             steer[j] = d
-    delta = steer[kidx]
+    return steer[kidx]
+
+
+@njit(cache=True)
+def reference(st: np.ndarray, refv: np.ndarray, cp: np.ndarray, mu: np.ndarray, delta: float,
+              first: bool) -> tuple[float, float]:
+    """Desired yaw rate and sideslip (2-DOF reference at the actual speed and the mean mu
+    of the four wheels), the desired path (the reference model's motion integrated at the
+    actual speed, trapezoidal in heading) and the lateral error to it. Writes ``C_RREF``,
+    ``C_BREF``, ``C_XD``, ``C_YD``, ``C_PSID``, ``C_ELAT``; returns ``(r_d, beta_d)``."""
+    dt = cp[L.CP_DT]
+    u = st[V.S_U]
     mu_mean = 0.25 * (mu[0] + mu[1] + mu[2] + mu[3])
     r_d, beta_d = desired_motion(refv, u, delta, mu_mean)
-    # desired path (reference model driven at the actual speed)
-    if first:
-        st[C_XD], st[C_YD], st[C_PSID] = st[V.S_X], st[V.S_Y], 0.0
+    if first:  # the desired path starts where the car is, along x
+        st[L.C_XD], st[L.C_YD], st[L.C_PSID] = st[V.S_X], st[V.S_Y], 0.0
     else:
-        psi_mid = st[C_PSID] + 0.5 * dt * (st[C_RREF] + r_d)
-        st[C_XD] += dt * u * math.cos(psi_mid + beta_d)
-        st[C_YD] += dt * u * math.sin(psi_mid + beta_d)
-        st[C_PSID] += dt * (st[C_RREF] + r_d) * 0.5
-    psid = st[C_PSID]
-    e_lat = -(st[V.S_X] - st[C_XD]) * math.sin(psid) + (st[V.S_Y] - st[C_YD]) * math.cos(psid)
-    st[C_RREF], st[C_BREF], st[C_ELAT] = r_d, beta_d, e_lat
-    v_now = vref[kidx]
-    if not first:
-        M.accumulate(st, C_ACC, dt, u, v_now, band_lo[kidx], band_hi[kidx], r, r_d, beta, e_lat)
-    # driver demand for the coming step
+        psi_mid = st[L.C_PSID] + 0.5 * dt * (st[L.C_RREF] + r_d)
+        st[L.C_XD] += dt * u * math.cos(psi_mid + beta_d)
+        st[L.C_YD] += dt * u * math.sin(psi_mid + beta_d)
+        st[L.C_PSID] += dt * (st[L.C_RREF] + r_d) * 0.5
+    psid = st[L.C_PSID]
+    # the car's offset from the desired point, normal to the desired heading (left > 0)
+    e_lat = -(st[V.S_X] - st[L.C_XD]) * math.sin(psid) + (st[V.S_Y] - st[L.C_YD]) * math.cos(psid)
+    st[L.C_RREF], st[L.C_BREF], st[L.C_ELAT] = r_d, beta_d, e_lat
+    return r_d, beta_d
+
+
+@njit(cache=True)
+def driver_demand(st: np.ndarray, p: np.ndarray, dv: np.ndarray, cp: np.ndarray, vref: np.ndarray,
+                  kidx: int, voff: float, first: bool) -> float:
+    """The longitudinal driver's total wheel-torque demand Td [N m] for the coming step,
+    limited to what the four motors give at their speeds (motoring: ``T_max beta_g eta_g``
+    each; generating: ``T_gen beta_g / eta_g``). ``voff`` [m/s] shifts the target speed (a
+    residual's speed-target correction), never at a standstill. Writes ``C_TD``, ``C_DRV_I``."""
     gear, eta_g = p[V.P_GEAR], p[V.P_ETA_G]
     td_max = 0.0
     td_min = 0.0
     for i in range(4):
         td_max += st[V.S_TMAX + i] * gear * eta_g
         td_min -= st[V.S_TGEN + i] * gear / eta_g
-    look = int(cp[CP_LOOK])
-    v_ahead = vref[min(kidx + look, vref.size - 1)]
-    integ = 0.0 if first else st[C_DRV_I]
-    vo = voff if (v_now > 0.0 and v_ahead > 0.0) else 0.0  # never at a standstill
-    td, integ = driver_torque(dv, u, max(v_now + vo, 0.0), max(v_ahead + vo, 0.0), cp[CP_LOOK_S], integ,
-                              0.0 if first else dt, td_min, td_max)
-    st[C_TD], st[C_DRV_I] = td, integ
-    # yaw-moment demand, limited by what the tyres and motors can give at the track
-    myaw = yaw_moment_demand(refv, gains, u, delta, beta, r, r_d, beta_d)
-    rw = p[V.P_RW]
+    v_now = vref[kidx]
+    v_ahead = vref[min(kidx + int(cp[L.CP_LOOK]), vref.size - 1)]
+    integ = 0.0 if first else st[L.C_DRV_I]
+    vo = voff if (v_now > 0.0 and v_ahead > 0.0) else 0.0
+    td, integ = driver_torque(dv, st[V.S_U], max(v_now + vo, 0.0), max(v_ahead + vo, 0.0), cp[L.CP_LOOK_S],
+                              integ, 0.0 if first else cp[L.CP_DT], td_min, td_max)
+    st[L.C_TD], st[L.C_DRV_I] = td, integ
+    return td
+
+
+@njit(cache=True)
+def yaw_moment(st: np.ndarray, p: np.ndarray, refv: np.ndarray, gains: np.ndarray, mu: np.ndarray,
+               delta: float, beta: float, r_d: float, beta_d: float) -> float:
+    """The upper layer's yaw-moment demand [N m] (feedforward + scheduled LQR), limited to
+    what the wheels can give at the track: per wheel the smaller of the motor's force
+    ``T_max beta_g eta_g / r_w`` and the friction ``mu F_z``, times half the track.
+    Writes ``C_MYAW``."""
+    myaw = yaw_moment_demand(refv, gains, st[V.S_U], delta, beta, st[V.S_R], r_d, beta_d)
+    gear, eta_g, rw = p[V.P_GEAR], p[V.P_ETA_G], p[V.P_RW]
     m_lim = 0.0
     for i in range(4):
         m_lim += min(st[V.S_TMAX + i] * gear * eta_g / rw, mu[i] * st[V.S_FZ + i])
     m_lim *= 0.5 * p[V.P_TRACK]
     myaw = min(max(myaw, -m_lim), m_lim)
-    st[C_MYAW] = myaw
-    # reward terms (each <= 0 except regenerated energy)
-    terms[0] = -st[V.S_P_BATT] / cp[CP_P_REF]
-    terms[1] = -_huber((u - v_now) / cp[CP_V_SCALE])
-    terms[2] = -_huber((r - r_d) / cp[CP_R_SCALE])
-    terms[3] = -_huber(beta / cp[CP_B_SCALE])
-    terminated = (not first) and abs(beta) > cp[CP_BETA_LIM] and u > 2.0
+    st[L.C_MYAW] = myaw
+    return myaw
+
+
+@njit(cache=True)
+def reward_terms(terms: np.ndarray, cp: np.ndarray, st: np.ndarray, v_now: float, lo: float, hi: float,
+                 beta: float, kidx: int, length: int, first: bool) -> tuple[float, bool, bool]:
+    """The reward terms (``REWARD_TERMS``, each <= 0 except regenerated energy and progress
+    ahead of the trace) into ``terms``; returns ``(reward, terminated, truncated)``.
+    Terminated on loss of control (``|beta| > beta_lim`` above 2 m/s), truncated at the end
+    of the scenario; at reset (``first``) every term is 0."""
+    u, r = st[V.S_U], st[V.S_R]
+    terms[0] = -st[V.S_P_BATT] / cp[L.CP_P_REF]  # energy
+    terms[1] = -_huber((u - v_now) / cp[L.CP_V_SCALE])  # speed
+    terms[2] = -_huber((r - st[L.C_RREF]) / cp[L.CP_R_SCALE])  # yaw
+    terms[3] = -_huber(beta / cp[L.CP_B_SCALE])  # sideslip
+    terminated = (not first) and abs(beta) > cp[L.CP_BETA_LIM] and u > 2.0
     truncated = (not first) and (not terminated) and kidx >= length
-    terms[4] = -1.0 if terminated else 0.0
-    terms[5] = -1.0 if (u < band_lo[kidx] or u > band_hi[kidx]) else 0.0  # outside the tolerance band
-    terms[6] = (u - v_now) / cp[CP_V_SCALE]  # ahead of (> 0) or behind the trace: a price on distance
+    terms[4] = -1.0 if terminated else 0.0  # termination
+    terms[5] = -1.0 if (u < lo or u > hi) else 0.0  # trace: outside the tolerance band
+    terms[6] = (u - v_now) / cp[L.CP_V_SCALE]  # progress: ahead of (> 0) or behind the trace
     if first:
         terms[:] = 0.0
-    rew = (cp[CP_W_E] * terms[0] + cp[CP_W_V] * terms[1] + cp[CP_W_R] * terms[2]
-           + cp[CP_W_B] * terms[3] + cp[CP_W_T] * terms[4] + cp[CP_W_TR] * terms[5]
-           + cp[CP_W_PG] * terms[6])
-    # observation (normalised; order documented in otd_gym.envs.spaces.OBS_FIELDS)
-    n_ref = vref.size - 1
-    vs = 30.0
-    clipv = cp[CP_OBS_CLIP]
-    tpk = cp[CP_TPEAK]
-    raw = np.empty(N_OBS)
-    raw[0] = u / vs
-    raw[1] = v_now / vs
-    raw[2] = vref[min(kidx + int(cp[CP_PV1]), n_ref)] / vs
-    raw[3] = vref[min(kidx + int(cp[CP_PV2]), n_ref)] / vs
-    raw[4] = vref[min(kidx + int(cp[CP_PV3]), n_ref)] / vs
-    raw[5] = delta / 0.1
-    raw[6] = steer[min(kidx + int(cp[CP_PS1]), n_ref)] / 0.1
-    raw[7] = steer[min(kidx + int(cp[CP_PS2]), n_ref)] / 0.1
-    raw[8] = r / 0.5
-    raw[9] = r_d / 0.5
-    raw[10] = beta / 0.05
-    raw[11] = beta_d / 0.05
-    raw[12] = st[V.S_AX] / 5.0
-    raw[13] = st[V.S_AY] / 5.0
-    fz_n = cp[CP_FZ_SCALE]  # nominal m g / 4 (the plant's mass may be randomised)
-    for i in range(4):
-        raw[14 + i] = st[V.S_OMEGA + i] * rw / vs
-        raw[18 + i] = st[V.S_KAPPA + i] / 0.1
-        raw[22 + i] = st[V.S_ALPHA + i] / 0.1
-        raw[26 + i] = st[V.S_FZ + i] / fz_n
-        raw[30 + i] = mu[i]
-        raw[36 + i] = st[V.S_TMAX + i] / tpk
-        raw[40 + i] = st[V.S_TGEN + i] / tpk
-    raw[34] = td / cp[CP_TD_SCALE]
-    raw[35] = myaw / cp[CP_M_SCALE]
-    raw[44] = e_lat / 1.0
-    raw[45] = (st[V.S_PSI] - psid) / 0.1
-    raw[46] = 1.0 if regen else 0.0
-    raw[47] = max(length - kidx, 0) * dt / 60.0
-    for j in range(N_OBS):
-        x = raw[j]
-        obs[j] = min(max(x, -clipv), clipv)
-    # info vector (SI)
-    info[I_T] = kidx * dt
-    info[I_U] = u
-    info[I_UREF] = v_now
-    info[I_R] = r
-    info[I_RREF] = r_d
-    info[I_B] = beta
-    info[I_BREF] = beta_d
-    info[I_AX] = st[V.S_AX]
-    info[I_AY] = st[V.S_AY]
-    info[I_X] = st[V.S_X]
-    info[I_Y] = st[V.S_Y]
-    info[I_XD] = st[C_XD]
-    info[I_YD] = st[C_YD]
-    info[I_TD] = td
-    info[I_MYAW] = myaw
-    info[I_PB] = st[V.S_P_BATT]
-    info[I_EB] = st[V.S_E_BATT]  # zeroed at reset: net since reset
-    info[I_DELTA] = delta
-    info[I_ELAT] = e_lat
-    info[I_PSI] = st[V.S_PSI]
-    for i in range(4):
-        info[I_TQ + i] = st[V.S_TQ_MEAN + i]
-        info[I_TMAX + i] = st[V.S_TMAX + i]
-        info[I_TGEN + i] = st[V.S_TGEN + i]
-        info[I_OMEGA + i] = st[V.S_OMEGA + i]
-        info[I_FZ + i] = st[V.S_FZ + i]
+    rew = (cp[L.CP_W_E] * terms[0] + cp[L.CP_W_V] * terms[1] + cp[L.CP_W_R] * terms[2]
+           + cp[L.CP_W_B] * terms[3] + cp[L.CP_W_T] * terms[4] + cp[L.CP_W_TR] * terms[5]
+           + cp[L.CP_W_PG] * terms[6])
     return rew, terminated, truncated
 
 
 @njit(cache=True)
-def env_step(
-    state: np.ndarray, kidx: np.ndarray, length: np.ndarray, vref: np.ndarray,
-    steer: np.ndarray, band_lo: np.ndarray, band_hi: np.ndarray, mu: np.ndarray, regen: bool,
-    action: np.ndarray, active: np.ndarray, p: np.ndarray, envelope: np.ndarray,
-    loss: np.ndarray, speed_max: float, torque_max: float, n_sub: int, h: float,
-    dv: np.ndarray, refv: np.ndarray, gains: np.ndarray, cp: np.ndarray,
-    obs: np.ndarray, info: np.ndarray, reward: np.ndarray, terms: np.ndarray,
-    terminated: np.ndarray, truncated: np.ndarray, avail: np.ndarray, sm: np.ndarray,
-    path: np.ndarray, road: np.ndarray, voff: np.ndarray,
-) -> int:
+def write_info(info: np.ndarray, st: np.ndarray, dt: float, kidx: int, v_now: float, delta: float,
+               beta: float) -> None:
+    """The info vector (SI, layout ``I_*``) from the state after the step's parts."""
+    info[L.I_T] = kidx * dt
+    info[L.I_U] = st[V.S_U]
+    info[L.I_UREF] = v_now
+    info[L.I_R] = st[V.S_R]
+    info[L.I_RREF] = st[L.C_RREF]
+    info[L.I_B] = beta
+    info[L.I_BREF] = st[L.C_BREF]
+    info[L.I_AX] = st[V.S_AX]
+    info[L.I_AY] = st[V.S_AY]
+    info[L.I_X] = st[V.S_X]
+    info[L.I_Y] = st[V.S_Y]
+    info[L.I_XD] = st[L.C_XD]
+    info[L.I_YD] = st[L.C_YD]
+    info[L.I_TD] = st[L.C_TD]
+    info[L.I_MYAW] = st[L.C_MYAW]
+    info[L.I_PB] = st[V.S_P_BATT]
+    info[L.I_EB] = st[V.S_E_BATT]  # zeroed at reset: net since reset
+    info[L.I_DELTA] = delta
+    info[L.I_ELAT] = st[L.C_ELAT]
+    info[L.I_PSI] = st[V.S_PSI]
+    for i in range(4):
+        info[L.I_TQ + i] = st[V.S_TQ_MEAN + i]
+        info[L.I_TMAX + i] = st[V.S_TMAX + i]
+        info[L.I_TGEN + i] = st[V.S_TGEN + i]
+        info[L.I_OMEGA + i] = st[V.S_OMEGA + i]
+        info[L.I_FZ + i] = st[V.S_FZ + i]
+
+
+@njit(cache=True)
+def observe(obs: np.ndarray, obs_scale: np.ndarray, cp: np.ndarray, info: np.ndarray, st: np.ndarray,
+            p: np.ndarray, vref: np.ndarray, steer: np.ndarray, mu: np.ndarray, kidx: int, length: int,
+            regen: bool) -> None:
+    """The observation: each field of ``layout.OBS_FIELDS`` as its SI quantity (from the
+    info vector, the state and the scenario previews) over its scale from the same table
+    (``obs_scale``), clipped to the observation bound."""
+    n_ref = vref.size - 1
+    raw = np.empty(L.N_OBS)
+    raw[L.O_SPEED] = info[L.I_U]
+    raw[L.O_SPEED_REF] = info[L.I_UREF]
+    raw[L.O_SPEED_REF_0_5S] = vref[min(kidx + int(cp[L.CP_PV1]), n_ref)]
+    raw[L.O_SPEED_REF_1S] = vref[min(kidx + int(cp[L.CP_PV2]), n_ref)]
+    raw[L.O_SPEED_REF_2S] = vref[min(kidx + int(cp[L.CP_PV3]), n_ref)]
+    raw[L.O_STEER] = info[L.I_DELTA]
+    raw[L.O_STEER_0_25S] = steer[min(kidx + int(cp[L.CP_PS1]), n_ref)]
+    raw[L.O_STEER_0_5S] = steer[min(kidx + int(cp[L.CP_PS2]), n_ref)]
+    raw[L.O_YAW_RATE] = info[L.I_R]
+    raw[L.O_YAW_RATE_REF] = info[L.I_RREF]
+    raw[L.O_SIDESLIP] = info[L.I_B]
+    raw[L.O_SIDESLIP_REF] = info[L.I_BREF]
+    raw[L.O_ACCEL_X] = info[L.I_AX]
+    raw[L.O_ACCEL_Y] = info[L.I_AY]
+    rw = p[V.P_RW]
+    for i in range(4):
+        raw[L.O_WHEEL_SPEED + i] = info[L.I_OMEGA + i] * rw  # circumferential speed [m/s]
+        raw[L.O_SLIP_RATIO + i] = st[V.S_KAPPA + i]
+        raw[L.O_SLIP_ANGLE + i] = st[V.S_ALPHA + i]
+        raw[L.O_LOAD + i] = info[L.I_FZ + i]
+        raw[L.O_MU + i] = mu[i]
+        raw[L.O_TMAX + i] = info[L.I_TMAX + i]
+        raw[L.O_TGEN + i] = info[L.I_TGEN + i]
+    raw[L.O_TD] = info[L.I_TD]
+    raw[L.O_MYAW] = info[L.I_MYAW]
+    raw[L.O_PATH_ERROR] = info[L.I_ELAT]
+    raw[L.O_HEADING_ERROR] = st[V.S_PSI] - st[L.C_PSID]
+    raw[L.O_REGEN] = 1.0 if regen else 0.0
+    raw[L.O_TIME_LEFT] = max(length - kidx, 0) * cp[L.CP_DT]
+    clip = cp[L.CP_OBS_CLIP]
+    for j in range(L.N_OBS):
+        x = raw[j] / obs_scale[j]
+        obs[j] = min(max(x, -clip), clip)
+
+
+@njit(cache=True)
+def post_step(k: int, first: bool, voff: float, plant: tuple, control: tuple, scenario: tuple,
+              cars: tuple, out: tuple) -> tuple[float, bool, bool]:
+    """Everything after the plant's integration for car ``k`` at its step index (the state
+    is at time ``kidx dt``): references, demands, metrics, reward, info and observation.
+    Returns (reward, terminated, truncated). ``first``: called at reset (no metrics, no path
+    integration, heading zeroed). ``voff`` [m/s] shifts the driver's target speed (a
+    residual's speed-target correction; the metrics and the reward keep the reference)."""
+    p, envelope, loss, speed_max, torque_max, n_sub, h, regen = plant
+    dv, refv, gains, cp, obs_scale = control
+    length, vref, steer, band_lo, band_hi, sm, path, road = scenario
+    state, kidx_all, mu_all, avail, active, v_offset = cars
+    obs, info, reward, terms, terminated, truncated = out
+    st, mu, kidx, n_steps = state[k], mu_all[k], kidx_all[k], length[k]
+    vref_k, steer_k = vref[k], steer[k]
+    dt = cp[L.CP_DT]
+    if first:
+        st[V.S_PSI] = 0.0
+    u, v, r = st[V.S_U], st[V.S_V], st[V.S_R]
+    beta = math.atan2(v, max(abs(u), 0.1))
+    v_now = vref_k[kidx]
+    delta = scenario_inputs(st, p, cp, kidx, steer_k, mu, sm[k], path[k], road[k])
+    r_d, beta_d = reference(st, refv, cp, mu, delta, first)
+    if not first:
+        M.accumulate(st, L.C_ACC, dt, u, v_now, band_lo[k, kidx], band_hi[k, kidx], r, r_d, beta,
+                     st[L.C_ELAT])
+    driver_demand(st, p, dv, cp, vref_k, kidx, voff, first)
+    yaw_moment(st, p, refv, gains, mu, delta, beta, r_d, beta_d)
+    rew, terminated, truncated = reward_terms(terms[k], cp, st, v_now, band_lo[k, kidx], band_hi[k, kidx],
+                                              beta, kidx, n_steps, first)
+    write_info(info[k], st, dt, kidx, v_now, delta, beta)
+    observe(obs[k], obs_scale, cp, info[k], st, p, vref_k, steer_k, mu, kidx, n_steps, regen)
+    return rew, terminated, truncated
+
+
+@njit(cache=True)
+def env_step(action: np.ndarray, plant: tuple, control: tuple, scenario: tuple, cars: tuple,
+             out: tuple) -> int:
     """One control step for every car with ``active[k]``. Returns -1, or the index of the
     first car whose action holds a NaN/inf (then nothing is stepped)."""
+    p, envelope, loss, speed_max, torque_max, n_sub, h, regen = plant
+    length, vref, steer, band_lo, band_hi, sm, path, road = scenario
+    state, kidx, mu, avail, active, v_offset = cars
+    obs, info, reward, terms, terminated, truncated = out
     n = state.shape[0]
     act = np.empty((n, 4))
     delta = np.empty(n)
@@ -297,10 +351,7 @@ def env_step(
         V.integrate(state[k:k + 1], act[k:k + 1], delta[k:k + 1], mu[k:k + 1], regen, p,
                     envelope, loss, speed_max, torque_max, n_sub, h, avail[k:k + 1])
         kidx[k] += 1
-        rew, term, trunc = post_step(
-            k, state[k], kidx[k], length[k], vref[k], steer[k], band_lo[k], band_hi[k], mu[k],
-            regen, p, dv, refv, gains, cp, False, obs[k], info[k], terms[k], sm[k], path[k], road[k],
-            voff[k])
+        rew, term, trunc = post_step(k, False, v_offset[k], plant, control, scenario, cars, out)
         reward[k] = rew
         terminated[k] = term
         truncated[k] = trunc
@@ -308,18 +359,15 @@ def env_step(
 
 
 @njit(cache=True)
-def env_reset_row(
-    k: int, state: np.ndarray, length: np.ndarray, vref: np.ndarray, steer: np.ndarray,
-    band_lo: np.ndarray, band_hi: np.ndarray, mu: np.ndarray, regen: bool, p: np.ndarray,
-    envelope: np.ndarray, loss: np.ndarray, speed_max: float, torque_max: float,
-    dv: np.ndarray, refv: np.ndarray, gains: np.ndarray, cp: np.ndarray,
-    obs: np.ndarray, info: np.ndarray, terms: np.ndarray, avail: np.ndarray, sm: np.ndarray,
-    path: np.ndarray, road: np.ndarray,
-) -> None:
-    """Put car ``k`` at the reference speed of its first sample, wheels free rolling."""
+def env_reset_row(k: int, plant: tuple, control: tuple, scenario: tuple, cars: tuple, out: tuple) -> None:
+    """Put car ``k`` at the reference speed of its first sample, wheels free rolling, and
+    fill its observation and info (step index 0)."""
+    p, envelope, loss, speed_max, torque_max, n_sub, h, regen = plant
+    length, vref, steer, band_lo, band_hi, sm, path, road = scenario
+    state, kidx, mu, avail, active, v_offset = cars
     st = state[k]
     st[:] = 0.0
-    if sm[k, SM_ROAD_N] > 0:  # the road under the wheels before the first integration
+    if sm[k, L.SM_ROAD_N] > 0:  # the road under the wheels before the first integration
         road_mu(st, p, sm[k], road[k], mu[k])
     u0 = vref[k, 0]
     st[V.S_U] = u0
@@ -333,9 +381,8 @@ def env_reset_row(
     st[V.S_P_BATT] = 0.0
     for j in range(V.N_PLANT, V.S_FZ):  # energy accumulators start at 0
         st[j] = 0.0
-    st[C_ACC + M.A_KE0] = V.kinetic_energy(p, st)
-    post_step(k, st, 0, length[k], vref[k], steer[k], band_lo[k], band_hi[k], mu[k], regen,
-              p, dv, refv, gains, cp, True, obs[k], info[k], terms[k], sm[k], path[k], road[k], 0.0)
+    st[L.C_ACC + M.A_KE0] = V.kinetic_energy(p, st)
+    post_step(k, True, 0.0, plant, control, scenario, cars, out)
 
 
 @dataclass(frozen=True)
@@ -351,7 +398,7 @@ class RewardWeights:
     progress: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in REWARD_TERMS:
+        for name in L.REWARD_TERMS:
             val = getattr(self, name)
             if not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
                 raise ValueError(f"reward weight w_{name} = {val!r}; allowed: a finite number >= 0")
@@ -397,47 +444,46 @@ class EnvCore:
         self.envelope, self.loss = m.envelope, m.loss
         self.speed_max, self.torque_max = float(m.speed_max), float(m.torque_max)
         tpk = float(m.envelope[0].max())
-        cp = np.zeros(N_CP)
-        cp[CP_DT] = dt
-        cp[CP_LOOK_S] = max(cfg.driver.lookahead_s, dt)
-        cp[CP_LOOK] = max(1, int(round(cfg.driver.lookahead_s / dt)))
-        cp[CP_PV1], cp[CP_PV2], cp[CP_PV3] = (round(s / dt) for s in (0.5, 1.0, 2.0))
-        cp[CP_PS1], cp[CP_PS2] = (round(s / dt) for s in (0.25, 0.5))
+        cp = np.zeros(L.N_CP)
+        cp[L.CP_DT] = dt
+        cp[L.CP_LOOK_S] = max(cfg.driver.lookahead_s, dt)
+        cp[L.CP_LOOK] = max(1, int(round(cfg.driver.lookahead_s / dt)))
+        cp[L.CP_PV1], cp[L.CP_PV2], cp[L.CP_PV3] = (round(s / dt) for s in (0.5, 1.0, 2.0))
+        cp[L.CP_PS1], cp[L.CP_PS2] = (round(s / dt) for s in (0.25, 0.5))
         w = cfg.weights
-        cp[CP_W_E], cp[CP_W_V], cp[CP_W_R], cp[CP_W_B], cp[CP_W_T] = (
+        cp[L.CP_W_E], cp[L.CP_W_V], cp[L.CP_W_R], cp[L.CP_W_B], cp[L.CP_W_T] = (
             w.energy, w.speed, w.yaw, w.sideslip, w.termination)
-        cp[CP_W_TR] = w.trace
-        cp[CP_W_PG] = w.progress
-        cp[CP_BETA_LIM] = cfg.beta_limit
-        cp[CP_P_REF] = 10e3  # [W] energy term: -P_batt / 10 kW
-        cp[CP_V_SCALE] = 1.0  # [m/s]
-        cp[CP_R_SCALE] = 0.05  # [rad/s]
-        cp[CP_B_SCALE] = 0.05  # [rad]
-        cp[CP_TPEAK] = tpk
-        cp[CP_TD_SCALE] = 4.0 * tpk * cfg.vehicle.gear_ratio
-        cp[CP_M_SCALE] = 2000.0
-        cp[CP_OBS_CLIP] = cfg.obs_clip
-        cp[CP_FZ_SCALE] = 0.25 * cfg.vehicle.mass * G
+        cp[L.CP_W_TR] = w.trace
+        cp[L.CP_W_PG] = w.progress
+        cp[L.CP_BETA_LIM] = cfg.beta_limit
+        cp[L.CP_P_REF] = 10e3  # [W] energy term: -P_batt / 10 kW
+        cp[L.CP_V_SCALE] = 1.0  # [m/s]
+        cp[L.CP_R_SCALE] = 0.05  # [rad/s]
+        cp[L.CP_B_SCALE] = 0.05  # [rad]
+        cp[L.CP_TPEAK] = tpk
+        cp[L.CP_OBS_CLIP] = cfg.obs_clip
         self.cp = cp
-        self.preview = int(max(cp[CP_PV3], cp[CP_PS2], cp[CP_LOOK])) + 1
-        self.state = np.zeros((n, N_COLS))
+        # the observation's scales, from the table (nominal mass: the plant's may be randomised)
+        self.obs_scale = L.obs_scales(tpk, cfg.vehicle.gear_ratio, cfg.vehicle.mass)
+        self.obs_scale.flags.writeable = False
+        self.preview = int(max(cp[L.CP_PV3], cp[L.CP_PS2], cp[L.CP_LOOK])) + 1
+        self.state = np.zeros((n, L.N_COLS))
         self.kidx = np.zeros(n, np.int64)
         self.length = np.zeros(n, np.int64)
         self.mu = np.ones((n, 4))
         self.avail = np.ones((n, 4))  # available share of each motor's envelope (faults)
         self.active = np.ones(n, np.bool_)
-        self.obs = np.zeros((n, N_OBS), np.float32)
-        self.info = np.zeros((n, N_INFO))
+        self.obs = np.zeros((n, L.N_OBS), np.float32)
+        self.info = np.zeros((n, L.N_INFO))
         self.reward = np.zeros(n)
-        self.terms = np.zeros((n, len(REWARD_TERMS)))
+        self.terms = np.zeros((n, len(L.REWARD_TERMS)))
         self.terminated = np.zeros(n, np.bool_)
         self.truncated = np.zeros(n, np.bool_)
-        self._cols = 0
         self.vref = np.zeros((n, 1))
         self.steer = np.zeros((n, 1))
         self.band_lo = np.zeros((n, 1))
         self.band_hi = np.zeros((n, 1))
-        self.sm = np.zeros((n, N_SM))  # scenario meta: path-following driver, road table
+        self.sm = np.zeros((n, L.N_SM))  # scenario meta: path-following driver, road table
         self.path = np.zeros((n, 1))
         self.road = np.zeros((n, 3, 1))
         self.v_offset = np.zeros(n)  # [m/s] driver target-speed shift (residual "speed" mode)
@@ -471,8 +517,8 @@ class EnvCore:
                 new[:, : self.path.shape[1]] = self.path
                 self.path = new
             self.path[k, : y.size] = y
-            sm[SM_PATH_ON], sm[SM_PATH_X0], sm[SM_PATH_DX], sm[SM_PATH_N] = 1.0, x0, dx, y.size
-            sm[SM_PREVIEW_S], sm[SM_PREVIEW_MIN] = pv_s, pv_min
+            sm[L.SM_PATH_ON], sm[L.SM_PATH_X0], sm[L.SM_PATH_DX], sm[L.SM_PATH_N] = 1.0, x0, dx, y.size
+            sm[L.SM_PREVIEW_S], sm[L.SM_PREVIEW_MIN] = pv_s, pv_min
         if road is not None:
             road = np.asarray(road, float)
             if road.shape[1] > self.road.shape[2]:
@@ -480,7 +526,7 @@ class EnvCore:
                 new[:, :, : self.road.shape[2]] = self.road
                 self.road = new
             self.road[k, :, : road.shape[1]] = road
-            sm[SM_ROAD_N] = road.shape[1]
+            sm[L.SM_ROAD_N] = road.shape[1]
         steps = v_ref.size - 1
         cols = steps + 1 + self.preview
         self._ensure_cols(cols)
@@ -492,32 +538,36 @@ class EnvCore:
         self.length[k] = steps
         self.mu[k] = mu
 
+    def bundles(self) -> tuple[tuple, tuple, tuple, tuple, tuple]:
+        """The compiled calls' arguments (plant, control, scenario, cars, out), see
+        :func:`env_step`; built from the current arrays at every call."""
+        return (
+            (self.p, self.envelope, self.loss, self.speed_max, self.torque_max, self.n_sub, self.h,
+             self.cfg.regen),
+            (self.dv, self.refv, self.gains, self.cp, self.obs_scale),
+            (self.length, self.vref, self.steer, self.band_lo, self.band_hi, self.sm, self.path, self.road),
+            (self.state, self.kidx, self.mu, self.avail, self.active, self.v_offset),
+            (self.obs, self.info, self.reward, self.terms, self.terminated, self.truncated),
+        )
+
     def reset_row(self, k: int) -> None:
         self.kidx[k] = 0
         self.v_offset[k] = 0.0
-        env_reset_row(k, self.state, self.length, self.vref, self.steer, self.band_lo,
-                      self.band_hi, self.mu, self.cfg.regen, self.p, self.envelope, self.loss,
-                      self.speed_max, self.torque_max, self.dv, self.refv, self.gains, self.cp,
-                      self.obs, self.info, self.terms, self.avail, self.sm, self.path, self.road)
+        env_reset_row(k, *self.bundles())
 
     def step(self, action: np.ndarray) -> int:
-        return env_step(self.state, self.kidx, self.length, self.vref, self.steer,
-                        self.band_lo, self.band_hi, self.mu, self.cfg.regen, action, self.active,
-                        self.p, self.envelope, self.loss, self.speed_max, self.torque_max,
-                        self.n_sub, self.h, self.dv, self.refv, self.gains, self.cp, self.obs,
-                        self.info, self.reward, self.terms, self.terminated, self.truncated, self.avail,
-                        self.sm, self.path, self.road, self.v_offset)
+        return env_step(action, *self.bundles())
 
     # -- episode summaries ----------------------------------------------------------------
     def energy_audit(self, k: int) -> dict[str, float]:
         """Energy terms of car k since reset [J] and the audit residual."""
         st = self.state[k]
         out = {name: float(st[V.S_E_BATT + j]) for j, name in enumerate(V.ENERGY_TERMS)}
-        out["kinetic_change"] = float(V.kinetic_energy(self.p, st) - st[C_ACC + M.A_KE0])
+        out["kinetic_change"] = float(V.kinetic_energy(self.p, st) - st[L.C_ACC + M.A_KE0])
         losses = sum(out[n] for n in V.ENERGY_TERMS[1:])
         out["residual"] = out["battery"] - out["kinetic_change"] - losses
         return out
 
     def episode_metrics(self, k: int) -> dict[str, float | bool]:
         st = self.state[k]
-        return M.finalize(st[C_ACC:C_ACC + M.N_ACC], float(st[V.S_E_BATT]))
+        return M.finalize(st[L.C_ACC:L.C_ACC + M.N_ACC], float(st[V.S_E_BATT]))
