@@ -1,18 +1,22 @@
 """Gymnasium adapters: the single env and the native vector env over one compiled core.
 
-Two registered tasks share the classes (compose, don't multiply):
+The four registered ids share the classes (compose, don't multiply): each is a task
+(:mod:`otd_gym.envs.tasks`) and a core configuration (:mod:`otd_gym.envs.validation`)
+built by its factory in :mod:`otd_gym.envs.registration`:
 
 * ``otd_gym/EVCycle-v0``: follow a drive cycle with the least battery energy;
-* ``otd_gym/EVLaneChange-v0``: track the desired yaw rate in a single lane change.
+* ``otd_gym/EVLaneChange-v0``: track the desired yaw rate in a single lane change;
+* ``otd_gym/EVDoubleLaneChange-v0``: ISO 3888-1/-2 double lane change, closed-loop steering;
+* ``otd_gym/EVSineWithDwell-v0``: FMVSS 126 / ISO 19365 sine with dwell.
+
+The info dict of every step holds the SI scalars :data:`INFO_SCALARS`, the per-wheel
+vectors :data:`INFO_VECTORS` (FL, FR, RL, RR) and ``reward_terms``.
 """
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import replace
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -20,169 +24,39 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from otd_gym.envs import core as C
+from otd_gym.envs import layout as L
 from otd_gym.envs import spaces as S
-from otd_gym.params import MotorParams, SimParams, TyreParams, VehicleParams, surface_mu
-from otd_gym.physics.motor import MotorModel
-from otd_gym.scenarios.cycles import DriveCycle, load_cycle, random_cycle
-from otd_gym.scenarios.manoeuvres import Road
+from otd_gym.envs.tasks import CycleTask, ManoeuvreTask
+from otd_gym.envs.validation import check_range, draw_mu
+
+__all__ = ["INFO_SCALARS", "INFO_VECTORS", "EVEnv", "EVVectorEnv"]
 
 INFO_SCALARS = (
-    ("time_s", C.I_T), ("speed_mps", C.I_U), ("speed_ref_mps", C.I_UREF),
-    ("yaw_rate", C.I_R), ("yaw_rate_ref", C.I_RREF), ("sideslip", C.I_B),
-    ("sideslip_ref", C.I_BREF), ("longitudinal_accel", C.I_AX), ("lateral_accel", C.I_AY),
-    ("x_m", C.I_X), ("y_m", C.I_Y), ("x_ref_m", C.I_XD), ("y_ref_m", C.I_YD),
-    ("driver_torque_demand_Nm", C.I_TD), ("yaw_moment_demand_Nm", C.I_MYAW),
-    ("battery_power_W", C.I_PB), ("battery_energy_J", C.I_EB), ("steer_rad", C.I_DELTA),
-    ("path_error_m", C.I_ELAT), ("yaw_angle", C.I_PSI),
+    ("time_s", L.I_T), ("speed_mps", L.I_U), ("speed_ref_mps", L.I_UREF),
+    ("yaw_rate", L.I_R), ("yaw_rate_ref", L.I_RREF), ("sideslip", L.I_B),
+    ("sideslip_ref", L.I_BREF), ("longitudinal_accel", L.I_AX), ("lateral_accel", L.I_AY),
+    ("x_m", L.I_X), ("y_m", L.I_Y), ("x_ref_m", L.I_XD), ("y_ref_m", L.I_YD),
+    ("driver_torque_demand_Nm", L.I_TD), ("yaw_moment_demand_Nm", L.I_MYAW),
+    ("battery_power_W", L.I_PB), ("battery_energy_J", L.I_EB), ("steer_rad", L.I_DELTA),
+    ("path_error_m", L.I_ELAT), ("yaw_angle", L.I_PSI),
 )
 INFO_VECTORS = (
-    ("motor_torque_Nm", C.I_TQ), ("motor_torque_max_Nm", C.I_TMAX),
-    ("motor_regen_max_Nm", C.I_TGEN), ("wheel_speed_radps", C.I_OMEGA), ("wheel_load_N", C.I_FZ),
+    ("motor_torque_Nm", L.I_TQ), ("motor_torque_max_Nm", L.I_TMAX),
+    ("motor_regen_max_Nm", L.I_TGEN), ("wheel_speed_radps", L.I_OMEGA), ("wheel_load_N", L.I_FZ),
 )
-
-
-class CycleTask:
-    """Drive-cycle scenario: a whole cycle, a random window of it, or a random cycle."""
-
-    manoeuvre = None
-
-    def __init__(self, cycle: str | Path | DriveCycle, window_s: float | None,
-                 road: Road | None = None) -> None:
-        self.road = _road(road)
-        self.random = isinstance(cycle, str) and cycle == "random"
-        self.cycle = None if self.random else load_cycle(cycle)
-        if window_s is not None:
-            if not (isinstance(window_s, (int, float)) and math.isfinite(window_s) and window_s > 0):
-                raise ValueError(f"window_s = {window_s!r}; allowed: None or a number > 0")
-            if self.cycle is not None and window_s > self.cycle.duration:
-                raise ValueError(
-                    f"window_s = {window_s!r} exceeds the duration of cycle "
-                    f"{self.cycle.name!r} ({self.cycle.duration} s)"
-                )
-        self.window_s = window_s
-
-    def sample(self, rng: np.random.Generator, dt: float) -> tuple:
-        """``(v_ref, steer, path, road)`` of a new episode (see ``EnvCore.load_profile``)."""
-        if self.random:
-            c = random_cycle(rng, self.window_s or 600.0)
-        else:
-            assert self.cycle is not None
-            c = self.cycle
-            if self.window_s is not None:
-                start = float(rng.uniform(0.0, c.duration - self.window_s))
-                c = c.window(start, self.window_s)
-        return (*c.profile(dt), None, None if self.road is None else self.road.table())
-
-
-class ManoeuvreTask:
-    """A steering manoeuvre: the same profile every episode, or at a speed drawn uniformly
-    from ``speed_range_kmh`` at each reset."""
-
-    def __init__(self, manoeuvre: Any, speed_range_kmh: tuple[float, float] | None = None,
-                 road: Road | None = None) -> None:
-        if not callable(getattr(manoeuvre, "profile", None)):
-            raise ValueError(f"manoeuvre = {manoeuvre!r}; allowed: a scenario object with "
-                             "profile(dt) (otd_gym.scenarios.manoeuvres)")
-        self.manoeuvre = manoeuvre
-        self.speed_range_kmh = _range(speed_range_kmh, "speed_range_kmh", 5.0, 200.0)
-        self.road = _road(road if road is not None else getattr(manoeuvre, "road", None))
-
-    def sample(self, rng: np.random.Generator, dt: float) -> tuple:
-        """``(v_ref, steer, path, road)`` of a new episode (see ``EnvCore.load_profile``)."""
-        man = self.manoeuvre
-        if self.speed_range_kmh is not None:
-            lo, hi = self.speed_range_kmh
-            man = replace(man, speed_kmh=float(rng.uniform(lo, hi)))
-        v, steer = man.profile(dt)
-        path = man.path_spec() if hasattr(man, "path_spec") else None
-        return v, steer, path, None if self.road is None else self.road.table()
-
-
-def _road(road: Any) -> Road | None:
-    if road is None or isinstance(road, Road):
-        return road
-    if isinstance(road, dict):
-        try:
-            return Road(**road)
-        except TypeError as exc:
-            raise ValueError(f"road = {road!r}: {exc}; allowed keys: x, left, right") from None
-    if isinstance(road, (str, int, float)) and not isinstance(road, bool):
-        return Road.uniform(road)
-    raise ValueError(f"road = {road!r}; allowed: None, a Road, a dict(x=, left=, right=), "
-                     "a surface name or a mu")
-
-
-def _range(value: Any, name: str, lo: float, hi: float) -> tuple[float, float] | None:
-    """Validate an optional (low, high) range inside [lo, hi]."""
-    if value is None:
-        return None
-    try:
-        a, b = (float(x) for x in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r}; allowed: None or (low, high) within [{lo}, {hi}]") from None
-    if not (lo <= a <= b <= hi):
-        raise ValueError(f"{name} = {value!r}; allowed: None or (low, high) with {lo} <= low <= high <= {hi}")
-    return a, b
-
-
-def draw_mu(rng: np.random.Generator, mu: np.ndarray, mu_range: tuple[float, float] | None) -> np.ndarray:
-    """The episode's road: ``mu`` as given, or one mu drawn uniformly from ``mu_range``."""
-    if mu_range is None:
-        return mu
-    return np.full(4, float(rng.uniform(*mu_range)))
-
-
-def _mu_array(mu: Any) -> np.ndarray:
-    if isinstance(mu, (str, int, float)) and not isinstance(mu, bool):
-        return np.full(4, surface_mu(mu))
-    if isinstance(mu, Sequence) and len(mu) == 4:
-        return np.array([surface_mu(m) for m in mu])
-    raise ValueError(
-        f"mu = {mu!r}; allowed: a number in (0, 1.2], a surface name, or 4 of them (FL, FR, RL, RR)"
-    )
-
-
-def _motor(motor: Any) -> MotorModel:
-    if motor is None:
-        return MotorModel.from_params()
-    if isinstance(motor, MotorModel):
-        return motor
-    if isinstance(motor, MotorParams):
-        return MotorModel.from_params(motor)
-    if isinstance(motor, (str, Path)):
-        return MotorModel.from_csv(motor)
-    raise ValueError(f"motor = {motor!r}; allowed: None, MotorParams, MotorModel or a CSV path")
-
-
-def build_config(
-    *, mu: Any, regen: Any, control_dt: Any, physics_dt: Any, vehicle: Any, tyre: Any,
-    motor: Any, weights: C.RewardWeights,
-) -> tuple[C.CoreConfig, np.ndarray]:
-    """Validate the common keyword arguments and build the core configuration."""
-    if not isinstance(regen, (bool, np.bool_)):
-        raise ValueError(f"regen = {regen!r}; allowed: True or False")
-    if not (isinstance(control_dt, (int, float)) and 0.001 <= control_dt <= 0.5):
-        raise ValueError(f"control_dt = {control_dt!r}; allowed range [0.001, 0.5] s")
-    if vehicle is not None and not isinstance(vehicle, VehicleParams):
-        raise ValueError(f"vehicle = {vehicle!r}; allowed: None or VehicleParams")
-    if tyre is not None and not isinstance(tyre, TyreParams):
-        raise ValueError(f"tyre = {tyre!r}; allowed: None or TyreParams")
-    sim = SimParams(physics_dt=min(float(physics_dt), float(control_dt)))
-    cfg = C.CoreConfig(
-        vehicle=vehicle or VehicleParams(), tyre=tyre or TyreParams(), motor=_motor(motor),
-        sim=sim, weights=weights, regen=bool(regen), control_dt=float(control_dt),
-    )
-    return cfg, _mu_array(mu)
 
 
 class EVEnv(gym.Env[np.ndarray, np.ndarray]):
     """Four-in-wheel-motor EV (7-DOF plant) whose action is the four motor torques.
 
     Description
-        The car follows a scenario: a reference speed (drive cycle) and a front-wheel steer
-        angle (manoeuvre). A longitudinal driver model gives the total wheel-torque demand
-        Td, the upper-layer yaw controller a yaw-moment demand: both are observed, and the
-        agent decides the four torques (the job of a torque-distribution strategy).
+        The car follows a scenario (:mod:`otd_gym.envs.tasks`): a reference speed (drive
+        cycle or constant) and a front-wheel steer angle (open-loop manoeuvre) or a path
+        that a pure-pursuit steering driver follows (double lane change), on a road whose
+        mu is given per wheel or along the road. A longitudinal driver model gives the
+        total wheel-torque demand Td, the upper-layer yaw controller a yaw-moment demand:
+        both are observed, and the agent decides the four torques (the job of a
+        torque-distribution strategy).
 
     Action Space
         ``Box(-1, 1, (4,), float32)``, order FL, FR, RL, RR. ``a_i >= 0`` asks motor i for
@@ -192,13 +66,17 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Observation Space
         ``Box(-10, 10, (48,), float32)``: SI quantities over documented scales, clipped to
-        the bounds; the table is ``otd_gym.envs.spaces.OBS_FIELDS`` (README).
+        the bounds; the table is ``otd_gym.envs.layout.OBS_FIELDS`` (also
+        ``otd_gym.envs.spaces.OBS_FIELDS``, README), ``env.obs_scales`` its scales.
 
     Rewards
-        ``sum_j w_j term_j`` with terms (``info["reward_terms"]``): ``energy = -P_batt /
-        10 kW``, ``speed = -huber(v - v_ref [m/s])``, ``yaw = -huber((r - r_ref)/0.05
-        rad/s)``, ``sideslip = -huber(beta/0.05 rad)``, ``termination = -1`` on loss of
-        control. ``huber(x) = x^2`` for ``|x| <= 1``, ``2|x| - 1`` beyond.
+        ``sum_j w_j term_j`` over the seven terms of ``REWARD_TERMS`` (``info["reward_terms"]``):
+        ``energy = -P_batt / 10 kW``, ``speed = -huber(v - v_ref [m/s])``, ``yaw =
+        -huber((r - r_ref)/0.05 rad/s)``, ``sideslip = -huber(beta/0.05 rad)``,
+        ``termination = -1`` on loss of control, ``trace = -1`` at a step outside the
+        speed-trace tolerance band (+-2 km/h, +-1 s), ``progress = v - v_ref [m/s]`` (a linear
+        price on distance). ``huber(x) = x^2`` for ``|x| <= 1``, ``2|x| - 1`` beyond. The
+        weights ``w_*`` are keywords of the factories (trace and progress default to 0).
 
     Starting State
         At the reference speed of the scenario's first sample, straight, wheels free rolling.
@@ -206,10 +84,12 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
     Episode End
         Terminated when ``|beta| > 0.35 rad`` at more than 2 m/s (loss of control);
         truncated at the scenario's end. The last step's info carries
-        ``episode_metrics`` and ``energy_audit``.
+        ``episode_metrics`` and ``energy_audit``, and for a manoeuvre with standard metrics
+        (double lane change, sine with dwell, ...) ``manoeuvre_metrics``.
 
     Arguments
-        See :func:`otd_gym.envs.registration.make_cycle` and ``make_lane_change``.
+        See the factories of :mod:`otd_gym.envs.registration`: ``make_cycle``,
+        ``make_lane_change``, ``make_double_lane_change`` and ``make_sine_with_dwell``.
 
     Version History
         v0: first release.
@@ -232,10 +112,10 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
         self.task = task
         self.core = C.EnvCore(1, cfg)
         self._mu = mu
-        self.mu_range = _range(mu_range, "mu_range", 0.05, 1.2)
+        self.mu_range = check_range(mu_range, "mu_range", 0.05, 1.2)
         self.observation_space = S.observation_space()
         self.action_space = S.action_space()
-        self.obs_scales = S.scales(self.core.cp[C.CP_TPEAK], cfg.vehicle.gear_ratio, cfg.vehicle.mass)
+        self.obs_scales = self.core.obs_scale  # read-only: the scales the core divides by
         self._action = np.zeros((1, 4))
         self._needs_reset = True
 
@@ -295,8 +175,8 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
         if not self._traj:
             raise RuntimeError("no trajectory: the scenario has no evaluate() or reset() was not called")
         a = np.array(self._traj)
-        cols = {"t": C.I_T, "u": C.I_U, "steer": C.I_DELTA, "yaw_rate": C.I_R, "ay": C.I_AY,
-                "x": C.I_X, "y": C.I_Y, "psi": C.I_PSI, "sideslip": C.I_B}
+        cols = {"t": L.I_T, "u": L.I_U, "steer": L.I_DELTA, "yaw_rate": L.I_R, "ay": L.I_AY,
+                "x": L.I_X, "y": L.I_Y, "psi": L.I_PSI, "sideslip": L.I_B}
         out = {k: a[:, j] for k, j in cols.items()}
         out["wheelbase"] = np.float64(self.core.cfg.vehicle.wheelbase)
         return out
@@ -308,7 +188,7 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
     def _record(self) -> None:
         """Append the car's and the reference's position to the path history (rendering only)."""
         i = self.core.info[0]
-        self._path.append((i[C.I_X], i[C.I_Y], i[C.I_XD], i[C.I_YD]))
+        self._path.append((i[L.I_X], i[L.I_Y], i[L.I_XD], i[L.I_YD]))
         if self.render_mode == "human":
             self.render()
 
@@ -341,7 +221,7 @@ def _info_row(core: C.EnvCore, k: int) -> dict[str, Any]:
     for name, j in INFO_VECTORS:
         info[name] = np.array(vals[j:j + 4])
     t = core.terms[k].tolist()
-    info["reward_terms"] = dict(zip(C.REWARD_TERMS, t))
+    info["reward_terms"] = dict(zip(L.REWARD_TERMS, t))
     return info
 
 
@@ -374,12 +254,12 @@ class EVVectorEnv(VectorEnv):
         self.task = task
         self.core = C.EnvCore(num_envs, cfg)
         self._mu = mu
-        self.mu_range = _range(mu_range, "mu_range", 0.05, 1.2)
+        self.mu_range = check_range(mu_range, "mu_range", 0.05, 1.2)
         self.single_observation_space = S.observation_space()
         self.single_action_space = S.action_space()
-        self.observation_space = S.observation_space((num_envs, len(S.OBS_FIELDS)))
+        self.observation_space = S.observation_space((num_envs, L.N_OBS))
         self.action_space = S.action_space((num_envs, 4))
-        self.obs_scales = S.scales(self.core.cp[C.CP_TPEAK], cfg.vehicle.gear_ratio, cfg.vehicle.mass)
+        self.obs_scales = self.core.obs_scale  # read-only: the scales the core divides by
         self._rngs = [np.random.default_rng() for _ in range(num_envs)]
         self._autoreset = np.zeros(num_envs, np.bool_)
         self._action = np.zeros((num_envs, 4))
@@ -456,7 +336,7 @@ class EVVectorEnv(VectorEnv):
         for name, j in INFO_VECTORS:
             out[name] = info[:, j:j + 4].copy()
             out["_" + name] = ones
-        out["reward_terms"] = {n: self.core.terms[:, i].copy() for i, n in enumerate(C.REWARD_TERMS)}
+        out["reward_terms"] = {n: self.core.terms[:, i].copy() for i, n in enumerate(L.REWARD_TERMS)}
         out["_reward_terms"] = ones
         return out
 

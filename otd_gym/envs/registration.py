@@ -13,7 +13,9 @@ from typing import Any
 import numpy as np
 
 from otd_gym.envs.core import RewardWeights
-from otd_gym.envs.ev_env import CycleTask, EVEnv, EVVectorEnv, ManoeuvreTask, build_config
+from otd_gym.envs.ev_env import EVEnv, EVVectorEnv
+from otd_gym.envs.tasks import CycleTask, ManoeuvreTask
+from otd_gym.envs.validation import build_config
 from otd_gym.params import SimParams
 from otd_gym.scenarios import manoeuvres as MN
 from otd_gym.scenarios.cycles import DriveCycle
@@ -154,11 +156,12 @@ def make_double_lane_change(
 def sis_steer_at_0_3g(env: EVEnv) -> float:
     """The slowly-increasing-steer angle [rad] at 0.3 g of the env's car and road (FMVSS 126
     S7.6), with the torque split evenly (run on a copy of the env's configuration)."""
-    from otd_gym.envs import core as C
+    from otd_gym.envs import layout as L
+    from otd_gym.envs.core import EnvCore
     from otd_gym.physics import vehicle as V
     from otd_gym.scenarios import standards as SD
 
-    core = C.EnvCore(1, env.core.cfg)
+    core = EnvCore(1, env.core.cfg)
     task = ManoeuvreTask(MN.SlowlyIncreasingSteer(), None, env.task.road)
     v, steer, path, road = task.sample(np.random.default_rng(0), core.cfg.control_dt)
     core.load_profile(0, v, steer, env._mu, path, road)
@@ -168,13 +171,13 @@ def sis_steer_at_0_3g(env: EVEnv) -> float:
     d, ay = [], []
     while not (core.truncated[0] or core.terminated[0]):
         st = core.state[0]
-        td = st[C.C_TD]
+        td = st[L.C_TD]
         for i in range(4):
             cap = st[V.S_TMAX + i] * gear * eta if td >= 0 else st[V.S_TGEN + i] * gear / eta
             act[0, i] = 0.25 * td / max(cap, 1e-9)
         core.step(act)
-        d.append(core.info[0, C.I_DELTA])
-        ay.append(core.info[0, C.I_AY])
+        d.append(core.info[0, L.I_DELTA])
+        ay.append(core.info[0, L.I_AY])
     return float(SD.sis_steer_at_ay(np.array(d), np.array(ay)))
 
 
