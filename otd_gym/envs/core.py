@@ -45,7 +45,7 @@ def __getattr__(name: str) -> object:
 #   control  (dv, refv, gains, cp, obs_scale)  driver, yaw controller, reward/observation constants
 #   scenario (length, vref, steer, band_lo, band_hi, sm, path, road)  per-car profiles
 #   cars     (state, kidx, mu, avail, active, v_offset)  per-car state and inputs
-#   out      (obs, info, reward, terms, terminated, truncated)  per-car outputs
+#   out      (obs, obs_si, info, reward, terms, terminated, truncated)  per-car outputs
 
 
 @njit(cache=True)
@@ -248,62 +248,61 @@ def write_info(info: np.ndarray, st: np.ndarray, dt: float, kidx: int, v_now: fl
 
 
 @njit(cache=True)
-def observe(obs: np.ndarray, obs_scale: np.ndarray, cp: np.ndarray, info: np.ndarray, st: np.ndarray,
-            p: np.ndarray, vref: np.ndarray, steer: np.ndarray, mu: np.ndarray, kidx: int, length: int,
-            regen: bool) -> None:
-    """The observation: each field of ``layout.OBS_FIELDS`` as its SI quantity (from the
-    info vector, the state and the scenario previews) over its scale from the same table
-    (``obs_scale``), clipped to the observation bound."""
+def observe(obs: np.ndarray, si: np.ndarray, obs_scale: np.ndarray, cp: np.ndarray, info: np.ndarray,
+            st: np.ndarray, p: np.ndarray, vref: np.ndarray, steer: np.ndarray, mu: np.ndarray, kidx: int,
+            length: int, regen: bool) -> None:
+    """The observation: each field of ``layout.OBS_FIELDS`` as its SI quantity (into ``si``,
+    from the info vector, the state and the scenario previews) over its scale from the same
+    table (``obs_scale``), clipped to the observation bound (into ``obs``)."""
     n_ref = vref.size - 1
-    raw = np.empty(L.N_OBS)
-    raw[L.O_SPEED] = info[L.I_U]
-    raw[L.O_SPEED_REF] = info[L.I_UREF]
-    raw[L.O_SPEED_REF_0_5S] = vref[min(kidx + int(cp[L.CP_PV1]), n_ref)]
-    raw[L.O_SPEED_REF_1S] = vref[min(kidx + int(cp[L.CP_PV2]), n_ref)]
-    raw[L.O_SPEED_REF_2S] = vref[min(kidx + int(cp[L.CP_PV3]), n_ref)]
-    raw[L.O_STEER] = info[L.I_DELTA]
-    raw[L.O_STEER_0_25S] = steer[min(kidx + int(cp[L.CP_PS1]), n_ref)]
-    raw[L.O_STEER_0_5S] = steer[min(kidx + int(cp[L.CP_PS2]), n_ref)]
-    raw[L.O_YAW_RATE] = info[L.I_R]
-    raw[L.O_YAW_RATE_REF] = info[L.I_RREF]
-    raw[L.O_SIDESLIP] = info[L.I_B]
-    raw[L.O_SIDESLIP_REF] = info[L.I_BREF]
-    raw[L.O_ACCEL_X] = info[L.I_AX]
-    raw[L.O_ACCEL_Y] = info[L.I_AY]
+    si[L.O_SPEED] = info[L.I_U]
+    si[L.O_SPEED_REF] = info[L.I_UREF]
+    si[L.O_SPEED_REF_0_5S] = vref[min(kidx + int(cp[L.CP_PV1]), n_ref)]
+    si[L.O_SPEED_REF_1S] = vref[min(kidx + int(cp[L.CP_PV2]), n_ref)]
+    si[L.O_SPEED_REF_2S] = vref[min(kidx + int(cp[L.CP_PV3]), n_ref)]
+    si[L.O_STEER] = info[L.I_DELTA]
+    si[L.O_STEER_0_25S] = steer[min(kidx + int(cp[L.CP_PS1]), n_ref)]
+    si[L.O_STEER_0_5S] = steer[min(kidx + int(cp[L.CP_PS2]), n_ref)]
+    si[L.O_YAW_RATE] = info[L.I_R]
+    si[L.O_YAW_RATE_REF] = info[L.I_RREF]
+    si[L.O_SIDESLIP] = info[L.I_B]
+    si[L.O_SIDESLIP_REF] = info[L.I_BREF]
+    si[L.O_ACCEL_X] = info[L.I_AX]
+    si[L.O_ACCEL_Y] = info[L.I_AY]
     rw = p[V.P_RW]
     for i in range(4):
-        raw[L.O_WHEEL_SPEED + i] = info[L.I_OMEGA + i] * rw  # circumferential speed [m/s]
-        raw[L.O_SLIP_RATIO + i] = st[V.S_KAPPA + i]
-        raw[L.O_SLIP_ANGLE + i] = st[V.S_ALPHA + i]
-        raw[L.O_LOAD + i] = info[L.I_FZ + i]
-        raw[L.O_MU + i] = mu[i]
-        raw[L.O_TMAX + i] = info[L.I_TMAX + i]
-        raw[L.O_TGEN + i] = info[L.I_TGEN + i]
-    raw[L.O_TD] = info[L.I_TD]
-    raw[L.O_MYAW] = info[L.I_MYAW]
-    raw[L.O_PATH_ERROR] = info[L.I_ELAT]
-    raw[L.O_HEADING_ERROR] = st[V.S_PSI] - st[L.C_PSID]
-    raw[L.O_REGEN] = 1.0 if regen else 0.0
-    raw[L.O_TIME_LEFT] = max(length - kidx, 0) * cp[L.CP_DT]
+        si[L.O_WHEEL_SPEED + i] = info[L.I_OMEGA + i] * rw  # circumferential speed [m/s]
+        si[L.O_SLIP_RATIO + i] = st[V.S_KAPPA + i]
+        si[L.O_SLIP_ANGLE + i] = st[V.S_ALPHA + i]
+        si[L.O_LOAD + i] = info[L.I_FZ + i]
+        si[L.O_MU + i] = mu[i]
+        si[L.O_TMAX + i] = info[L.I_TMAX + i]
+        si[L.O_TGEN + i] = info[L.I_TGEN + i]
+    si[L.O_TD] = info[L.I_TD]
+    si[L.O_MYAW] = info[L.I_MYAW]
+    si[L.O_PATH_ERROR] = info[L.I_ELAT]
+    si[L.O_HEADING_ERROR] = st[V.S_PSI] - st[L.C_PSID]
+    si[L.O_REGEN] = 1.0 if regen else 0.0
+    si[L.O_TIME_LEFT] = max(length - kidx, 0) * cp[L.CP_DT]
     clip = cp[L.CP_OBS_CLIP]
     for j in range(L.N_OBS):
-        x = raw[j] / obs_scale[j]
+        x = si[j] / obs_scale[j]
         obs[j] = min(max(x, -clip), clip)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def post_step(k: int, first: bool, voff: float, plant: tuple, control: tuple, scenario: tuple,
               cars: tuple, out: tuple) -> tuple[float, bool, bool]:
     """Everything after the plant's integration for car ``k`` at its step index (the state
     is at time ``kidx dt``): references, demands, metrics, reward, info and observation.
     Returns (reward, terminated, truncated). ``first``: called at reset (no metrics, no path
-    integration, heading zeroed). ``voff`` [m/s] shifts the driver's target speed (a
+    integration, heading zeroed). Inlined into :func:`env_step` and :func:`env_reset_row`. ``voff`` [m/s] shifts the driver's target speed (a
     residual's speed-target correction; the metrics and the reward keep the reference)."""
     p, envelope, loss, speed_max, torque_max, n_sub, h, regen = plant
     dv, refv, gains, cp, obs_scale = control
     length, vref, steer, band_lo, band_hi, sm, path, road = scenario
     state, kidx_all, mu_all, avail, active, v_offset = cars
-    obs, info, reward, terms, terminated, truncated = out
+    obs, obs_si, info, reward, terms, terminated, truncated = out
     st, mu, kidx, n_steps = state[k], mu_all[k], kidx_all[k], length[k]
     vref_k, steer_k = vref[k], steer[k]
     dt = cp[L.CP_DT]
@@ -322,7 +321,7 @@ def post_step(k: int, first: bool, voff: float, plant: tuple, control: tuple, sc
     rew, terminated, truncated = reward_terms(terms[k], cp, st, v_now, band_lo[k, kidx], band_hi[k, kidx],
                                               beta, kidx, n_steps, first)
     write_info(info[k], st, dt, kidx, v_now, delta, beta)
-    observe(obs[k], obs_scale, cp, info[k], st, p, vref_k, steer_k, mu, kidx, n_steps, regen)
+    observe(obs[k], obs_si[k], obs_scale, cp, info[k], st, p, vref_k, steer_k, mu, kidx, n_steps, regen)
     return rew, terminated, truncated
 
 
@@ -334,7 +333,7 @@ def env_step(action: np.ndarray, plant: tuple, control: tuple, scenario: tuple, 
     p, envelope, loss, speed_max, torque_max, n_sub, h, regen = plant
     length, vref, steer, band_lo, band_hi, sm, path, road = scenario
     state, kidx, mu, avail, active, v_offset = cars
-    obs, info, reward, terms, terminated, truncated = out
+    obs, obs_si, info, reward, terms, terminated, truncated = out
     n = state.shape[0]
     act = np.empty((n, 4))
     delta = np.empty(n)
@@ -474,6 +473,7 @@ class EnvCore:
         self.avail = np.ones((n, 4))  # available share of each motor's envelope (faults)
         self.active = np.ones(n, np.bool_)
         self.obs = np.zeros((n, L.N_OBS), np.float32)
+        self.obs_si = np.zeros((n, L.N_OBS))  # the observed quantities in SI, before scaling
         self.info = np.zeros((n, L.N_INFO))
         self.reward = np.zeros(n)
         self.terms = np.zeros((n, len(L.REWARD_TERMS)))
@@ -538,17 +538,29 @@ class EnvCore:
         self.length[k] = steps
         self.mu[k] = mu
 
+    def __setattr__(self, name: str, value: object) -> None:
+        # an array replaced (grown profiles, a new gain table) must reach the compiled calls:
+        # every assignment drops the cached argument bundles
+        object.__setattr__(self, name, value)
+        object.__setattr__(self, "_bundles", None)
+
     def bundles(self) -> tuple[tuple, tuple, tuple, tuple, tuple]:
         """The compiled calls' arguments (plant, control, scenario, cars, out), see
-        :func:`env_step`; built from the current arrays at every call."""
-        return (
-            (self.p, self.envelope, self.loss, self.speed_max, self.torque_max, self.n_sub, self.h,
-             self.cfg.regen),
-            (self.dv, self.refv, self.gains, self.cp, self.obs_scale),
-            (self.length, self.vref, self.steer, self.band_lo, self.band_hi, self.sm, self.path, self.road),
-            (self.state, self.kidx, self.mu, self.avail, self.active, self.v_offset),
-            (self.obs, self.info, self.reward, self.terms, self.terminated, self.truncated),
-        )
+        :func:`env_step`; cached until an attribute of the core (or ``cfg.regen``) changes.
+        The arrays are shared: writing into them in place reaches the kernel at once."""
+        b = self._bundles
+        if b is None or b[0][7] != self.cfg.regen:
+            b = (
+                (self.p, self.envelope, self.loss, self.speed_max, self.torque_max, self.n_sub, self.h,
+                 bool(self.cfg.regen)),
+                (self.dv, self.refv, self.gains, self.cp, self.obs_scale),
+                (self.length, self.vref, self.steer, self.band_lo, self.band_hi, self.sm, self.path,
+                 self.road),
+                (self.state, self.kidx, self.mu, self.avail, self.active, self.v_offset),
+                (self.obs, self.obs_si, self.info, self.reward, self.terms, self.terminated, self.truncated),
+            )
+            object.__setattr__(self, "_bundles", b)  # not through __setattr__: that drops it
+        return b
 
     def reset_row(self, k: int) -> None:
         self.kidx[k] = 0

@@ -216,10 +216,11 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
 
 
 def _info_row(core: C.EnvCore, k: int) -> dict[str, Any]:
-    vals = core.info[k].tolist()
+    row = core.info[k].copy()  # one copy; the per-wheel vectors are slices of it
+    vals = row.tolist()
     info: dict[str, Any] = {name: vals[j] for name, j in INFO_SCALARS}
     for name, j in INFO_VECTORS:
-        info[name] = np.array(vals[j:j + 4])
+        info[name] = row[j:j + 4]
     t = core.terms[k].tolist()
     info["reward_terms"] = dict(zip(L.REWARD_TERMS, t))
     return info
