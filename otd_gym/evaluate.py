@@ -28,7 +28,7 @@ import numpy as np
 import otd_gym  # noqa: F401  (registers the env ids)
 from otd_gym.agent_registry import AgentError, make_agent
 from otd_gym.envs.ev_env import INFO_SCALARS, INFO_VECTORS
-from otd_gym.metrics import METRIC_KEYS, mean_metrics
+from otd_gym.metrics import J2951_KEYS, METRIC_KEYS, mean_metrics
 from otd_gym.rollout import Episode, rollout
 
 
@@ -225,6 +225,8 @@ _COLUMNS = (
     ("trace_valid", "trace_valid", None), ("yaw_rate_rmse", "yaw_rate_rmse", "{:.5f}"),
     ("max_abs_sideslip_rad", "max_abs_sideslip_rad", "{:.5f}"), ("path_rmse_m", "path_rmse_m", "{:.4f}"),
 )
+# the SAE J2951 ratings: shown where the env has a speed trace (NaN, hence None, elsewhere)
+_J2951_COLUMNS = tuple((k, k, "{:.3f}") for k in J2951_KEYS)
 
 
 def _cell(value: Any, fmt: str | None, is_mean: bool) -> str:
@@ -237,15 +239,17 @@ def _cell(value: Any, fmt: str | None, is_mean: bool) -> str:
 
 def format_table(result: Mapping[str, Any]) -> str:
     """A text table: one row per episode (by seed) and the mean; the columns are the
-    evaluate schema's keys (:data:`otd_gym.metrics.METRIC_KEYS`)."""
+    evaluate schema's keys (:data:`otd_gym.metrics.METRIC_KEYS`; the J2951 ratings only
+    where the env has a speed trace)."""
     kw = " ".join(f"{k}={json.dumps(to_jsonable(v))}" for k, v in result.get("env_kwargs", {}).items())
     label = f"{result['agent']} [ORACLE: knows the whole trace in advance]" if result.get("oracle") else result["agent"]
     lines = [f"agent: {label}   env: {result['env']}" + (f"   kwargs: {kw}" if kw else "")]
-    header = ["seed"] + [h for _, h, _ in _COLUMNS]
+    cols = _COLUMNS + (_J2951_COLUMNS if result["mean"].get("er_pct") is not None else ())
+    header = ["seed"] + [h for _, h, _ in cols]
     body = []
     for row in result["episodes"]:
-        body.append([str(row.get("seed", ""))] + [_cell(row.get(k), f, False) for k, _, f in _COLUMNS])
-    body.append(["mean"] + [_cell(result["mean"].get(k), f, True) for k, _, f in _COLUMNS])
+        body.append([str(row.get("seed", ""))] + [_cell(row.get(k), f, False) for k, _, f in cols])
+    body.append(["mean"] + [_cell(result["mean"].get(k), f, True) for k, _, f in cols])
     widths = [max(len(r[j]) for r in [header] + body) for j in range(len(header))]
 
     def fmt(r: list[str]) -> str:

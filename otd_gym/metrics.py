@@ -14,6 +14,10 @@ turns them into the metrics dict that ``info["episode_metrics"]`` carries::
     max_abs_sideslip_rad  max |beta| [rad]
     path_rmse_m        RMS lateral distance to the desired path [m], measured across the
                        desired heading (along-track differences are a speed matter)
+    er_pct, dr_pct, eer_pct, ascr_pct, iwr_pct, rmsse_kmh
+                       on a speed trace (drive cycles), the SAE J2951 drive-quality
+                       ratings of the speed driven against the trace (:func:`j2951_ratings`);
+                       NaN on the manoeuvres
 """
 
 from __future__ import annotations
@@ -27,9 +31,11 @@ from numba import njit
 A_N, A_SSE_V, A_SSE_R, A_MAXB, A_SSE_PATH, A_INVALID, A_DIST, A_KE0, A_DIST_REF = range(9)
 N_ACC = 9
 
+# SAE J2951 drive-quality ratings against the speed trace (see j2951_ratings; NaN without a trace)
+J2951_KEYS = ("er_pct", "dr_pct", "eer_pct", "ascr_pct", "iwr_pct", "rmsse_kmh")
 METRIC_KEYS = (
     "energy_kJ", "wh_per_km", "distance_km", "speed_rmse_kmh", "trace_valid",
-    "yaw_rate_rmse", "max_abs_sideslip_rad", "path_rmse_m",
+    "yaw_rate_rmse", "max_abs_sideslip_rad", "path_rmse_m", *J2951_KEYS,
 )
 
 
@@ -89,7 +95,6 @@ def mean_metrics(episodes: list[dict[str, float | bool]]) -> dict[str, float]:
 
 
 # -- SAE J2951 drive-quality ratings -----------------------------------------------------------
-J2951_KEYS = ("er_pct", "dr_pct", "eer_pct", "ascr_pct", "iwr_pct", "rmsse_kmh")
 J2951_DT = 0.1  # [s] J2951 evaluates both traces at 10 Hz
 J2951_MASS_FACTOR = 1.015  # Me = 1.015 ETW: the standard's allowance for rotating inertia
 

@@ -69,3 +69,64 @@ def test_bad_input_is_named():
         j2951_ratings(DT, np.zeros(3), np.zeros(4), 0, 0, 0, 1.0)
     with pytest.raises(ValueError, match="dt = -1"):
         j2951_ratings(-1, np.zeros(3), np.zeros(3), 0, 0, 0, 1.0)
+
+
+def _run_single(env_id, **kw):
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+
+    env = gym.make(env_id, **kw)
+    env.reset(seed=4)
+    while True:
+        _, _, term, trunc, info = env.step(np.full(4, 0.2, np.float32))
+        if term or trunc:
+            return info["episode_metrics"]
+
+
+def test_env_rates_the_cycle_driven_and_not_the_manoeuvres():
+    """The env's J2951 ratings are those of the speed it drove against its trace (the pure
+    function on the recorded speeds); the lane change has none."""
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+
+    env = gym.make("otd_gym/EVCycle-v0", window_s=30)
+    env.reset(seed=4)
+    u, vref = [env.unwrapped.core.state[0, 0]], [env.unwrapped.core.vref[0, 0]]
+    while True:
+        _, _, term, trunc, info = env.step(np.full(4, 0.2, np.float32))
+        u.append(info["speed_mps"])
+        vref.append(info["speed_ref_mps"])
+        if term or trunc:
+            break
+    m = info["episode_metrics"]
+    veh = env.unwrapped.core.cfg.vehicle
+    expect = j2951_ratings(env.unwrapped.core.cfg.control_dt, np.array(u), np.array(vref),
+                           veh.mass * 9.81 * veh.rolling_resistance, 0.0,
+                           0.5 * veh.air_density * veh.drag_coefficient * veh.frontal_area, veh.mass)
+    for k in J2951_KEYS:
+        assert m[k] == pytest.approx(expect[k], rel=1e-3, abs=1e-6), k
+    assert all(np.isfinite(m[k]) for k in ("er_pct", "dr_pct", "rmsse_kmh")) and m["rmsse_kmh"] > 0
+    lc = _run_single("otd_gym/EVLaneChange-v0")
+    assert all(np.isnan(lc[k]) for k in J2951_KEYS)
+
+
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+def test_vector_env_reports_the_same_ratings(mode):
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+
+    single = _run_single("otd_gym/EVCycle-v0", window_s=20)
+    venv = gym.make_vec("otd_gym/EVCycle-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                        autoreset_mode=mode, window_s=20)
+    venv.reset(seed=[4, 9])
+    for _ in range(5000):
+        _, _, term, trunc, infos = venv.step(np.full((2, 4), 0.2, np.float32))
+        src = infos.get("final_info", infos) if mode == "SameStep" else infos
+        if (term | trunc)[0]:
+            got = {k: src["episode_metrics"][k][0] for k in J2951_KEYS}
+            break
+    for k in J2951_KEYS:
+        assert got[k] == pytest.approx(single[k], rel=1e-9, abs=1e-12), k

@@ -25,7 +25,7 @@ from otd_gym.control.reference import (
     yaw_moment_demand,
 )
 from otd_gym.envs import layout as L
-from otd_gym.params import MotorParams, SimParams, TyreParams, VehicleParams
+from otd_gym.params import G, MotorParams, SimParams, TyreParams, VehicleParams
 from otd_gym.physics import vehicle as V
 from otd_gym.physics.motor import MotorModel
 
@@ -45,7 +45,7 @@ def __getattr__(name: str) -> object:
 #   control  (dv, refv, gains, cp, obs_scale)  driver, yaw controller, reward/observation constants
 #   scenario (length, vref, steer, band_lo, band_hi, sm, path, road)  per-car profiles
 #   cars     (state, kidx, mu, avail, active, v_offset)  per-car state and inputs
-#   out      (obs, obs_si, info, reward, terms, terminated, truncated)  per-car outputs
+#   out      (obs, obs_si, info, reward, terms, terminated, truncated, speed_hist)  per-car outputs
 
 
 @njit(cache=True)
@@ -302,7 +302,7 @@ def post_step(k: int, first: bool, voff: float, plant: tuple, control: tuple, sc
     dv, refv, gains, cp, obs_scale = control
     length, vref, steer, band_lo, band_hi, sm, path, road = scenario
     state, kidx_all, mu_all, avail, active, v_offset = cars
-    obs, obs_si, info, reward, terms, terminated, truncated = out
+    obs, obs_si, info, reward, terms, terminated, truncated, speed_hist = out
     st, mu, kidx, n_steps = state[k], mu_all[k], kidx_all[k], length[k]
     vref_k, steer_k = vref[k], steer[k]
     dt = cp[L.CP_DT]
@@ -333,7 +333,7 @@ def env_step(action: np.ndarray, plant: tuple, control: tuple, scenario: tuple, 
     p, envelope, loss, speed_max, torque_max, n_sub, h, regen = plant
     length, vref, steer, band_lo, band_hi, sm, path, road = scenario
     state, kidx, mu, avail, active, v_offset = cars
-    obs, obs_si, info, reward, terms, terminated, truncated = out
+    obs, obs_si, info, reward, terms, terminated, truncated, speed_hist = out
     n = state.shape[0]
     act = np.empty((n, 4))
     delta = np.empty(n)
@@ -350,6 +350,7 @@ def env_step(action: np.ndarray, plant: tuple, control: tuple, scenario: tuple, 
         V.integrate(state[k:k + 1], act[k:k + 1], delta[k:k + 1], mu[k:k + 1], regen, p,
                     envelope, loss, speed_max, torque_max, n_sub, h, avail[k:k + 1])
         kidx[k] += 1
+        speed_hist[k, kidx[k]] = state[k, V.S_U]  # the driven trace, for the J2951 ratings
         rew, term, trunc = post_step(k, False, v_offset[k], plant, control, scenario, cars, out)
         reward[k] = rew
         terminated[k] = term
@@ -370,6 +371,7 @@ def env_reset_row(k: int, plant: tuple, control: tuple, scenario: tuple, cars: t
         road_mu(st, p, sm[k], road[k], mu[k])
     u0 = vref[k, 0]
     st[V.S_U] = u0
+    out[7][k, 0] = u0  # speed_hist
     for i in range(4):
         st[V.S_OMEGA + i] = u0 / p[V.P_RW]
     # a zero-length step fills the diagnostics (loads, envelope) without moving the car
@@ -480,6 +482,8 @@ class EnvCore:
         self.terminated = np.zeros(n, np.bool_)
         self.truncated = np.zeros(n, np.bool_)
         self.vref = np.zeros((n, 1))
+        self.speed_hist = np.zeros((n, 1))  # [m/s] the speed driven at each step index (J2951)
+        self.speed_trace = False  # the scenario is a speed trace (a drive cycle): J2951 ratings
         self.steer = np.zeros((n, 1))
         self.band_lo = np.zeros((n, 1))
         self.band_hi = np.zeros((n, 1))
@@ -492,7 +496,7 @@ class EnvCore:
     def _ensure_cols(self, cols: int) -> None:
         if cols <= self.vref.shape[1]:
             return
-        for name in ("vref", "steer", "band_lo", "band_hi"):
+        for name in ("vref", "steer", "band_lo", "band_hi", "speed_hist"):
             old = getattr(self, name)
             new = np.zeros((self.n, cols))
             new[:, : old.shape[1]] = old
@@ -557,7 +561,8 @@ class EnvCore:
                 (self.length, self.vref, self.steer, self.band_lo, self.band_hi, self.sm, self.path,
                  self.road),
                 (self.state, self.kidx, self.mu, self.avail, self.active, self.v_offset),
-                (self.obs, self.obs_si, self.info, self.reward, self.terms, self.terminated, self.truncated),
+                (self.obs, self.obs_si, self.info, self.reward, self.terms, self.terminated, self.truncated,
+                 self.speed_hist),
             )
             object.__setattr__(self, "_bundles", b)  # not through __setattr__: that drops it
         return b
@@ -581,5 +586,17 @@ class EnvCore:
         return out
 
     def episode_metrics(self, k: int) -> dict[str, float | bool]:
+        """Car k's metrics (:data:`otd_gym.metrics.METRIC_KEYS`); on a speed trace the SAE
+        J2951 ratings of the speed driven so far against the trace, with this car's road
+        load ``F = m g f_r + rho C_D A v^2 / 2`` and ``ETW = m`` (NaN elsewhere)."""
         st = self.state[k]
-        return M.finalize(st[L.C_ACC:L.C_ACC + M.N_ACC], float(st[V.S_E_BATT]))
+        out = M.finalize(st[L.C_ACC:L.C_ACC + M.N_ACC], float(st[V.S_E_BATT]))
+        n = int(self.kidx[k]) + 1
+        if self.speed_trace and n >= 2:
+            veh = self.cfg.vehicle
+            out.update(M.j2951_ratings(self.cfg.control_dt, self.speed_hist[k, :n], self.vref[k, :n],
+                                       veh.mass * G * veh.rolling_resistance, 0.0,
+                                       0.5 * veh.air_density * veh.drag_coefficient * veh.frontal_area, veh.mass))
+        else:
+            out.update({key: float("nan") for key in M.J2951_KEYS})
+        return out

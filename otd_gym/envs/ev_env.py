@@ -111,6 +111,7 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
         self._renderer: Any = None
         self.task = task
         self.core = C.EnvCore(1, cfg)
+        self.core.speed_trace = task.speed_trace
         self._mu = mu
         self.mu_range = check_range(mu_range, "mu_range", 0.05, 1.2)
         self.observation_space = S.observation_space()
@@ -254,6 +255,7 @@ class EVVectorEnv(VectorEnv):
         self.render_mode = None
         self.task = task
         self.core = C.EnvCore(num_envs, cfg)
+        self.core.speed_trace = task.speed_trace
         self._mu = mu
         self.mu_range = check_range(mu_range, "mu_range", 0.05, 1.2)
         self.single_observation_space = S.observation_space()

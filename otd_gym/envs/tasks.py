@@ -24,6 +24,7 @@ class CycleTask:
     """Drive-cycle scenario: a whole cycle, a random window of it, or a random cycle."""
 
     manoeuvre = None
+    speed_trace = True  # metrics rate the speed driven against the trace (SAE J2951)
 
     def __init__(self, cycle: str | Path | DriveCycle, window_s: float | None,
                  road: Road | None = None) -> None:
@@ -56,6 +57,8 @@ class CycleTask:
 class ManoeuvreTask:
     """A steering manoeuvre: the same profile every episode, or at a speed drawn uniformly
     from ``speed_range_kmh`` at each reset."""
+
+    speed_trace = False  # a manoeuvre's speed is a set point, not a trace to rate
 
     def __init__(self, manoeuvre: Any, speed_range_kmh: tuple[float, float] | None = None,
                  road: Road | None = None) -> None:
