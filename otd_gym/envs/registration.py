@@ -1,11 +1,15 @@
 """Factories behind the registered ids (entry points and vector entry points).
 
-Each factory has an explicit keyword-only signature, so an unknown keyword raises
-``TypeError``; every value is validated and a bad one raises ``ValueError`` naming it.
+Each factory has an explicit keyword-only signature; an unknown keyword raises
+``TypeError`` naming the env id and listing the allowed keywords (:func:`_keywords`), and
+every value is validated and a bad one raises ``ValueError`` naming it.
 """
 
 from __future__ import annotations
 
+import functools
+import inspect
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -24,6 +28,25 @@ from otd_gym.scenarios.manoeuvres import LaneChange
 _PHYS_DT = SimParams().physics_dt
 
 
+def _keywords(env_id: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Check a factory's keywords before calling it: an unknown one is a ``TypeError``
+    that names ``env_id`` and lists the allowed keywords (not Python's message about an
+    internal function)."""
+    def wrap(make: Callable[..., Any]) -> Callable[..., Any]:
+        allowed = [n for n, p in inspect.signature(make).parameters.items() if p.kind is p.KEYWORD_ONLY]
+
+        @functools.wraps(make)
+        def checked(*args: Any, **kwargs: Any) -> Any:
+            unknown = sorted(set(kwargs) - set(allowed))
+            if args or unknown:
+                what = f"positional arguments {args!r}" if args else \
+                    f"unknown keyword{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}"
+                raise TypeError(f"{env_id}: {what}; allowed keywords: {', '.join(allowed)}")
+            return make(**kwargs)
+        return checked
+    return wrap
+
+
 def _cycle_parts(cycle: str | Path | DriveCycle, window_s: float | None, mu: Any, regen: bool,
                  control_dt: float, physics_dt: float, vehicle: Any, tyre: Any, motor: Any,
                  weights: RewardWeights, road: Any = None):
@@ -38,6 +61,7 @@ def _weights(w_energy: float, w_speed: float, w_yaw: float, w_sideslip: float,
                          termination=w_termination, trace=w_trace, progress=w_progress)
 
 
+@_keywords("otd_gym/EVCycle-v0")
 def make_cycle(
     *, cycle: str | Path | DriveCycle = "nedc", window_s: float | None = None, mu: Any = 0.8,
     mu_range: tuple[float, float] | None = None,
@@ -92,6 +116,7 @@ def _vec(make: Any) -> Any:
 make_cycle_vec = _vec(make_cycle)
 
 
+@_keywords("otd_gym/EVLaneChange-v0")
 def make_lane_change(
     *, mu: Any = 0.55, speed_kmh: float = 40.0, mu_range: tuple[float, float] | None = None,
     speed_range_kmh: tuple[float, float] | None = None, regen: bool = True, control_dt: float = 0.02,
@@ -132,6 +157,7 @@ def make_lane_change(
 make_lane_change_vec = _vec(make_lane_change)
 
 
+@_keywords("otd_gym/EVDoubleLaneChange-v0")
 def make_double_lane_change(
     *, standard: str = "iso3888-1", speed_kmh: float = 80.0, mu: Any = "dry_asphalt",
     road: Any = None, speed_range_kmh: tuple[float, float] | None = None,
@@ -181,6 +207,7 @@ def sis_steer_at_0_3g(env: EVEnv) -> float:
     return float(SD.sis_steer_at_ay(np.array(d), np.array(ay)))
 
 
+@_keywords("otd_gym/EVSineWithDwell-v0")
 def make_sine_with_dwell(
     *, speed_kmh: float = 80.0, mu: Any = "dry_asphalt", road: Any = None,
     amplitude: float | None = None, amplitude_factor: float = 6.5, direction: int = 1,
