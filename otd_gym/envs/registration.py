@@ -28,12 +28,20 @@ from otd_gym.scenarios.manoeuvres import LaneChange
 _PHYS_DT = SimParams().physics_dt
 
 
-def _keywords(env_id: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+def _keyword_only(fn: Callable[..., Any]) -> list[str]:
+    return [n for n, p in inspect.signature(fn).parameters.items() if p.kind is p.KEYWORD_ONLY]
+
+
+def _keywords(env_id: str, forwards_to: Callable[..., Any] | None = None,
+              fixed: tuple[str, ...] = ()) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """Check a factory's keywords before calling it: an unknown one is a ``TypeError``
     that names ``env_id`` and lists the allowed keywords (not Python's message about an
-    internal function)."""
+    internal function). A factory that passes ``**kwargs`` on to ``forwards_to`` also
+    takes that one's keywords, except the ``fixed`` ones it sets itself."""
     def wrap(make: Callable[..., Any]) -> Callable[..., Any]:
-        allowed = [n for n, p in inspect.signature(make).parameters.items() if p.kind is p.KEYWORD_ONLY]
+        allowed = _keyword_only(make)
+        if forwards_to is not None:
+            allowed += [n for n in _keyword_only(forwards_to) if n not in allowed and n not in fixed]
 
         @functools.wraps(make)
         def checked(*args: Any, **kwargs: Any) -> Any:
@@ -157,7 +165,7 @@ def make_lane_change(
 make_lane_change_vec = _vec(make_lane_change)
 
 
-@_keywords("otd_gym/EVDoubleLaneChange-v0")
+@_keywords("otd_gym/EVDoubleLaneChange-v0", forwards_to=make_lane_change, fixed=("manoeuvre", "amplitude"))
 def make_double_lane_change(
     *, standard: str = "iso3888-1", speed_kmh: float = 80.0, mu: Any = "dry_asphalt",
     road: Any = None, speed_range_kmh: tuple[float, float] | None = None,
@@ -207,7 +215,7 @@ def sis_steer_at_0_3g(env: EVEnv) -> float:
     return float(SD.sis_steer_at_ay(np.array(d), np.array(ay)))
 
 
-@_keywords("otd_gym/EVSineWithDwell-v0")
+@_keywords("otd_gym/EVSineWithDwell-v0", forwards_to=make_lane_change, fixed=("manoeuvre",))
 def make_sine_with_dwell(
     *, speed_kmh: float = 80.0, mu: Any = "dry_asphalt", road: Any = None,
     amplitude: float | None = None, amplitude_factor: float = 6.5, direction: int = 1,
