@@ -296,8 +296,9 @@ def post_step(k: int, first: bool, voff: float, plant: tuple, control: tuple, sc
     """Everything after the plant's integration for car ``k`` at its step index (the state
     is at time ``kidx dt``): references, demands, metrics, reward, info and observation.
     Returns (reward, terminated, truncated). ``first``: called at reset (no metrics, no path
-    integration, heading zeroed). Inlined into :func:`env_step` and :func:`env_reset_row`. ``voff`` [m/s] shifts the driver's target speed (a
-    residual's speed-target correction; the metrics and the reward keep the reference)."""
+    integration, heading zeroed). ``voff`` [m/s] shifts the driver's target speed (a
+    residual's speed-target correction; the metrics and the reward keep the reference).
+    Inlined into :func:`env_step` and :func:`env_reset_row`."""
     p, envelope, loss, speed_max, torque_max, n_sub, h, regen = plant
     dv, refv, gains, cp, obs_scale = control
     length, vref, steer, band_lo, band_hi, sm, path, road = scenario

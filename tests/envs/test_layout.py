@@ -158,3 +158,24 @@ def test_the_renderer_reads_the_layout_without_loading_the_core():
     subprocess.run([sys.executable, "-c", code], check=True)
     # existing importers keep reading the layout through the core module
     assert (C.C_TD, C.I_DELTA, C.CP_TPEAK, C.REWARD_TERMS) == (L.C_TD, L.I_DELTA, L.CP_TPEAK, L.REWARD_TERMS)
+
+
+def test_a_replaced_array_or_regen_flag_reaches_the_kernel():
+    """The core caches its argument bundles; replacing an array (a new LQR gain table, as
+    the yaw-controller tuning does) or switching ``cfg.regen`` must reach the next step."""
+    acts = np.array([0.3, 0.1, 0.3, 0.1], np.float32)  # a left/right split: the car yaws
+
+    def run(edit):
+        env = gym.make("otd_gym/EVLaneChange-v0")
+        env.reset(seed=0)
+        edit(env.unwrapped.core)
+        for _ in range(60):
+            obs, _, _, _, info = env.step(acts)
+        return obs, info
+
+    obs0, info0 = run(lambda core: None)
+    obs1, info1 = run(lambda core: setattr(core, "gains", np.zeros_like(core.gains)))
+    assert info0["yaw_moment_demand_Nm"] != info1["yaw_moment_demand_Nm"]  # the feedback is gone
+    assert info0["speed_mps"] == info1["speed_mps"]  # the plant saw the same torques
+    obs2, _ = run(lambda core: setattr(core.cfg, "regen", False))
+    assert obs0[L.O_REGEN] == 1.0 and obs2[L.O_REGEN] == 0.0
