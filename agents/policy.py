@@ -1,0 +1,176 @@
+"""The one policy agent: a stable-baselines3 model behind the baseline interface.
+
+:class:`SB3Agent` maps the env's observation to the policy's (the residual's augmented
+observation, then the run's normalisation) and the policy's output to the car's action
+(a residual on OTD, or raw wheel torques). :func:`load_policy` builds it from a run
+directory without unpickling anything; training's evaluation callback builds it around
+the live model with :meth:`SB3Agent.from_model`.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.run_config import CONFIG, MODEL, NORM, VECNORM, NormStats, ResidualSpec, RunConfig, RunFilesError
+
+
+class EnvMismatchError(ValueError):
+    """A policy evaluated on an env other than the one its run names."""
+
+
+class SB3Agent:
+    """A stable-baselines3 model behind ``predict(obs, state, episode_start,
+    deterministic) -> (action, state)``, with its normalisation and its residual."""
+
+    def __init__(self, model: Any, norm: NormStats | None, residual: ResidualSpec, env: Any,
+                 name: str = "policy") -> None:
+        self.model = model
+        self.norm = norm
+        self.residual = residual
+        self.name = name
+        self._res = None
+        if residual.active:
+            from agents.residual import Residual
+
+            if env is None:
+                raise ValueError(f"{name}: a residual policy needs the env to build its OTD")
+            self._res = Residual(env, residual.scale, residual.mode, residual.hold, residual.distance_gain)
+
+    @classmethod
+    def from_model(cls, model: Any, norm_stats: NormStats | None, config: RunConfig | ResidualSpec,
+                   env: Any, name: str = "policy") -> SB3Agent:
+        """The agent around a model in memory (the one being trained)."""
+        spec = config.residual_spec if isinstance(config, RunConfig) else config
+        return cls(model, norm_stats, spec, env, name)
+
+    def normalize_obs(self, obs: np.ndarray) -> np.ndarray:
+        return np.asarray(obs) if self.norm is None else self.norm.apply(obs)
+
+    def bind(self, env: Any) -> None:
+        """Act on ``env`` from now on (a speed residual writes into its core)."""
+        if self._res is not None:
+            self._res.bind(env)
+
+    def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        if self._res is None:
+            return self.model.predict(self.normalize_obs(obs), state=state, episode_start=episode_start,
+                                      deterministic=deterministic)
+        a_pol, state = self.model.predict(self.normalize_obs(self._res.observe(np.asarray(obs))), state=state,
+                                          episode_start=episode_start, deterministic=deterministic)
+        return self._res.act(obs, a_pol), state
+
+
+def run_files(path: str | Path) -> tuple[Path, Path]:
+    """``(run_dir, model.zip)`` for a run directory or a model path."""
+    p = Path(path)
+    if p.is_dir():
+        return p, p / MODEL
+    if p.suffix.lower() != ".zip" and p.with_name(p.name + ".zip").is_file():  # sb3 style, no ".zip"
+        p = p.with_name(p.name + ".zip")
+    return p.parent, p
+
+
+def env_id_of(env: Any) -> str | None:
+    spec = getattr(env, "spec", None) or getattr(getattr(env, "unwrapped", None), "spec", None)
+    return getattr(spec, "id", None)
+
+
+def policy_spaces(cfg: RunConfig, env: Any) -> tuple[Any, Any]:
+    """The observation and action spaces the policy was trained on (from the config)."""
+    if cfg.residual_spec.active:
+        from agents.residual import residual_observation_space
+
+        n = 1 if cfg.residual_mode in ("demand", "speed") else 4
+        from gymnasium import spaces
+
+        return (residual_observation_space(None, 1 if cfg.residual_distance_gain > 0 else 0),
+                spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32))
+    return env.observation_space, env.action_space
+
+
+def _custom_objects(model_zip: Path, cfg: RunConfig, env: Any) -> dict[str, Any]:
+    """Values for every cloudpickled entry of the zip's ``data``, so that none is unpickled."""
+    import stable_baselines3 as sb3
+
+    cls = getattr(sb3, cfg.algo.upper())
+    obs_space, act_space = policy_spaces(cfg, env)
+    known: dict[str, Any] = {
+        "policy_class": cls.policy_aliases[cfg.policy],
+        "observation_space": obs_space, "action_space": act_space,
+        "lr_schedule": None,  # rebuilt from learning_rate by _setup_model
+        "clip_range": float(cfg.hyperparams.get("clip_range", 0.2)),
+        "train_freq": cfg.hyperparams.get("train_freq", 1),
+        "rollout_buffer_class": None, "replay_buffer_class": None,
+        "_last_obs": None, "_last_episode_starts": None, "_last_original_obs": None,
+        "ep_info_buffer": None, "ep_success_buffer": None,
+    }
+    with zipfile.ZipFile(model_zip) as z:
+        data = json.loads(z.read("data"))
+    serialized = [k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v]
+    unknown = sorted(set(serialized) - set(known))
+    if unknown:
+        raise RunFilesError(f"{model_zip}: pickled entries {unknown} that this loader has no plain value for; "
+                            "refusing to unpickle them")
+    if isinstance(known["train_freq"], list):
+        known["train_freq"] = tuple(known["train_freq"])
+    return {k: known[k] for k in serialized}
+
+
+def load_model(model_zip: Path, cfg: RunConfig, env: Any, device: str = "cpu") -> Any:
+    """The stable-baselines3 model in ``model_zip``, nothing unpickled (weights by
+    ``torch.load(weights_only=True)``, every pickled ``data`` entry replaced)."""
+    import stable_baselines3 as sb3
+
+    cls = getattr(sb3, cfg.algo.upper())
+    return cls.load(str(model_zip), device=device, custom_objects=_custom_objects(model_zip, cfg, env))
+
+
+def load_policy(path: str | Path, env: Any, *, allow_env_mismatch: bool = False,
+                device: str = "cpu") -> SB3Agent:
+    """The policy of a run (``path``: its ``model.zip`` or its directory) acting on ``env``.
+
+    Raises :class:`RunFilesError` naming what is missing (``config.json``, ``model.zip``, the
+    normalisation statistics ``normalization.npz`` of a run with normalised observations)
+    and :class:`EnvMismatchError` when ``env`` is not the env the run names, unless
+    ``allow_env_mismatch`` (then it warns).
+    """
+    import torch
+
+    run_dir, model_zip = run_files(path)
+    missing = [n for n, p in ((CONFIG, run_dir / CONFIG), (MODEL, model_zip)) if not p.is_file()]
+    if missing:
+        raise RunFilesError(f"{path}: the run lacks {', '.join(missing)} (in {run_dir}); a policy needs "
+                            f"{CONFIG} and {MODEL} (and {NORM} when its observations were normalised)")
+    cfg = RunConfig.load(run_dir)
+    norm = None
+    if cfg.norm_obs:
+        if not (run_dir / NORM).is_file():
+            hint = (f"; {VECNORM} is there: write {NORM} from it once with python -m agents.convert_runs {run_dir}"
+                    if (run_dir / VECNORM).is_file() else "")
+            raise RunFilesError(f"{path}: config.json says the observations were normalised, but {run_dir} "
+                                f"lacks {NORM} (obs mean, var, epsilon, clip_obs){hint}")
+        norm = NormStats.load(run_dir / NORM)
+    got = env_id_of(env)
+    if got != cfg.env:
+        msg = f"{path}: the policy was trained on {cfg.env!r} (config.json), not {got!r}"
+        if not allow_env_mismatch:
+            raise EnvMismatchError(msg + "; pass allow_env_mismatch=True to evaluate it there anyway")
+        warnings.warn(msg + "; evaluating it anyway (allow_env_mismatch)", stacklevel=2)
+    # a small MLP runs one observation at a time here: more intra-op threads only contend
+    torch.set_num_threads(1)
+    model = load_model(model_zip, cfg, env, device)
+    want = policy_spaces(cfg, env)[0].shape
+    if norm is not None and norm.mean.shape != want:
+        raise RunFilesError(f"{run_dir / NORM}: statistics for {norm.mean.shape} observations, the policy "
+                            f"sees {want}")
+    return SB3Agent(model, norm, cfg.residual_spec, env, name=f"{cfg.algo}:{run_dir.name}")
+
+
+__all__ = ["EnvMismatchError", "RunFilesError", "SB3Agent", "load_model", "load_policy"]
