@@ -23,7 +23,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from agents.residual import Residual
-from otd_gym.envs import core as C
+from agents.wrappers import ke_potential_scale
 
 
 class SB3VecEnv(VecEnv):
@@ -51,10 +51,8 @@ class SB3VecEnv(VecEnv):
         self.gamma = float(gamma)
         self._phi_scale = 0.0
         if ke_shaping:
-            core = self.venv.unwrapped.core
-            w_e = core.cfg.weights.energy
             # Phi = w_e (m u^2 / 2) / (P_ref dt), u from the observation (scale 30 m/s)
-            self._phi_scale = w_e * 0.5 * core.cfg.vehicle.mass * 30.0**2 / (core.cp[C.CP_P_REF] * core.cfg.control_dt)
+            self._phi_scale = ke_potential_scale(self.venv.unwrapped.core)
 
     # -- helpers --------------------------------------------------------------------------
     def _policy_obs(self, obs: np.ndarray) -> np.ndarray:

@@ -1,10 +1,11 @@
-# PPO hyperparameters keyed by env id (RL Zoo convention); train.py --hyperparams k=v overrides.
+# PPO hyperparameters keyed by env id in RL Zoo's format (python -m rl_zoo3.train --conf-file reads it
+# as it is); train.py --hyperparams k=v overrides any key. The project's settings sit where RL Zoo
+# has a place for them: env_wrapper (agents/wrappers.py), callback (agents/training/callbacks.py).
 otd_gym/EVLaneChange-v0:
   n_envs: 8
-  n_timesteps: 300000
+  n_timesteps: 1500000
   # training reward: yaw tracking only (the evaluation drops the w_* keys: no physics in them)
   env_kwargs: {w_energy: 0.0, w_yaw: 4.0, w_speed: 2.0, w_sideslip: 6.0, mu_range: [0.3, 1.0], speed_range_kmh: [30.0, 70.0]}
-  residual: 0.0
   policy: MlpPolicy
   n_steps: 250
   batch_size: 250
@@ -17,7 +18,8 @@ otd_gym/EVLaneChange-v0:
   max_grad_norm: 0.5
   policy_kwargs: "dict(net_arch=[128, 128], log_std_init=-1.5)"
   normalize: {norm_obs: true, norm_reward: true}
-  eval_freq: 50000
+  callback:
+    - agents.training.callbacks.EvalVsOTD: {eval_freq: 50000}
 
 otd_gym/EVCycle-v0:
   # speed-target residual on OTD (agents/residual.py, mode "speed"): the policy shifts the
@@ -28,10 +30,10 @@ otd_gym/EVCycle-v0:
   n_envs: 8
   n_timesteps: 600000
   env_kwargs: {cycle: nedc, window_s: 120, w_speed: 0.3, w_progress: 0.04, w_trace: 1.0}
-  residual: 0.5
-  residual_mode: speed
-  action_repeat: 10
-  ke_shaping: true
+  env_wrapper:
+    - agents.wrappers.ResidualOnOTD: {scale: 0.5, mode: speed, hold: 10}
+    - agents.wrappers.ActionRepeat: {repeat: 10}
+    - agents.wrappers.KineticEnergyShaping: {gamma: 0.99}
   policy: MlpPolicy
   n_steps: 256
   batch_size: 256
@@ -44,4 +46,5 @@ otd_gym/EVCycle-v0:
   max_grad_norm: 0.5
   policy_kwargs: "dict(net_arch=[128, 128], log_std_init=-2.0)"
   normalize: {norm_obs: true, norm_reward: true}
-  eval_freq: 50000
+  callback:
+    - agents.training.callbacks.EvalVsOTD: {eval_freq: 50000}

@@ -1,9 +1,10 @@
-# SAC hyperparameters keyed by env id (RL Zoo convention); train.py --hyperparams k=v overrides.
+# SAC hyperparameters keyed by env id in RL Zoo's format (python -m rl_zoo3.train --conf-file reads it
+# as it is); train.py --hyperparams k=v overrides any key. The project's settings sit where RL Zoo
+# has a place for them: env_wrapper (agents/wrappers.py), callback (agents/training/callbacks.py).
 otd_gym/EVLaneChange-v0:
   n_envs: 4
   n_timesteps: 100000
   env_kwargs: {w_energy: 0.0, w_yaw: 4.0, w_speed: 2.0, w_sideslip: 6.0, mu_range: [0.3, 1.0], speed_range_kmh: [30.0, 70.0]}
-  residual: 0.0
   policy: MlpPolicy
   buffer_size: 200000
   learning_starts: 2000
@@ -16,7 +17,8 @@ otd_gym/EVLaneChange-v0:
   ent_coef: auto
   policy_kwargs: "dict(net_arch=[128, 128])"
   normalize: {norm_obs: true, norm_reward: false}
-  eval_freq: 25000
+  callback:
+    - agents.training.callbacks.EvalVsOTD: {eval_freq: 25000}
 
 otd_gym/EVCycle-v0:
   # the PPO recipe's speed-target residual, reward and shaping (see ppo.yml), plus the
@@ -24,11 +26,10 @@ otd_gym/EVCycle-v0:
   n_envs: 4
   n_timesteps: 250000
   env_kwargs: {cycle: nedc, window_s: 120, w_speed: 0.3, w_progress: 0.04, w_trace: 1.0}
-  residual: 0.5
-  residual_mode: speed
-  action_repeat: 10
-  ke_shaping: true
-  distance_gain: 0.02
+  env_wrapper:
+    - agents.wrappers.ResidualOnOTD: {scale: 0.5, mode: speed, hold: 10, distance_gain: 0.02}
+    - agents.wrappers.ActionRepeat: {repeat: 10}
+    - agents.wrappers.KineticEnergyShaping: {gamma: 0.99}
   policy: MlpPolicy
   buffer_size: 250000
   learning_starts: 2000
@@ -41,4 +42,5 @@ otd_gym/EVCycle-v0:
   ent_coef: auto
   policy_kwargs: "dict(net_arch=[128, 128])"
   normalize: {norm_obs: true, norm_reward: true}
-  eval_freq: 25000
+  callback:
+    - agents.training.callbacks.EvalVsOTD: {eval_freq: 25000}

@@ -1,0 +1,255 @@
+"""Build and run one training run from a :class:`agents.run_config.RunConfig` (RL Zoo's
+``exp_manager.py`` role): the run directory, the env, the model, the callbacks, the final
+files and the summary.
+
+The run directory holds one run. A fresh run needs an empty (or new) directory;
+``replace`` clears a used run directory first; ``resume`` continues it from its newest
+checkpoint (the CSVs cut back to that step, the history extended, the time before a kill
+kept) or, when it is finished and its target reached, leaves it alone.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import shlex
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from agents.run_config import CONFIG, MODEL, NORM, VECNORM, NormStats, RunConfig, write_json_atomic
+from otd_gym.metrics import METRIC_KEYS
+
+LOWER_IS_BETTER = ("energy_kJ", "wh_per_km", "speed_rmse_kmh", "yaw_rate_rmse", "max_abs_sideslip_rad",
+                   "path_rmse_m")
+
+
+class RunDirError(ValueError):
+    """The run directory is not in a state the request allows (the message says which)."""
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def evaluate_command(cfg: RunConfig, out: Path) -> str:
+    """The exact command that evaluates the run like its ``eval.json``."""
+    kw = [f"{k}={json.dumps(v, separators=(',', ':'))}" for k, v in cfg.eval_env_kwargs.items()]
+    return shlex.join(["python", "-m", "otd_gym", "evaluate", "--agent", str(out / MODEL), "--env", cfg.env,
+                       *(["--env-kwargs", *kw] if kw else []), "--seed", str(cfg.seed)])
+
+
+def comparison_table(rows: dict[str, dict[str, Any]]) -> str:
+    """One table, the evaluate schema's metric names as columns, one row per agent."""
+    width = max(len(k) for k in METRIC_KEYS) + 2
+    lines = [f"{'agent':<8}" + "".join(f"{k:>{width}}" for k in METRIC_KEYS)]
+    for name, row in rows.items():
+        lines.append(f"{name:<8}" + "".join(f"{float(row[k]):>{width}.6g}" for k in METRIC_KEYS))
+    return "\n".join(lines)
+
+
+def verdict(policy: dict[str, Any], otd: dict[str, Any]) -> str:
+    """One line: the policy against OTD on each metric (better or worse, by how much)."""
+    parts = []
+    for k in METRIC_KEYS:
+        p, o = float(policy[k]), float(otd[k])
+        if k == "distance_km":
+            rel = f"{100.0 * (p / o - 1.0):+.2f} %" if o else f"{p:.4g} vs 0"
+            parts.append(f"{k} {rel} (neither: the task sets the distance)")
+            continue
+        if p == o:
+            parts.append(f"{k} equal ({p:.4g})")
+            continue
+        better = (p < o) if k in LOWER_IS_BETTER else (p > o)
+        size = f"{abs(100.0 * (p / o - 1.0)):.2f} %" if o else f"{p:.4g} vs 0"
+        parts.append(f"{k} {size} {'better' if better else 'worse'}")
+    return "vs OTD: " + "; ".join(parts)
+
+
+class ExperimentManager:
+    """One run of ``cfg`` in ``out`` (see the module docstring)."""
+
+    def __init__(self, cfg: RunConfig, out: Path, *, resume: bool = False, replace: bool = False,
+                 progress: bool = True, log: Any = None) -> None:
+        if resume and replace:
+            raise RunDirError("--resume and --replace exclude each other")
+        self.cfg, self.out = cfg, Path(out)
+        self.resume, self.replace, self.progress = resume, replace, progress
+        self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+        self.start_step = 0
+        self.checkpoint: tuple[int, Path, Path | None] | None = None
+        self._t0 = 0.0
+        self._minutes_before = 0.0
+
+    # -- the directory ---------------------------------------------------------------------
+    def prepare(self) -> bool:
+        """Make the directory ready; False when a finished run asked to resume is left alone."""
+        from agents.training.callbacks import latest_checkpoint, truncate_rows
+
+        out = self.out
+        this_command = self.cfg.command
+        used = out.is_dir() and any(out.iterdir())
+        if used and not (out / CONFIG).is_file():
+            raise RunDirError(f"{out} is not empty and holds no {CONFIG} (not a run directory); "
+                              "choose another --out")
+        if used and self.replace:
+            for child in out.iterdir():
+                shutil.rmtree(child) if child.is_dir() and not child.is_symlink() else child.unlink()
+            self.log(f"train.py: cleared {out} (--replace)")
+            used = False
+        if used and not self.resume:
+            prev = RunConfig.load(out)
+            raise RunDirError(f"{out} holds a run ({prev.status}, {prev.timesteps} steps of "
+                              f"{prev.target_timesteps}); --resume continues it, --replace clears it first")
+        history: list[dict[str, Any]] = []
+        if used:  # resume
+            prev = RunConfig.load(out)
+            diffs = prev.recipe_differences(self.cfg)
+            if diffs:
+                raise RunDirError(f"--resume: {out} was trained with other settings ({'; '.join(diffs)}); "
+                                  "resume with the same ones, or --replace")
+            if prev.status == "done" and self.cfg.target_timesteps <= prev.timesteps:
+                self.log(f"train.py: {out} is finished ({prev.timesteps} steps, {prev.train_minutes} min); "
+                         "nothing to do (a larger --timesteps trains it further)")
+                print(f"finished run, left as it is: {out}\nevaluate it: {evaluate_command(prev, out)}", flush=True)
+                return False
+            self.cfg.command = prev.command
+            self._minutes_before = prev.train_minutes
+            history = [dict(h) for h in prev.history]
+            for h in history:
+                if h.get("status") == "running":
+                    h["status"] = "killed"  # it never recorded its end
+            self.checkpoint = latest_checkpoint(out / "checkpoints")
+            self.start_step = self.checkpoint[0] if self.checkpoint else 0
+            if self.checkpoint is None:
+                self.log(f"train.py: no checkpoint in {out / 'checkpoints'}; training again from step 0 "
+                         f"(the {prev.train_minutes} min before are kept in train_minutes)")
+            dropped = sum(truncate_rows(out / f, self.start_step) for f in ("evaluations.csv", "episodes.csv"))
+            if dropped:
+                self.log(f"train.py: dropped {dropped} CSV rows past step {self.start_step} (lost with the kill)")
+        elif self.resume:
+            self.log(f"train.py: nothing to resume in {out}; starting afresh")
+        out.mkdir(parents=True, exist_ok=True)
+        history.append({"command": this_command, "started_utc": _now(), "steps_from": self.start_step,
+                        "steps_to": self.start_step, "minutes": 0.0, "status": "running"})
+        self.cfg.history = history
+        self.cfg.train_minutes = self._minutes_before
+        self.cfg.timesteps = self.start_step
+        self.cfg.status = "running"
+        self.cfg.save(out)  # now already, so that a killed run still says what it was
+        return True
+
+    def record(self, steps_now: int, saved: int | None = None, status: str = "running") -> None:
+        """Update ``config.json``: steps saved, time spent, this invocation's entry."""
+        minutes = (time.monotonic() - self._t0) / 60.0 if self._t0 else 0.0
+        if saved is not None:
+            self.cfg.timesteps = int(saved)
+        h = self.cfg.history[-1]
+        h["steps_to"], h["minutes"], h["status"] = int(steps_now), round(minutes, 3), status
+        self.cfg.train_minutes = round(self._minutes_before + minutes, 3)
+        self.cfg.status = "done" if status == "done" else "running"
+        self.cfg.save(self.out)
+
+    # -- env, model, callbacks -------------------------------------------------------------
+    def create_env(self) -> Any:
+        from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+        from agents.sb3_vec import SB3VecEnv
+
+        c = self.cfg
+        spec = c.residual_spec
+        self.base = SB3VecEnv(c.env, c.n_envs, c.env_kwargs, residual=spec.scale, residual_mode=spec.mode,
+                              ke_shaping=c.ke_shaping, gamma=c.gamma, action_repeat=c.action_repeat,
+                              distance_gain=spec.distance_gain)
+        self.base.seed(c.seed)
+        venv = VecMonitor(self.base)
+        if self.checkpoint is not None:
+            if self.checkpoint[2] is None:
+                raise RunDirError(f"{self.checkpoint[1]} has no ckpt_vecnormalize file beside it")
+            venv = VecNormalize.load(str(self.checkpoint[2]), venv)  # our own checkpoint (resume only)
+            venv.training = True
+        else:
+            venv = VecNormalize(venv, gamma=c.gamma, **c.normalize)
+        self.venv = venv
+        return venv
+
+    def create_model(self) -> Any:
+        import stable_baselines3 as sb3
+
+        c = self.cfg
+        cls = getattr(sb3, c.algo.upper())
+        tb = str(self.out / "tb")
+        if self.checkpoint is not None:
+            self.model = cls.load(str(self.checkpoint[1]), env=self.venv, device="cpu", tensorboard_log=tb)
+            self.log(f"resuming from {self.checkpoint[1].name} at {self.model.num_timesteps} steps")
+        else:
+            self.model = cls(c.policy, self.venv, seed=c.seed, device="cpu", verbose=0, tensorboard_log=tb,
+                             **c.hyperparams)
+        return self.model
+
+    def create_callbacks(self) -> list[Any]:
+        from agents.training.callbacks import Checkpoints, EpisodeLog, EvalVsOTD, Heartbeat, ProgressBar, baseline_rows
+
+        c = self.cfg
+        self.baselines = baseline_rows(c.env, c.eval_env_kwargs, c.seed)
+        self.ckpt = Checkpoints(self.out / "checkpoints", c.checkpoint_freq, c.checkpoint_minutes,
+                                on_save=lambda n: self.record(n, saved=n))
+        cbs = [self.ckpt, EpisodeLog(self.out / "episodes.csv"),
+               EvalVsOTD(c.eval_freq, c.env, c.eval_env_kwargs, c.residual_spec, c.seed, self.out, self.baselines),
+               Heartbeat(lambda n: self.record(n))]
+        if self.progress:
+            cbs.append(ProgressBar(c.target_timesteps))
+        return cbs
+
+    # -- the run ---------------------------------------------------------------------------
+    def learn(self) -> None:
+        callbacks = self.create_callbacks()
+        remaining = max(self.cfg.target_timesteps - self.model.num_timesteps, 0)
+        self._t0 = time.monotonic()
+        try:
+            if remaining > 0:
+                self.model.learn(total_timesteps=remaining, callback=callbacks,
+                                 reset_num_timesteps=self.checkpoint is None, progress_bar=False, tb_log_name="run")
+        except KeyboardInterrupt:
+            n = self.ckpt.save()
+            self.record(n, saved=n)
+            self.log(f"train.py: interrupted at {n} steps, checkpoint saved; continue with --resume")
+            raise
+
+    def finish(self) -> dict[str, Any]:
+        """Save the model and its statistics, evaluate, write the reports; returns the
+        comparison (policy, otd, even)."""
+        from agents.policy import load_policy
+        from agents.training.curves import plot_curves
+        from otd_gym.evaluate import evaluate, make_env
+
+        out, c = self.out, self.cfg
+        n = self.ckpt.save()  # the final state as a checkpoint too (a larger target resumes from it)
+        tmp = out / "tmp_model.zip"
+        self.model.save(str(tmp))
+        tmp.replace(out / MODEL)
+        self.venv.save(str(out / VECNORM))
+        NormStats.from_vecnormalize(self.venv).save(out / NORM)
+        self.record(n, saved=n, status="done")
+        env = make_env(c.env, c.eval_env_kwargs)
+        try:
+            result = evaluate(load_policy(out, env), c.env, c.eval_env_kwargs, episodes=1, seed=c.seed)
+        finally:
+            env.close()
+        result["agent"] = str(out / MODEL)
+        write_json_atomic(out / "eval.json", result)
+        comparison = {"policy": result["mean"], **self.baselines}
+        write_json_atomic(out / "comparison.json", comparison)
+        plot_curves(out, self.baselines)
+        self.base.close()
+        return comparison
+
+    def summary(self, comparison: dict[str, dict[str, Any]]) -> str:
+        c = self.cfg
+        return "\n".join([
+            f"{c.algo} on {c.env} {c.eval_env_kwargs}, seed {c.seed}: {c.timesteps} steps, {c.train_minutes} min",
+            comparison_table(comparison), verdict(comparison["policy"], comparison["otd"]),
+            f"run: {self.out}", f"evaluate: {evaluate_command(c, self.out)}"])
+

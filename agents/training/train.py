@@ -1,0 +1,164 @@
+"""Train PPO or SAC (stable-baselines3, CPU) on an otd_gym env and compare with OTD.
+
+    python train.py [--algo {ppo,sac}] [--env ID] [--env-kwargs k=v ...] [--timesteps N]
+                    [--seed S] [--n-envs K] [--out DIR] [--resume | --replace]
+                    [--residual SCALE] [--residual-mode MODE] [--hyperparams k=v ...]
+                    [--eval-env-kwargs k=v ...] [--conf-file YML] [--no-progress]
+
+With no arguments: the committed lane-change recipe (PPO on ``otd_gym/EVLaneChange-v0``,
+1.5 M steps, about 5 minutes on two cores), then the policy against ``otd`` and ``even``.
+
+Hyperparameters come from ``agents/hyperparams/{algo}.yml`` keyed by env id, in RL Zoo's
+format (``python -m rl_zoo3.train --conf-file`` reads the same file); ``--hyperparams k=v``
+overrides a key of the entry, a keyword of the algorithm or a project key (values read as
+YAML). Training runs on the native vector env (:class:`agents.sb3_vec.SB3VecEnv`) with the
+recipe's residual, action repeat and shaping (RL Zoo applies the same as single-env
+wrappers, :mod:`agents.wrappers`). The run directory's files are listed in
+:mod:`agents.run_config`; ``--resume`` continues a killed run from its newest checkpoint
+(saved every ``checkpoint_freq`` steps and every ``checkpoint_minutes`` of wall clock) and
+leaves a finished one alone; a used directory is refused unless ``--replace`` clears it.
+The job ends with one table (policy, otd, even), a verdict against OTD on each metric, the
+run directory and the command that evaluates it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[2]
+HYPER = ROOT / "agents" / "hyperparams"
+ALGOS = ("ppo", "sac")
+
+
+def _yaml_value(text: str) -> Any:
+    import yaml
+
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def parse_overrides(items: list[str] | None, what: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items or []:
+        if "=" not in item:
+            raise ValueError(f"{what}: item {item!r} is not of the form k=v")
+        k, v = item.split("=", 1)
+        out[k.strip()] = _yaml_value(v)
+    return out
+
+
+def load_recipe(conf_file: Path, env_id: str) -> dict[str, Any]:
+    import yaml
+
+    table = yaml.safe_load(conf_file.read_text())
+    if not isinstance(table, dict) or env_id not in table:
+        raise ValueError(f"{conf_file} has no entry for {env_id!r}; allowed: {sorted(table or {})}")
+    return dict(table[env_id])
+
+
+def check_env_kwargs(env_id: str, kwargs: dict[str, Any], what: str) -> None:
+    """Every keyword is one the env's constructor takes (else a ValueError listing them)."""
+    import gymnasium as gym
+    from gymnasium.envs.registration import load_env_creator
+
+    spec = gym.spec(env_id)
+    fn = spec.entry_point if callable(spec.entry_point) else load_env_creator(spec.entry_point)
+    params = inspect.signature(fn).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return
+    allowed = [n for n, p in params.items() if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)
+               and n != "render_mode"]
+    bad = sorted(set(kwargs) - set(allowed))
+    if bad:
+        raise ValueError(f"{what}: {env_id} has no keyword {', '.join(map(repr, bad))}; allowed: {', '.join(allowed)}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="train.py", description=__doc__.split("\n\n")[0])
+    p.add_argument("--algo", choices=ALGOS, default="ppo")
+    p.add_argument("--env", default="otd_gym/EVLaneChange-v0")
+    p.add_argument("--env-kwargs", nargs="+", action="extend", default=None, metavar="K=V")
+    p.add_argument("--eval-env-kwargs", nargs="*", default=None, metavar="K=V")
+    p.add_argument("--timesteps", type=int, default=None, help="training steps (default: the yml's n_timesteps)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--n-envs", type=int, default=None)
+    p.add_argument("--out", default=None, help="run directory (default runs/<env>/<algo>-seed<seed>)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--resume", action="store_true", help="continue the run in --out (a finished one is left alone)")
+    g.add_argument("--replace", "--force", dest="replace", action="store_true",
+                   help="clear a used run directory first")
+    p.add_argument("--residual", type=float, default=None,
+                   help="residual scale on top of OTD (0: raw torques; see agents/residual.py)")
+    p.add_argument("--residual-mode", choices=("action", "axle", "demand", "speed"), default=None,
+                   help="what the residual corrects (see agents/residual.py)")
+    p.add_argument("--hyperparams", nargs="+", action="extend", default=None, metavar="K=V")
+    p.add_argument("--conf-file", type=Path, default=None,
+                   help="hyperparameter file (default agents/hyperparams/ALGO.yml)")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    for stream in (sys.stdout, sys.stderr):  # a log read while the run goes on is up to date
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(line_buffering=True)
+    p = build_parser()
+    args = p.parse_args(argv)
+
+    def fail(msg: str) -> int:
+        p.exit(2, f"train.py: error: {msg}\n")
+        return 2
+
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401  (registers the ids)
+    from agents.run_config import RecipeError, RunConfig, RunFilesError
+    from agents.training.exp_manager import ExperimentManager, RunDirError
+
+    if args.env not in gym.registry:
+        return fail(f"--env {args.env!r} is not registered; allowed: "
+                    f"{', '.join(sorted(k for k in gym.registry if k.startswith('otd_gym/')))}")
+    command = "python " + shlex.join(["train.py", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        recipe = load_recipe(args.conf_file or HYPER / f"{args.algo}.yml", args.env)
+        cfg = RunConfig.from_recipe(
+            args.algo, args.env, recipe, seed=args.seed,
+            overrides=parse_overrides(args.hyperparams, "--hyperparams"),
+            env_kwargs=parse_overrides(args.env_kwargs, "--env-kwargs"),
+            eval_env_kwargs=parse_overrides(args.eval_env_kwargs, "--eval-env-kwargs"),
+            timesteps=args.timesteps, n_envs=args.n_envs, residual=args.residual,
+            residual_mode=args.residual_mode, command=command)
+        check_env_kwargs(cfg.env, cfg.env_kwargs, "--env-kwargs / the yml's env_kwargs")
+        check_env_kwargs(cfg.env, cfg.eval_env_kwargs, "--eval-env-kwargs")
+    except (RecipeError, ValueError) as exc:
+        return fail(str(exc))
+    out = Path(args.out or ROOT / "runs" / args.env.split("/")[-1] / f"{args.algo}-seed{args.seed}")
+
+    import torch
+
+    torch.set_num_threads(1)
+    em = ExperimentManager(cfg, out, resume=args.resume, replace=args.replace, progress=not args.no_progress)
+    try:
+        if not em.prepare():
+            return 0
+        em.create_env()
+        em.create_model()
+    except (RunDirError, RunFilesError, RecipeError) as exc:
+        return fail(str(exc))
+    except (TypeError, ValueError) as exc:  # a keyword the env or the algorithm refuses
+        return fail(f"{type(exc).__name__}: {exc}")
+    em.learn()
+    comparison = em.finish()
+    print(em.summary(comparison))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
