@@ -20,7 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from otd_gym.evaluate import evaluate
+from agents.policy import load_policy
+from agents.run_config import RunConfig
+from otd_gym.evaluate import evaluate, make_env
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_CYCLES = ROOT.parent / "shared" / "data" / "cycles"
@@ -48,16 +50,14 @@ KEYS = ("energy_kJ", "wh_per_km", "distance_km", "speed_rmse_kmh", "trace_valid"
         "max_abs_sideslip_rad", "path_rmse_m")
 
 
-def policy_kind(cfg: dict[str, Any]) -> str:
+def policy_kind(cfg: RunConfig) -> str:
     """How the policy acts: raw wheel torques, or a residual on OTD (its mode and scale)."""
-    scale = float(cfg.get("residual", 0.0) or 0.0)
-    if scale <= 0:
+    r = cfg.residual_spec
+    if not r.active:
         return "raw torques"
-    hold = int(cfg.get("residual_hold", 1) or 1)
-    gain = float(cfg.get("residual_distance_gain", 0.0) or 0.0)
-    return (f"residual on OTD, mode {cfg.get('residual_mode', 'action')}, scale {scale:g}"
-            + (f", decision every {hold} steps" if hold > 1 else "")
-            + (f", distance keeper {gain:g} 1/s" if gain > 0 else ""))
+    return (f"residual on OTD, mode {r.mode}, scale {r.scale:g}"
+            + (f", decision every {r.hold} steps" if r.hold > 1 else "")
+            + (f", distance keeper {r.distance_gain:g} 1/s" if r.distance_gain > 0 else ""))
 
 
 def mean_ci(values: list[float]) -> tuple[float, float]:
@@ -80,9 +80,16 @@ def run_config(env: str, kwargs: dict, runs: dict[str, list[Path]]) -> dict[str,
     for b in BASELINES:
         res["baselines"][b] = evaluate(b, env, kwargs, episodes=1, seed=0)["mean"]
     for algo, dirs in runs.items():
-        res["policies"][algo] = {d.name: evaluate(str(d / "model.zip"), env, kwargs, episodes=1, seed=0)["mean"]
-                                 for d in dirs}
+        res["policies"][algo] = {d.name: _evaluate_run(d, env, kwargs) for d in dirs}
     return res
+
+
+def _evaluate_run(run: Path, env_id: str, kwargs: dict) -> dict[str, Any]:
+    env = make_env(env_id, kwargs)
+    try:
+        return evaluate(load_policy(run, env), env_id, kwargs, episodes=1, seed=0)["mean"]
+    finally:
+        env.close()
 
 
 def _fmt(x: float, key: str) -> str:
@@ -181,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
             continue
         env = spec["env"]
         md += [f"## {task}", ""]
-        kinds = sorted({f"{d.name.split('-seed')[0]}: {policy_kind(json.loads((d / 'config.json').read_text()))}"
+        kinds = sorted({f"{d.name.split('-seed')[0]}: {policy_kind(RunConfig.load(d))}"
                         for dirs in runs.values() for d in dirs})
         md += ["Policies: " + "; ".join(kinds) + ".", ""]
         title, kw = spec["headline"]
@@ -202,8 +209,8 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 gens = spec["general"]
             if gens:
-                train_kw = sorted({json.dumps({k: v for k, v in json.loads((d / "config.json").read_text())
-                                               ["env_kwargs"].items() if not k.startswith("w_")})
+                train_kw = sorted({json.dumps({k: v for k, v in RunConfig.load(d).env_kwargs.items()
+                                               if not k.startswith("w_")})
                                    for dirs in runs.values() for d in dirs})
                 md += ["### Other configurations", "",
                        f"The policies were trained with env kwargs {', '.join(train_kw)} (reward weights "
@@ -232,9 +239,9 @@ def main(argv: list[str] | None = None) -> int:
                "| run | steps | minutes | policy | command |", "|---|---|---|---|---|"]
         for dirs in runs.values():
             for d in dirs:
-                cfg = json.loads((d / "config.json").read_text())
-                md.append(f"| {task}/{d.name} | {cfg['timesteps']} | {cfg.get('train_minutes', '?')} | "
-                          f"{policy_kind(cfg)} | `{cfg['command']}` |")
+                cfg = RunConfig.load(d)
+                md.append(f"| {task}/{d.name} | {cfg.timesteps} | {cfg.train_minutes} | "
+                          f"{policy_kind(cfg)} | `{cfg.command}` |")
         md.append("")
     (trained / "REPORT.md").write_text("\n".join(md) + "\n")
     (trained / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
