@@ -1,171 +1,230 @@
-"""train.py smoke runs (subprocess, tiny budgets) and --resume."""
+"""train.py and rl_zoo3.train smoke runs (subprocess, tiny budgets), --resume, --replace,
+a kill and its resume, the final summary and the error messages."""
 
 from __future__ import annotations
 
+import csv
 import json
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 from otd_gym.metrics import METRIC_KEYS
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
+PPO_SMALL = ["n_steps=250", "batch_size=100"]
+pytestmark = pytest.mark.slow
 
 
-def train(out: Path, *extra: str) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, str(ROOT / "train.py"), "--out", str(out), "--no-progress", "--seed", "1",
-           "--n-envs", "2", "--hyperparams", "eval_freq=1000", "checkpoint_freq=1000", *extra]
-    return subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=600)
+def train(out: Path, *extra: str, progress: bool = False, timeout: int = 600) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, str(ROOT / "train.py"), "--out", str(out), "--seed", "1", "--n-envs", "2",
+           *([] if progress else ["--no-progress"]), *extra]
+    return subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=timeout)
 
 
-@pytest.mark.parametrize("algo", ["ppo", "sac"])
-def test_smoke_run_writes_a_loadable_model_and_valid_eval(tmp_path, algo):
-    extra = ["learning_starts=100", "batch_size=64"] if algo == "sac" else ["n_steps=250", "batch_size=100"]
-    res = train(tmp_path, "--algo", algo, "--timesteps", "1000", "--hyperparams", "eval_freq=1000",
-                "checkpoint_freq=1000", *extra)
+def ppo(out: Path, steps: int, *extra: str, **kw) -> subprocess.CompletedProcess:
+    return train(out, "--algo", "ppo", "--timesteps", str(steps), "--hyperparams", *PPO_SMALL,
+                 "eval_freq=500", "checkpoint_freq=500", *extra, **kw)
+
+
+def steps_column(path: Path) -> list[int]:
+    with path.open(newline="") as fh:
+        return [int(float(r["timesteps"])) for r in csv.DictReader(fh)]
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+    out = tmp_path_factory.mktemp("run")
+    res = ppo(out, 1000)
     assert res.returncode == 0, res.stderr[-3000:]
-    for f in ("model.zip", "vecnormalize.pkl", "config.json", "eval.json", "comparison.json",
-              "learning_curves.png"):
-        assert (tmp_path / f).is_file(), f
-    cfg = json.loads((tmp_path / "config.json").read_text())
-    assert cfg["algo"] == algo and cfg["env"] == "otd_gym/EVLaneChange-v0" and cfg["seed"] == 1
-    assert cfg["timesteps"] >= 1000 and "train.py" in cfg["command"]
-    ev = json.loads((tmp_path / "eval.json").read_text())
-    assert set(METRIC_KEYS) <= set(ev["mean"]) and len(ev["episodes"]) == 1
-    # the model evaluates exactly like a baseline through the CLI
-    cli = subprocess.run([sys.executable, "-m", "otd_gym", "evaluate", "--agent", str(tmp_path / "model.zip"),
-                          "--env", "otd_gym/EVLaneChange-v0", "--seed", "1", "--json", str(tmp_path / "cli.json")],
+    return out, res
+
+
+def test_a_run_writes_its_files_one_table_a_verdict_and_the_command(finished):
+    out, res = finished
+    for f in ("model.zip", "vecnormalize.pkl", "normalization.npz", "config.json", "eval.json", "comparison.json",
+              "learning_curves.png", "evaluations.csv", "episodes.csv"):
+        assert (out / f).is_file(), f
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["algo"] == "ppo" and cfg["env"] == "otd_gym/EVLaneChange-v0" and cfg["seed"] == 1
+    assert cfg["status"] == "done" and cfg["timesteps"] == 1000 and cfg["command"].startswith("python train.py")
+    assert isinstance(cfg["hyperparams"]["policy_kwargs"], dict) and cfg["hyperparams"]["n_steps"] == 250
+    lines = res.stdout.splitlines()
+    heads = [i for i, line in enumerate(lines) if line.split()[:1] == ["agent"]]
+    assert len(heads) == 1, res.stdout  # ONE table
+    h = heads[0]
+    assert lines[h].split() == ["agent", *METRIC_KEYS]
+    assert [line.split()[0] for line in lines[h + 1:h + 4]] == ["policy", "otd", "even"]
+    comp = json.loads((out / "comparison.json").read_text())
+    assert float(lines[h + 2].split()[1]) == pytest.approx(comp["otd"]["energy_kJ"], rel=1e-5)
+    verdict = next(line for line in lines if line.startswith("vs OTD: "))
+    for k in METRIC_KEYS:
+        assert k in verdict
+    assert any(w in verdict for w in ("better", "worse")) and "%" in verdict
+    ev = next(line for line in lines if line.startswith("evaluate: "))[len("evaluate: "):]
+    assert f"run: {out}" in lines
+    cli = subprocess.run([*ev.replace("python", sys.executable, 1).split(), "--json", str(out / "cli.json")],
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert cli.returncode == 0, cli.stderr[-2000:]
-    assert json.loads((tmp_path / "cli.json").read_text())["mean"] == ev["mean"]
+    assert json.loads((out / "cli.json").read_text())["mean"] == json.loads((out / "eval.json").read_text())["mean"]
 
 
-def test_resume_continues_the_step_counter(tmp_path):
-    res = train(tmp_path, "--algo", "ppo", "--timesteps", "1000", "--hyperparams", "n_steps=250",
-                "batch_size=100", "eval_freq=500", "checkpoint_freq=500")
+def test_resume_on_a_finished_run_leaves_it_alone(finished):
+    out, _ = finished
+    before = {f: (out / f).read_bytes() for f in ("model.zip", "eval.json", "comparison.json", "config.json",
+                                                 "evaluations.csv")}
+    res = ppo(out, 1000, "--resume")
     assert res.returncode == 0, res.stderr[-3000:]
-    assert json.loads((tmp_path / "config.json").read_text())["timesteps"] == 1000
-    res = train(tmp_path, "--algo", "ppo", "--timesteps", "2000", "--resume", "--hyperparams", "n_steps=250",
-                "batch_size=100", "eval_freq=500", "checkpoint_freq=500")
+    assert "is finished (1000 steps" in res.stderr and "nothing to do" in res.stderr
+    assert "evaluate it: python -m otd_gym evaluate" in res.stdout
+    assert {f: (out / f).read_bytes() for f in before} == before
+
+
+def test_a_plain_rerun_refuses_and_replace_clears_first(finished, tmp_path):
+    out, _ = finished
+    res = ppo(out, 1000)
+    assert res.returncode == 2
+    assert "holds a run (done, 1000 steps of 1000); --resume continues it, --replace clears it" in res.stderr
+    assert "usage:" not in res.stderr
+    other = tmp_path / "r"
+    assert ppo(other, 500).returncode == 0
+    res = ppo(other, 500, "--replace")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert steps_column(other / "evaluations.csv") == [500]  # one run's rows, not two
+    cfg = json.loads((other / "config.json").read_text())
+    assert len(cfg["history"]) == 1 and "--replace" in cfg["command"]
+    (tmp_path / "notarun").mkdir()
+    (tmp_path / "notarun" / "keep.txt").write_text("x")
+    res = ppo(tmp_path / "notarun", 500, "--replace")
+    assert res.returncode == 2 and "not a run directory" in res.stderr
+    assert (tmp_path / "notarun" / "keep.txt").read_text() == "x"
+
+
+def test_resume_extends_a_run_and_keeps_one_set_of_rows(finished, tmp_path):
+    out = tmp_path / "r"
+    assert ppo(out, 1000).returncode == 0
+    res = ppo(out, 2000, "--resume", progress=True)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "resuming from ckpt_1000_steps.zip at 1000 steps" in res.stderr
-    assert json.loads((tmp_path / "config.json").read_text())["timesteps"] == 2000
-    assert len(list(tmp_path.glob("monitor-*.monitor.csv"))) == 2
-    rows = (tmp_path / "evaluations.csv").read_text().splitlines()
-    assert [int(r.split(",")[0]) for r in rows[1:]] == [500, 1000, 1500, 2000]
+    assert "1000/2000" in res.stderr  # the bar counts from the resumed step
+    assert steps_column(out / "evaluations.csv") == [500, 1000, 1500, 2000]
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["timesteps"] == 2000 and [h["steps_from"] for h in cfg["history"]] == [0, 1000]
+    assert "--resume" not in cfg["command"] and "--resume" in cfg["history"][1]["command"]
+
+
+def test_a_killed_run_resumes_with_its_time_history_and_rows(tmp_path):
+    out = tmp_path / "r"
+    cmd = [sys.executable, str(ROOT / "train.py"), "--out", str(out), "--seed", "1", "--n-envs", "2",
+           "--no-progress", "--timesteps", "400000", "--hyperparams", *PPO_SMALL, "eval_freq=1000",
+           "checkpoint_freq=1000000", "checkpoint_minutes=0.04"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.time()
+    try:
+        while time.time() - t0 < 300:
+            time.sleep(0.5)
+            if len(list((out / "checkpoints").glob("ckpt_*_steps.zip"))) >= 2 and \
+                    (out / "evaluations.csv").is_file():
+                break
+        time.sleep(1.0)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    killed = json.loads((out / "config.json").read_text())
+    ckpts = sorted(int(p.stem.split("_")[1]) for p in (out / "checkpoints").glob("ckpt_*_steps.zip"))
+    assert len(ckpts) >= 2 and all(n % 1000000 for n in ckpts)  # wall-clock checkpoints, not step ones
+    assert killed["status"] == "running" and killed["timesteps"] == ckpts[-1]
+    assert killed["train_minutes"] > 0 and steps_column(out / "evaluations.csv")  # flushed while running
+    target = ckpts[-1] + 1000
+    res = train(out, "--algo", "ppo", "--timesteps", str(target), "--resume", "--hyperparams", *PPO_SMALL,
+                "eval_freq=1000", "checkpoint_freq=1000000", "checkpoint_minutes=0.04")
+    assert res.returncode == 0, res.stderr[-3000:]
+    cfg = json.loads((out / "config.json").read_text())
+    first, second = cfg["history"]
+    assert first["status"] == "killed" and first["command"] == cfg["command"] and "400000" in cfg["command"]
+    assert second["status"] == "done" and second["steps_from"] == ckpts[-1] and "--resume" in second["command"]
+    assert cfg["train_minutes"] == pytest.approx(first["minutes"] + second["minutes"], abs=2e-3)
+    assert cfg["train_minutes"] >= killed["train_minutes"] and cfg["timesteps"] >= target
+    ev = steps_column(out / "evaluations.csv")
+    assert ev == sorted(set(ev)) and ev[-1] <= cfg["timesteps"]  # one row per step count, no second set
+    ep = steps_column(out / "episodes.csv")
+    assert ep == sorted(ep)
 
 
 def test_residual_policy_round_trips(tmp_path):
-    res = train(tmp_path, "--algo", "ppo", "--timesteps", "500", "--residual", "0.2", "--hyperparams",
-                "n_steps=250", "batch_size=100")
+    res = train(tmp_path, "--algo", "ppo", "--timesteps", "500", "--residual", "0.2", "--hyperparams", *PPO_SMALL)
     assert res.returncode == 0, res.stderr[-3000:]
-    assert json.loads((tmp_path / "config.json").read_text())["residual"] == 0.2
+    cfg = json.loads((tmp_path / "config.json").read_text())
+    assert cfg["residual"] == 0.2 and cfg["residual_mode"] == "action"
 
 
-def test_speed_residual_shifts_the_driver_target_not_the_trace():
-    import gymnasium as gym
-    import numpy as np
-
-    import otd_gym  # noqa: F401
-    from agents.residual import Residual
-
-    res = {}
-    for shift in (0.0, -1.0):
-        env = gym.make("otd_gym/EVLaneChange-v0", mu=0.8, amplitude=0.0001)
-        r = Residual(env.unwrapped, 0.5, "speed")
-        obs, _ = env.reset(seed=0)
-        while True:  # the whole 5 s episode
-            obs, _, te, tr, info = env.step(r.act(obs, np.array([shift])))
-            if te or tr:
-                break
-        res[shift] = info
-        env.reset(seed=0)
-        assert env.unwrapped.core.v_offset[0] == 0.0  # cleared at reset
-    # a = -1 with scale 0.5: the driver settles 0.5 m/s under the reference, which is unchanged
-    assert res[-1.0]["speed_ref_mps"] == res[0.0]["speed_ref_mps"]
-    assert res[-1.0]["speed_mps"] - res[0.0]["speed_mps"] == pytest.approx(-0.5, abs=0.05)
-    assert res[-1.0]["episode_metrics"]["speed_rmse_kmh"] > 1.0
+@pytest.mark.parametrize("args,message", [
+    (["--hyperparams", "n_stepz=3"], "train.py: error: --hyperparams: unknown key 'n_stepz'; allowed: "),
+    (["--env-kwargs", "muu=0.5"], "train.py: error: --env-kwargs / the yml's env_kwargs: otd_gym/EVLaneChange-v0 "
+                                  "has no keyword 'muu'; allowed: "),
+    (["--eval-env-kwargs", "muu=0.5"], "has no keyword 'muu'; allowed: "),
+])
+def test_bad_keys_are_one_line_errors_listing_what_is_allowed(tmp_path, args, message):
+    res = train(tmp_path / "r", *args, timeout=120)
+    assert res.returncode == 2
+    assert message in res.stderr and "usage:" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "r").exists()
 
 
-def test_kinetic_energy_shaping_telescopes():
-    import numpy as np
-
-    from agents.sb3_vec import SB3VecEnv
-
-    kw = {"cycle": "ece15", "window_s": 20.0}
-    total = {}
-    for shaped in (False, True):
-        env = SB3VecEnv("otd_gym/EVCycle-v0", 1, kw, ke_shaping=shaped, gamma=1.0)
-        env.seed(3)
-        obs = env.reset()
-        u0 = float(obs[0, 0]) * 30.0
-        s = 0.0
-        while True:
-            obs, rew, done, infos = env.step(np.full((1, 4), 0.1, np.float32))
-            s += float(rew[0])
-            if done[0]:
-                u_end = float(infos[0]["terminal_observation"][0]) * 30.0
-                break
-        total[shaped] = s
-        phi = env._phi_scale / 30.0**2 if shaped else None
-    # with gamma = 1 the shaping sums to Phi(end) - Phi(start), Phi = w_e m u^2 / 2 / (P_ref dt)
-    assert total[True] - total[False] == pytest.approx(phi * (u_end**2 - u0**2), rel=1e-5, abs=1e-6)
-    assert phi > 0
+RECIPES = [(a, e) for a in ("ppo", "sac") for e in ("otd_gym/EVLaneChange-v0", "otd_gym/EVCycle-v0")]
+SMALL = {"ppo": {"n_steps": 64, "batch_size": 64}, "sac": {"learning_starts": 100, "batch_size": 64}}
+CYCLE_KW = {"cycle": "ece15", "window_s": 20.0}
 
 
-def test_speed_residual_holds_its_decision_and_training_repeats_it():
-    import gymnasium as gym
-    import numpy as np
+@pytest.mark.parametrize("algo,env", RECIPES)
+def test_every_recipe_runs_under_train_py(tmp_path, algo, env):
+    small = [f"{k}={v}" for k, v in SMALL[algo].items()]
+    extra = ["--env-kwargs", "cycle=ece15", "window_s=20", "--eval-env-kwargs", "cycle=ece15",
+             "window_s=20"] if "Cycle" in env else []
+    n = 300 if "Cycle" in env else 2000
+    res = train(tmp_path, "--algo", algo, "--env", env, "--timesteps", str(n), *extra, "--hyperparams", *small,
+                f"eval_freq={n}")
+    assert res.returncode == 0, res.stderr[-3000:]
+    cfg = json.loads((tmp_path / "config.json").read_text())
+    assert cfg["timesteps"] >= n and steps_column(tmp_path / "evaluations.csv")
+
+
+@pytest.mark.parametrize("algo,env", RECIPES)
+def test_every_recipe_runs_under_rl_zoo(tmp_path, algo, env):
+    """RL Zoo reads the yml as it is: the wrappers and the OTD callback included."""
+    from stable_baselines3 import PPO, SAC
 
     import otd_gym  # noqa: F401
-    from agents.residual import Residual
-    from agents.sb3_vec import SB3VecEnv
+    from agents.policy import policy_spaces
+    from agents.run_config import RunConfig
+    from agents.training.train import load_recipe
+    from otd_gym.evaluate import make_env
 
-    env = gym.make("otd_gym/EVCycle-v0", cycle="ece15")
-    r = Residual(env.unwrapped, 0.5, "speed", hold=5)
-    obs, _ = env.reset(seed=0)
-    offsets = []
-    for j in range(12):
-        obs, *_ = env.step(r.act(obs, np.array([j / 12.0])))
-        offsets.append(float(env.unwrapped.core.v_offset[0]))
-    # decided at steps 0, 5, 10 only
-    assert offsets == pytest.approx([0.0] * 5 + [0.5 * 5 / 12] * 5 + [0.5 * 10 / 12] * 2)
-    with pytest.raises(ValueError, match="hold"):
-        Residual(env.unwrapped, 0.5, "demand", hold=5)
-    with pytest.raises(ValueError, match="action_repeat"):
-        SB3VecEnv("otd_gym/EVCycle-v0", 1, {"cycle": "ece15"}, action_repeat=4)
-    venv = SB3VecEnv("otd_gym/EVCycle-v0", 2, {"cycle": "ece15", "window_s": 10.0}, residual=0.5,
-                     residual_mode="speed", action_repeat=5)
-    venv.seed(0)
-    venv.reset()
-    venv.step(np.zeros((2, 1), np.float32))
-    assert list(venv.venv.unwrapped.core.kidx) == [5, 5]  # one decision = five control steps
-
-
-def test_distance_keeper_bounds_the_lead_and_is_observed():
-    import gymnasium as gym
-    import numpy as np
-
-    import otd_gym  # noqa: F401
-    from agents.residual import Residual
-
-    env = gym.make("otd_gym/EVCycle-v0", cycle="ece15")
-    r = Residual(env.unwrapped, 0.5, "speed", hold=10, distance_gain=0.02)
-    obs, _ = env.reset(seed=0)
-    assert r.observe(obs).shape == (53,) and r.observation_space().shape == (53,)
-    lead = []
-    while True:  # a policy that always asks for +0.5 m/s
-        obs, _, te, tr, info = env.step(r.act(obs, np.array([1.0])))
-        lead.append(float(r.distance_error()[0]))
-        if te or tr:
-            break
-    # the keeper's equilibrium is scale / gain = 25 m ahead; the trace's own distance is the
-    # reference (the env's distance metric minus the summed reference speed)
-    assert 5.0 < max(lead) < 30.0
-    dist_ref = env.unwrapped.core.vref[0, 1:env.unwrapped.core.kidx[0] + 1].sum() * 0.02
-    assert lead[-1] == pytest.approx(info["episode_metrics"]["distance_km"] * 1000 - dist_ref, abs=1e-6)
-    assert r.observe(obs)[-1] == pytest.approx(lead[-1] / 10.0, rel=1e-5)
-    with pytest.raises(ValueError, match="distance_gain"):
-        Residual(env.unwrapped, 0.5, "demand", distance_gain=0.02)
+    n = 300 if "Cycle" in env else 2000
+    cb = {"eval_freq": n // 2}
+    hp = [f"{k}:{v}" for k, v in SMALL[algo].items()] + ["n_envs:2"]
+    env_kw: list[str] = []
+    if "Cycle" in env:
+        cb["eval_env_kwargs"] = CYCLE_KW
+        env_kw = ["--env-kwargs", "cycle:'ece15'", "window_s:20.0"]
+    hp.append(f"callback:[{{'agents.training.callbacks.EvalVsOTD': {cb!r}}}]")
+    cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env, "--gym-packages", "otd_gym",
+           "--conf-file", str(ROOT / "agents" / "hyperparams" / f"{algo}.yml"), "-n", str(n), "-f", str(tmp_path),
+           "-tb", str(tmp_path / "tb"), "--eval-freq", "-1", "--seed", "1", "--hyperparams", *hp, *env_kw]
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=600,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert res.returncode == 0, (res.stdout[-2000:], res.stderr[-3000:])
+    name = env.replace("/", "-")
+    model = next(tmp_path.glob(f"{algo}/{name}_*/{name}.zip"))
+    evals = list((tmp_path / "tb").rglob("evaluations.csv"))
+    assert evals and steps_column(evals[0])  # the OTD callback ran
+    cfg = RunConfig.from_recipe(algo, env, load_recipe(ROOT / "agents" / "hyperparams" / f"{algo}.yml", env))
+    m = {"ppo": PPO, "sac": SAC}[algo].load(model, device="cpu")  # our own file, just written
+    obs_space, act_space = policy_spaces(cfg, make_env(env, CYCLE_KW if "Cycle" in env else {}))
+    assert m.observation_space == obs_space and m.action_space == act_space  # train.py's policy interface
