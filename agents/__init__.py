@@ -1,2 +1,14 @@
-"""Learned agents: the stable-baselines3 adapter, the residual-on-OTD option, the
-hyperparameter files and the trained policies (``agents/trained``)."""
+"""Learned agents (above ``baselines`` and ``otd_gym``; nothing below imports them).
+
+* :mod:`agents.policy`: :class:`~agents.policy.SB3Agent`, the one policy agent, and
+  :func:`~agents.policy.load_policy` (a run directory or its ``model.zip``; no unpickling);
+* :mod:`agents.run_config`: the run format (``config.json``'s dataclass and its loader,
+  ``normalization.npz``);
+* :mod:`agents.residual`: residual policies on top of OTD;
+* :mod:`agents.wrappers`: single-env wrappers (residual, action repeat, shaping) for RL Zoo;
+* :mod:`agents.sb3_vec`: the native vector env as a stable-baselines3 ``VecEnv``;
+* :mod:`agents.training`: ``train.py``'s command line, run builder, callbacks and curves;
+* :mod:`agents.report`: ``agents/trained/REPORT.md``; :mod:`agents.convert_runs`: run
+  format 1 to 2;
+* ``agents/hyperparams``: the recipes (RL Zoo format); ``agents/trained``: the committed runs.
+"""

@@ -30,8 +30,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[2]
-HYPER = ROOT / "agents" / "hyperparams"
+ROOT = Path(__file__).resolve().parents[2]  # the checkout: default run directories go to ROOT/runs
+HYPER = Path(__file__).resolve().parents[1] / "hyperparams"  # package data of agents
 ALGOS = ("ppo", "sac")
 
 
@@ -154,7 +154,10 @@ def main(argv: list[str] | None = None) -> int:
         return fail(str(exc))
     except (TypeError, ValueError) as exc:  # a keyword the env or the algorithm refuses
         return fail(f"{type(exc).__name__}: {exc}")
-    em.learn()
+    try:
+        em.learn()
+    except KeyboardInterrupt:
+        return 130  # the checkpoint is saved and the run recorded (ExperimentManager.learn)
     comparison = em.finish()
     print(em.summary(comparison))
     return 0
