@@ -47,6 +47,7 @@ def test_committed_policy_reproduces_its_eval_json(run, monkeypatch):
     ref = json.loads((run / "eval.json").read_text())
     assert ref["env_kwargs"] == RunConfig.load(run).eval_env_kwargs
     env = make_env(ref["env"], ref["env_kwargs"])
+    load_policy(run, env)  # once unpatched: numba's cache (OTD's tables) is read with pickle
     with monkeypatch.context() as m:  # the loader reads config.json, normalization.npz, the zip's weights
         m.setattr(pickle, "load", no_unpickling)
         m.setattr(pickle, "loads", no_unpickling)
