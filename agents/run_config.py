@@ -422,14 +422,16 @@ def _named_list(value: Any, key: str, known: dict[str, tuple[str, ...]]) -> dict
 
 
 def algo_keywords(algo: str) -> list[str]:
-    """The keywords of the stable-baselines3 algorithm's constructor a recipe may set."""
+    """The keywords of the stable-baselines3 algorithm's constructor a recipe may set
+    (train.py sets the seed, device, TensorBoard folder and verbosity itself)."""
     import inspect
 
     import stable_baselines3 as sb3
 
     cls = getattr(sb3, algo.upper())
     return [p for p in inspect.signature(cls.__init__).parameters
-            if p not in ("self", "env", "policy", "_init_setup_model")]
+            if p not in ("self", "env", "policy", "_init_setup_model", "seed", "device", "tensorboard_log",
+                         "verbose")]
 
 
 def headline_eval_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:

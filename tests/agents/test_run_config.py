@@ -69,6 +69,8 @@ def test_overrides_are_typed_and_unknown_keys_list_the_allowed_ones():
     assert cfg.hyperparams["learning_rate"] == 3e-4 and cfg.hyperparams["policy_kwargs"] == {"net_arch": [64]}
     with pytest.raises(RecipeError, match=r"unknown key 'n_stepz'; allowed: .*n_steps"):
         RunConfig.from_recipe("ppo", "otd_gym/EVLaneChange-v0", r, overrides={"n_stepz": 3})
+    with pytest.raises(RecipeError, match=r"unknown key 'seed'"):  # --seed sets it, once
+        RunConfig.from_recipe("ppo", "otd_gym/EVLaneChange-v0", r, overrides={"seed": 3})
 
 
 def test_a_wrapper_train_py_cannot_apply_is_a_named_error():
