@@ -161,7 +161,8 @@ def load_policy(path: str | Path, env: Any, *, allow_env_mismatch: bool = False,
     if got != cfg.env:
         msg = f"{path}: the policy was trained on {cfg.env!r} (config.json), not {got!r}"
         if not allow_env_mismatch:
-            raise EnvMismatchError(msg + "; pass allow_env_mismatch=True to evaluate it there anyway")
+            raise EnvMismatchError(msg + "; pass allow_env_mismatch=True (on the command line "
+                                   "--allow-env-mismatch) to evaluate it there anyway")
         warnings.warn(msg + "; evaluating it anyway (allow_env_mismatch)", stacklevel=2)
     # a small MLP runs one observation at a time here: more intra-op threads only contend
     torch.set_num_threads(1)
