@@ -32,10 +32,11 @@ Trials. Each trial is exactly one ``train.py`` run (a subprocess)::
     python train.py --algo A --env ID --seed S [--timesteps N] [--env-kwargs ...] [--hyperparams ...]
                     --out DIR/<sweep>/<trial>/ --no-progress [--resume]
 
-with its output in ``DIR/<sweep>/<trial>/train.log`` (appended, one header line per
-attempt). A trial directory is an ordinary run directory, so ``python -m otd_gym evaluate
---agent DIR/<sweep>/<trial>/model.zip`` and ``python -m agents.report`` read it unchanged;
-the sweep adds ``trial.json`` (its id, seed and parameters) and ``.sweep.lock`` beside it.
+with its output in ``DIR/<sweep>/<trial>/train.log`` (appended; a line before each attempt
+names its command, one after it the exit status, wall time, CPU-seconds and peak RSS).
+A trial directory is an ordinary run directory, so ``python -m otd_gym evaluate --agent
+DIR/<sweep>/<trial>/model.zip`` and ``python -m agents.report`` read it unchanged; the sweep
+adds ``trial.json`` (its id, seed and parameters) and ``.sweep.lock`` beside it.
 Without ``search`` the trials are the seeds (a grid; ids ``seed0``, ``seed1``, ...). With
 ``search``, Optuna (``OptunaSearch``, TPE, sampler seed 0) samples ``num_samples``
 configurations and each is trained once per seed (ids ``cfg0-seed0``, ``cfg0-seed1``, ...):
@@ -85,9 +86,11 @@ import fcntl
 import json
 import math
 import os
+import resource
 import shlex
 import subprocess
 import sys
+import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -445,6 +448,7 @@ def run_trial(config: dict[str, Any], sweep: dict[str, Any]) -> None:
         if old is None:
             (run_dir / "trial.json").write_text(json.dumps(record, indent=1) + "\n")
         skipped = finished(run_dir)
+        cost: dict[str, float] = {}
         if skipped:
             log.write(f"# {_now()} finished before: reported, not retrained\n")
         else:
@@ -453,10 +457,16 @@ def run_trial(config: dict[str, Any], sweep: dict[str, Any]) -> None:
             log.write(f"# {_now()} {'resume' if resume else 'start'}: "
                       f"{' '.join(shlex.quote(c) for c in cmd)}\n")
             env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+            r0, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.monotonic()
             proc = subprocess.run([sys.executable, "-c", _LAUNCH, str(os.getpid()), *cmd[1:]], stdout=log,
                                   stderr=subprocess.STDOUT, cwd=str(ROOT), env=env, pass_fds=(lock_fd,),
                                   check=False)
-            log.write(f"# {_now()} train.py exited {proc.returncode}\n")
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cost = {"attempt_wall_s": round(time.monotonic() - t0, 1),
+                    "attempt_cpu_s": round(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime, 1),
+                    "train_py_peak_rss_mb": round(r1.ru_maxrss / 1024.0, 1)}  # ru_maxrss in kB (Linux)
+            log.write(f"# {_now()} train.py exited {proc.returncode} after {cost['attempt_wall_s']} s wall, "
+                      f"{cost['attempt_cpu_s']} CPU-s, peak RSS {cost['train_py_peak_rss_mb']} MB\n")
             if proc.returncode != 0:
                 raise RuntimeError(f"trial {tid}: train.py exited {proc.returncode}; log {log_path}:\n"
                                    f"{_tail(log_path)}")
@@ -464,7 +474,9 @@ def run_trial(config: dict[str, Any], sweep: dict[str, Any]) -> None:
                 raise RuntimeError(f"trial {tid}: train.py exited 0 but {run_dir} lacks a done config.json, "
                                    "eval.json or comparison.json")
         result = trial_result(run_dir, sweep["metric"])
-    tune.report({**result, "trial": tid, "seed": seed, "cfg": -1 if cfg is None else cfg, "skipped": skipped})
+    cost["worker_peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
+    tune.report({**result, **cost, "trial": tid, "seed": seed, "cfg": -1 if cfg is None else cfg,
+                 "skipped": skipped})
 
 
 # -- Tune ----------------------------------------------------------------------------------

@@ -167,6 +167,75 @@ def test_results_rank_by_the_metric_with_a_student_t_interval(tmp_path, mode):
     assert json.loads((root / "results.json").read_text()) == json.loads(json.dumps(res))
 
 
+class Trainer:
+    """Stands in for train.py in the trial function: records the command, writes a finished run."""
+
+    def __init__(self, monkeypatch):
+        self.commands: list[list[str]] = []
+        self.reports: list[dict] = []
+        monkeypatch.setattr(sweep.subprocess, "run", self.run)
+        monkeypatch.setattr("ray.tune.report", lambda metrics, **kw: self.reports.append(metrics))
+
+    def run(self, cmd, **kw):
+        self.commands.append(cmd)
+        out = Path(cmd[cmd.index("--out") + 1])
+        (out / "trial.json").rename(out / "trial.keep")
+        fake_run(out.parent, out.name + ".new", 0, None, 0.25)
+        for f in ("config.json", "eval.json", "comparison.json"):
+            (out.parent / (out.name + ".new") / f).replace(out / f)
+        (out / "trial.keep").rename(out / "trial.json")
+        return subprocess.CompletedProcess(cmd, 0)
+
+
+def spec(tmp_path: Path) -> dict:
+    return {**sweep.load_config(write(tmp_path, "t")).to_dict(), "root": str(tmp_path / "t")}
+
+
+def test_a_finished_trial_is_reported_not_retrained(tmp_path, monkeypatch):
+    fake_run(tmp_path / "t", "seed0", 0, None, 0.125, otd=0.5, minutes=4.0)
+    before = {f.name: f.read_bytes() for f in (tmp_path / "t" / "seed0").iterdir()}
+    trainer = Trainer(monkeypatch)
+    sweep.run_trial({"seed": 0}, spec(tmp_path))
+    assert trainer.commands == []
+    (rep,) = trainer.reports
+    assert (rep["yaw_rate_rmse"], rep["otd"], rep["train_minutes"], rep["trial"], rep["skipped"]) == (
+        0.125, 0.5, 4.0, "seed0", True)
+    assert rep["vs_otd_pct"] == pytest.approx(-75.0)
+    after = {f.name: f.read_bytes() for f in (tmp_path / "t" / "seed0").iterdir() if f.name in before}
+    assert after == before
+    assert "finished before: reported, not retrained" in (tmp_path / "t" / "seed0" / "train.log").read_text()
+
+
+def test_a_started_trial_resumes_and_a_new_one_starts(tmp_path, monkeypatch):
+    trainer = Trainer(monkeypatch)
+    fake_run(tmp_path / "t", "seed1", 1, None, None)  # config.json "running": cut
+    sweep.run_trial({"seed": 1}, spec(tmp_path))
+    sweep.run_trial({"seed": 0}, spec(tmp_path))
+    resumed, fresh = trainer.commands
+    assert resumed[-1] == "--resume" and "--resume" not in fresh
+    assert [r["trial"] for r in trainer.reports] == ["seed1", "seed0"] and not trainer.reports[0]["skipped"]
+    assert json.loads((tmp_path / "t" / "seed0" / "trial.json").read_text()) == {
+        "trial": "seed0", "seed": 0, "cfg": None, "params": {}}
+
+
+def test_a_trial_dir_of_other_parameters_is_refused_untouched(tmp_path, monkeypatch):
+    trainer = Trainer(monkeypatch)
+    run = tmp_path / "t" / "cfg0-seed0"
+    run.mkdir(parents=True)
+    (run / "trial.json").write_text(json.dumps({"trial": "cfg0-seed0", "seed": 0, "cfg": 0,
+                                                "params": {"learning_rate": 0.001}}))
+    with pytest.raises(RuntimeError, match="holds trial"):
+        sweep.run_trial({"learning_rate": 0.0002, sweep.CFG_INDEX: 0, sweep.TRIAL_INDEX: 0}, spec(tmp_path))
+    assert trainer.commands == [] and json.loads((run / "trial.json").read_text())["params"] == {"learning_rate": 0.001}
+
+
+def test_a_failed_train_py_fails_the_trial_with_its_log(tmp_path, monkeypatch):
+    monkeypatch.setattr(sweep.subprocess, "run", lambda cmd, stdout, **kw: (
+        stdout.write("Traceback: boom\n"), subprocess.CompletedProcess(cmd, 3))[1])
+    with pytest.raises(RuntimeError, match=r"(?s)train.py exited 3.*boom"):
+        sweep.run_trial({"seed": 0}, spec(tmp_path))
+
+
 # -- sweeps on a local Ray -------------------------------------------------------------------
 def assert_done(run: Path, seed: int, timesteps: int) -> dict:
     cfg = json.loads((run / "config.json").read_text())
