@@ -64,7 +64,9 @@ whose ``trial.json`` names other parameters is refused, not overwritten. ``train
 with the Ray worker that started it (Linux ``PR_SET_PDEATHSIG``) and holds the trial's
 lock (``flock``) while it runs, so a resumed sweep never has two writers in one directory.
 Without ``--resume`` an existing sweep folder is an error, and ``--resume`` refuses a
-configuration other than the one the sweep started with (``DIR/<sweep>/sweep.json``).
+configuration other than the one the sweep started with (``DIR/<sweep>/sweep.json``). A
+restored experiment keeps the ``--max-concurrent`` it started with (Tune restores its search
+wrappers); ``--address`` and ``--num-cpus`` may change.
 
 Ray. Without ``--address`` the sweep starts Ray on this machine (``ray.init`` with the
 cores it has, or ``--num-cpus``); ``--address auto`` joins the cluster started here with
@@ -754,8 +756,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%S")
                     exp.rename(root / f"ray-unrestorable-{stamp}")  # kept, not overwritten
             tuner = make_tuner(cfg, root, args.max_concurrent)
-        grid = tuner.fit()
-        errors = list(grid.errors)
+        try:
+            errors = list(tuner.fit().errors)
+        except BaseException:
+            write_results(cfg, root)  # what finished is in the table all the same
+            raise
     finally:
         ray.shutdown()
     res = write_results(cfg, root)
