@@ -88,6 +88,7 @@ import fcntl
 import json
 import math
 import os
+import re
 import resource
 import shlex
 import subprocess
@@ -633,6 +634,17 @@ def _fmt(v: Any, spec: str = ".5g") -> str:
     return "–" if v is None else format(v, spec)
 
 
+def _pct(v: float | None) -> str:
+    return "–" if v is None else f"{v:+.2f} %"
+
+
+def _error_line(err: Any) -> str:
+    """The line of a failed trial's error that says what failed (Ray wraps it in its traceback)."""
+    lines = [re.sub(r"\x1b\[[0-9;]*m", "", ln).strip() for ln in str(err).splitlines()]
+    named = [ln for ln in lines if re.search(r"\btrial \S+: ", ln)]
+    return (named or [ln for ln in lines if ln] or [type(err).__name__])[0]
+
+
 def _params(p: Mapping[str, Any]) -> str:
     return ", ".join(f"{k}={v}" for k, v in p.items()) or "–"
 
@@ -655,13 +667,13 @@ def results_markdown(res: dict[str, Any]) -> str:
         seeds = ", ".join(map(str, g["seeds_done"])) + (
             f" (unfinished: {', '.join(map(str, g['seeds_unfinished']))})" if g["seeds_unfinished"] else "")
         lines.append(f"| {i} | {name} | {_params(g['params'])} | {seeds} | {val} | {_fmt(g['otd'])} | "
-                     f"{_fmt(g['vs_otd_pct'], '+.2f')} % | {_fmt(g['minutes_per_trial'], '.2f')} |")
+                     f"{_pct(g['vs_otd_pct'])} | {_fmt(g['minutes_per_trial'], '.2f')} |")
     lines += ["", "## Trials", "",
               f"| rank | trial | seed | parameters | {m} | otd | vs otd | even | train minutes | steps | status |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]
     for i, r in enumerate(res["trials"], 1):
         lines.append(f"| {i} | `{r['trial']}` | {r['seed']} | {_params(r['params'])} | {_fmt(r['value'])} | "
-                     f"{_fmt(r['otd'])} | {_fmt(r['vs_otd_pct'], '+.2f')} % | {_fmt(r['even'])} | "
+                     f"{_fmt(r['otd'])} | {_pct(r['vs_otd_pct'])} | {_fmt(r['even'])} | "
                      f"{_fmt(r['train_minutes'], '.2f')} | {r['timesteps']} | {r['status']} |")
     lines += ["", "Run directories: `<sweep>/<trial>/` (model.zip, config.json, eval.json, comparison.json, "
               "train.log); evaluate one with `python -m otd_gym evaluate --agent <sweep>/<trial>/model.zip`.", ""]
@@ -770,7 +782,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         missing = [r["trial"] for r in res["trials"] if r["status"] != "done"]
         print(f"agents.sweep: {res['finished_trials']} of {res['expected_trials']} trials finished"
               + (f"; unfinished: {', '.join(missing)}" if missing else "")
-              + (f"; {len(errors)} failed: {errors[0]}" if errors else "")
+              + (f"; {len(errors)} failed: {'; '.join(_error_line(e) for e in errors)}" if errors else "")
               + "; continue with --resume", file=sys.stderr)
         return 1
     return 0
