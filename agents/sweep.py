@@ -35,8 +35,11 @@ Trials. Each trial is exactly one ``train.py`` run (a subprocess)::
 with its output in ``DIR/<sweep>/<trial>/train.log`` (appended; a line before each attempt
 names its command, one after it the exit status, wall time, CPU-seconds and peak RSS).
 A trial directory is an ordinary run directory, so ``python -m otd_gym evaluate --agent
-DIR/<sweep>/<trial>/model.zip`` and ``python -m agents.report`` read it unchanged; the sweep
-adds ``trial.json`` (its id, seed and parameters) and ``.sweep.lock`` beside it.
+DIR/<sweep>/<trial>/model.zip`` and ``python -m agents.report`` read it unchanged. The
+sweep's own records stay out of it (a fresh run directory must be empty for train.py):
+``DIR/<sweep>/.trials/<trial>.json`` (id, seed, parameters), ``<trial>.lock``, and the log
+of a first attempt until train.py has written the run's ``config.json``, when the log moves
+to ``train.log`` (the open file follows; a run that failed earlier leaves it there).
 Without ``search`` the trials are the seeds (a grid; ids ``seed0``, ``seed1``, ...). With
 ``search``, Optuna (``OptunaSearch``, TPE, sampler seed 0) samples ``num_samples``
 configurations and each is trained once per seed (ids ``cfg0-seed0``, ``cfg0-seed1``, ...):
@@ -60,7 +63,7 @@ it); otherwise the sweep starts its Tune experiment again. Either way is safe be
 trial itself is idempotent: a run directory whose ``config.json`` says ``"status": "done"``
 and that holds ``eval.json`` and ``comparison.json`` is reported, not retrained; one that
 was started is continued with ``train.py --resume`` (from its last checkpoint); a trial
-whose ``trial.json`` names other parameters is refused, not overwritten. ``train.py`` dies
+whose record (``.trials/<trial>.json``) names other parameters is refused, not overwritten. ``train.py`` dies
 with the Ray worker that started it (Linux ``PR_SET_PDEATHSIG``) and holds the trial's
 lock (``flock``) while it runs, so a resumed sweep never has two writers in one directory.
 Without ``--resume`` an existing sweep folder is an error, and ``--resume`` refuses a
@@ -118,7 +121,7 @@ DISTRIBUTIONS: dict[str, int | None] = {"uniform": 2, "loguniform": 2, "quniform
 RESERVED_HYPERPARAMS = {"env_kwargs": "env_kwargs", "n_timesteps": "timesteps", "seed": "seeds"}
 CFG_INDEX = "__cfg__"  # the configuration's number, set by SeedRepeater
 TRIAL_INDEX = "__trial_index__"  # the repeat's number (ray.tune.search.repeater.TRIAL_INDEX): the seed's index
-LOCK_NAME = ".sweep.lock"
+BOOK = ".trials"  # DIR/<sweep>/.trials/<trial>.json, .lock and (until train.py made the run dir) .log
 
 
 class SweepConfigError(ValueError):
@@ -372,16 +375,16 @@ def finished(run_dir: Path) -> bool:
 
 
 @contextlib.contextmanager
-def _trial_lock(run_dir: Path, log: Any) -> Iterator[int]:
+def _trial_lock(path: Path) -> Iterator[int]:
     """An exclusive ``flock`` on the trial's lock file, its descriptor handed to train.py too, so
-    the directory stays locked while any process of an earlier attempt still runs."""
-    fd = os.open(run_dir / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    the trial stays locked while any process of an earlier attempt still runs."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            log.write(f"# {_now()} waiting for an earlier train.py of this trial to exit\n")
-            log.flush()
+            print(f"agents.sweep: {path} is held: waiting for an earlier train.py of this trial to exit",
+                  file=sys.stderr, flush=True)
             fcntl.flock(fd, fcntl.LOCK_EX)
         yield fd
     finally:
@@ -434,48 +437,71 @@ def trial_result(run_dir: Path, metric: str) -> dict[str, Any]:
     }
 
 
+def _book(root: Path) -> Path:
+    """The sweep's own records of its trials, beside the run directories (train.py wants a
+    fresh run directory empty)."""
+    return root / BOOK
+
+
+def _move_log(staging: Path, run_dir: Path) -> Path:
+    """Put the first attempt's log into the run directory once train.py has made it a run
+    directory (config.json there); the open descriptors follow the file."""
+    target = run_dir / "train.log"
+    if staging.exists() and (run_dir / "config.json").exists() and not target.exists():
+        os.rename(staging, target)
+        return target
+    return staging if staging.exists() else target
+
+
 def run_trial(config: dict[str, Any], sweep: dict[str, Any]) -> None:
     """Tune's function trainable: one train.py run, idempotent (see the module docstring)."""
     from ray import tune
 
     tid, seed, cfg, params = trial_of(config, sweep["seeds"])
-    run_dir = Path(sweep["root"]) / tid
-    run_dir.mkdir(parents=True, exist_ok=True)
-    log_path = run_dir / "train.log"
-    with open(log_path, "a", buffering=1) as log, _trial_lock(run_dir, log) as lock_fd:
+    root = Path(sweep["root"])
+    run_dir, book = root / tid, _book(root)
+    book.mkdir(parents=True, exist_ok=True)
+    with _trial_lock(book / f"{tid}.lock") as lock_fd:
         record = {"trial": tid, "seed": seed, "cfg": cfg, "params": params}
-        old = _read_json(run_dir / "trial.json")
+        old = _read_json(book / f"{tid}.json")
         if old is not None and {k: old.get(k) for k in record} != json.loads(json.dumps(record)):
             raise RuntimeError(f"{run_dir} holds trial {old!r}, not {record!r}; it is kept as it is "
                                "(start the sweep in another --out)")
         if old is None:
-            (run_dir / "trial.json").write_text(json.dumps(record, indent=1) + "\n")
+            (book / f"{tid}.json").write_text(json.dumps(record, indent=1) + "\n")
+        started = (run_dir / "config.json").exists()
+        staging = book / f"{tid}.log"
+        log_path = _move_log(staging, run_dir) if started else staging
         skipped = finished(run_dir)
         cost: dict[str, float] = {}
-        if skipped:
-            log.write(f"# {_now()} finished before: reported, not retrained\n")
-        else:
-            resume = (run_dir / "config.json").exists()
-            cmd = train_command(sweep, seed, params, run_dir, resume)
-            log.write(f"# {_now()} {'resume' if resume else 'start'}: "
-                      f"{' '.join(shlex.quote(c) for c in cmd)}\n")
-            env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-            r0, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.monotonic()
-            proc = subprocess.run([sys.executable, "-c", _LAUNCH, str(os.getpid()), *cmd[1:]], stdout=log,
-                                  stderr=subprocess.STDOUT, cwd=str(ROOT), env=env, pass_fds=(lock_fd,),
-                                  check=False)
-            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-            cost = {"attempt_wall_s": round(time.monotonic() - t0, 1),
-                    "attempt_cpu_s": round(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime, 1),
-                    "train_py_peak_rss_mb": round(r1.ru_maxrss / 1024.0, 1)}  # ru_maxrss in kB (Linux)
-            log.write(f"# {_now()} train.py exited {proc.returncode} after {cost['attempt_wall_s']} s wall, "
-                      f"{cost['attempt_cpu_s']} CPU-s, peak RSS {cost['train_py_peak_rss_mb']} MB\n")
-            if proc.returncode != 0:
-                raise RuntimeError(f"trial {tid}: train.py exited {proc.returncode}; log {log_path}:\n"
-                                   f"{_tail(log_path)}")
-            if not finished(run_dir):
-                raise RuntimeError(f"trial {tid}: train.py exited 0 but {run_dir} lacks a done config.json, "
-                                   "eval.json or comparison.json")
+        with open(log_path, "a", buffering=1) as log:
+            if skipped:
+                log.write(f"# {_now()} finished before: reported, not retrained\n")
+            else:
+                cmd = train_command(sweep, seed, params, run_dir, resume=started)
+                log.write(f"# {_now()} {'resume' if started else 'start'}: "
+                          f"{' '.join(shlex.quote(c) for c in cmd)}\n")
+                env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+                r0, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.monotonic()
+                proc = subprocess.Popen([sys.executable, "-c", _LAUNCH, str(os.getpid()), *cmd[1:]], stdout=log,
+                                        stderr=subprocess.STDOUT, cwd=str(ROOT), env=env, pass_fds=(lock_fd,))
+                while proc.poll() is None:
+                    if log_path == staging:
+                        log_path = _move_log(staging, run_dir)
+                    time.sleep(0.5)
+                r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cost = {"attempt_wall_s": round(time.monotonic() - t0, 1),
+                        "attempt_cpu_s": round(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime, 1),
+                        "train_py_peak_rss_mb": round(r1.ru_maxrss / 1024.0, 1)}  # ru_maxrss in kB (Linux)
+                log.write(f"# {_now()} train.py exited {proc.returncode} after {cost['attempt_wall_s']} s wall, "
+                          f"{cost['attempt_cpu_s']} CPU-s, peak RSS {cost['train_py_peak_rss_mb']} MB\n")
+        log_path = _move_log(staging, run_dir)
+        if not skipped and proc.returncode != 0:
+            raise RuntimeError(f"trial {tid}: train.py exited {proc.returncode}; log {log_path}:\n"
+                               f"{_tail(log_path)}")
+        if not finished(run_dir):
+            raise RuntimeError(f"trial {tid}: train.py exited 0 but {run_dir} lacks a done config.json, "
+                               "eval.json or comparison.json")
         result = trial_result(run_dir, sweep["metric"])
     cost["worker_peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
     tune.report({**result, **cost, "trial": tid, "seed": seed, "cfg": -1 if cfg is None else cfg,
@@ -572,14 +598,14 @@ def _finite(v: Any) -> float | None:
 
 
 def collect_results(cfg: SweepConfig, root: Path) -> dict[str, Any]:
-    """Every trial directory of the sweep (those with a ``trial.json``), finished or not, the
+    """Every trial the sweep started (its record in ``.trials/``), finished or not, the
     configurations' means over seeds with Student-t 95 % intervals, both ranked by the metric."""
     trials = []
-    for tj in sorted(root.glob("*/trial.json")):
+    for tj in sorted(_book(root).glob("*.json")):
         rec = _read_json(tj)
         if not isinstance(rec, dict) or "trial" not in rec:
             continue
-        run_dir = tj.parent
+        run_dir = root / str(rec["trial"])
         row: dict[str, Any] = {"trial": rec["trial"], "cfg": rec.get("cfg"), "seed": rec.get("seed"),
                                "params": rec.get("params", {}), "run_dir": str(run_dir)}
         if finished(run_dir):

@@ -13,6 +13,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import yaml
@@ -132,7 +133,8 @@ def fake_run(root: Path, tid: str, seed: int, cfg: int | None, value: float | No
              minutes: float = 1.5) -> None:
     d = root / tid
     d.mkdir(parents=True)
-    (d / "trial.json").write_text(json.dumps({"trial": tid, "seed": seed, "cfg": cfg, "params": {}}))
+    (root / sweep.BOOK).mkdir(exist_ok=True)
+    (root / sweep.BOOK / f"{tid}.json").write_text(json.dumps({"trial": tid, "seed": seed, "cfg": cfg, "params": {}}))
     (d / "config.json").write_text(json.dumps({"status": "done" if value is not None else "running",
                                                "train_minutes": minutes, "timesteps": 10}))
     if value is not None:
@@ -173,18 +175,21 @@ class Trainer:
     def __init__(self, monkeypatch):
         self.commands: list[list[str]] = []
         self.reports: list[dict] = []
-        monkeypatch.setattr(sweep.subprocess, "run", self.run)
+        monkeypatch.setattr(sweep, "subprocess", SimpleNamespace(Popen=self.Popen, STDOUT=subprocess.STDOUT))
         monkeypatch.setattr("ray.tune.report", lambda metrics, **kw: self.reports.append(metrics))
 
-    def run(self, cmd, **kw):
+    def Popen(self, cmd, stdout, **kw):
         self.commands.append(cmd)
         out = Path(cmd[cmd.index("--out") + 1])
-        (out / "trial.json").rename(out / "trial.keep")
-        fake_run(out.parent, out.name + ".new", 0, None, 0.25)
-        for f in ("config.json", "eval.json", "comparison.json"):
-            (out.parent / (out.name + ".new") / f).replace(out / f)
-        (out / "trial.keep").rename(out / "trial.json")
-        return subprocess.CompletedProcess(cmd, 0)
+        if "--resume" not in cmd:  # train.py starts a fresh run only in an empty (or new) directory
+            assert not out.exists() or not any(out.iterdir()), sorted(out.iterdir())
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(json.dumps({"status": "done", "train_minutes": 0.5, "timesteps": 10}))
+        mean = dict.fromkeys(METRIC_KEYS, 0.0) | {"yaw_rate_rmse": 0.25}
+        (out / "eval.json").write_text(json.dumps({"mean": mean}))
+        (out / "comparison.json").write_text(json.dumps({"policy": mean, "otd": mean, "even": mean}))
+        stdout.write("fake train.py output\n")
+        return subprocess.Popen(["true"])
 
 
 def spec(tmp_path: Path) -> dict:
@@ -214,26 +219,31 @@ def test_a_started_trial_resumes_and_a_new_one_starts(tmp_path, monkeypatch):
     resumed, fresh = trainer.commands
     assert resumed[-1] == "--resume" and "--resume" not in fresh
     assert [r["trial"] for r in trainer.reports] == ["seed1", "seed0"] and not trainer.reports[0]["skipped"]
-    assert json.loads((tmp_path / "t" / "seed0" / "trial.json").read_text()) == {
+    assert json.loads((tmp_path / "t" / sweep.BOOK / "seed0.json").read_text()) == {
         "trial": "seed0", "seed": 0, "cfg": None, "params": {}}
+    for tid in ("seed0", "seed1"):  # the log moved into the run directory
+        assert "fake train.py output" in (tmp_path / "t" / tid / "train.log").read_text()
+        assert not (tmp_path / "t" / sweep.BOOK / f"{tid}.log").exists()
 
 
 def test_a_trial_dir_of_other_parameters_is_refused_untouched(tmp_path, monkeypatch):
     trainer = Trainer(monkeypatch)
-    run = tmp_path / "t" / "cfg0-seed0"
-    run.mkdir(parents=True)
-    (run / "trial.json").write_text(json.dumps({"trial": "cfg0-seed0", "seed": 0, "cfg": 0,
-                                                "params": {"learning_rate": 0.001}}))
+    record = tmp_path / "t" / sweep.BOOK / "cfg0-seed0.json"
+    record.parent.mkdir(parents=True)
+    record.write_text(json.dumps({"trial": "cfg0-seed0", "seed": 0, "cfg": 0, "params": {"learning_rate": 0.001}}))
     with pytest.raises(RuntimeError, match="holds trial"):
         sweep.run_trial({"learning_rate": 0.0002, sweep.CFG_INDEX: 0, sweep.TRIAL_INDEX: 0}, spec(tmp_path))
-    assert trainer.commands == [] and json.loads((run / "trial.json").read_text())["params"] == {"learning_rate": 0.001}
+    assert trainer.commands == [] and json.loads(record.read_text())["params"] == {"learning_rate": 0.001}
 
 
 def test_a_failed_train_py_fails_the_trial_with_its_log(tmp_path, monkeypatch):
-    monkeypatch.setattr(sweep.subprocess, "run", lambda cmd, stdout, **kw: (
-        stdout.write("Traceback: boom\n"), subprocess.CompletedProcess(cmd, 3))[1])
+    monkeypatch.setattr(sweep, "subprocess", SimpleNamespace(STDOUT=subprocess.STDOUT, Popen=lambda cmd, stdout, **kw: (
+        stdout.write("Traceback: boom\n"), subprocess.Popen(["sh", "-c", "exit 3"]))[1]))
     with pytest.raises(RuntimeError, match=r"(?s)train.py exited 3.*boom"):
         sweep.run_trial({"seed": 0}, spec(tmp_path))
+    # it failed before train.py made a run directory: the log stays in the sweep's records
+    assert "boom" in (tmp_path / "t" / sweep.BOOK / "seed0.log").read_text()
+    assert not (tmp_path / "t" / "seed0").exists()
 
 
 # -- sweeps on a local Ray -------------------------------------------------------------------
@@ -271,8 +281,8 @@ def test_two_trial_sweep_writes_both_runs_and_the_results_table(tmp_path):
     assert (root / "ray").is_dir()  # Tune's experiment state
 
 
-def locked(run: Path) -> bool:
-    fd = os.open(run / sweep.LOCK_NAME, os.O_RDWR)
+def locked(root: Path, tid: str) -> bool:
+    fd = os.open(root / sweep.BOOK / f"{tid}.lock", os.O_RDWR)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         return False
@@ -303,9 +313,9 @@ def test_killed_sweep_resumes_without_rerunning_the_finished_trial(tmp_path):
     assert not sweep.finished(second)  # cut mid-run, after a checkpoint
     before = {f: (first / f).read_bytes() for f in ("config.json", "eval.json", "comparison.json", "train.log")}
     model_mtime = (first / "model.zip").stat().st_mtime_ns
-    params = json.loads((second / "trial.json").read_text())["params"]
+    params = json.loads((root / sweep.BOOK / "cfg0-seed1.json").read_text())["params"]
     t1 = time.time()
-    while locked(second):  # train.py dies with its Ray worker: no writer is left behind
+    while locked(root, "cfg0-seed1"):  # train.py dies with its Ray worker: no writer is left behind
         assert time.time() - t1 < 120, "train.py of the cut trial outlived the killed sweep"
         time.sleep(0.5)
 
@@ -317,7 +327,7 @@ def test_killed_sweep_resumes_without_rerunning_the_finished_trial(tmp_path):
     assert (first / "model.zip").stat().st_mtime_ns == model_mtime
     assert {f: (first / f).read_bytes() for f in before} == before
     # the cut trial resumed from its checkpoint with the same sampled configuration
-    assert json.loads((second / "trial.json").read_text())["params"] == params
+    assert json.loads((root / sweep.BOOK / "cfg0-seed1.json").read_text())["params"] == params
     assert_done(second, 1, 3000)
     text = (second / "train.log").read_text()
     assert text.count("start: ") == 1 and text.count("resume: ") == 1 and "resuming from ckpt_" in text
