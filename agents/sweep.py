@@ -35,12 +35,14 @@ Trials. Each trial is exactly one ``train.py`` run (a subprocess)::
 with its output in ``DIR/<sweep>/<trial>/train.log`` (appended; a line before each attempt
 names its command, one after it the exit status, wall time, CPU-seconds and peak RSS).
 A trial directory is an ordinary run directory, so ``python -m otd_gym evaluate --agent
-DIR/<sweep>/<trial>/model.zip`` and ``python -m agents.report`` read it unchanged. The
-sweep's own records stay out of it (a fresh run directory must be empty for train.py):
+DIR/<sweep>/<trial>/model.zip`` and ``python -m agents.report`` read it unchanged (a sweep
+named after the env's folder, ``name: EVLaneChange-v0``, makes ``DIR`` a ``--trained``
+folder for the report, as the committed seed sweeps are named). The sweep's own records
+stay out of it (a fresh run directory must be empty for train.py):
 ``DIR/<sweep>/.trials/<trial>.json`` (id, seed, parameters), ``<trial>.lock``, and the log
 of a first attempt until train.py has written the run's ``config.json``, when the log moves
 to ``train.log`` (the open file follows; a run that failed earlier leaves it there).
-Without ``search`` the trials are the seeds (a grid; ids ``seed0``, ``seed1``, ...). With
+Without ``search`` the trials are the seeds (a grid; ids ``ppo-seed0``, ``ppo-seed1``, ...). With
 ``search``, Optuna (``OptunaSearch``, TPE, sampler seed 0) samples ``num_samples``
 configurations and each is trained once per seed (ids ``cfg0-seed0``, ``cfg0-seed1``, ...):
 the seed is not a search dimension. Tune's ``Repeater`` does this: it asks Optuna for one
@@ -326,12 +328,15 @@ def load_config(path: str | Path) -> SweepConfig:
 
 
 # -- one trial -----------------------------------------------------------------------------
-def trial_id(seed: int, cfg: int | None) -> str:
-    """``seed<S>`` in a grid over seeds, ``cfg<K>-seed<S>`` for Optuna's configuration K."""
-    return f"seed{seed}" if cfg is None else f"cfg{cfg}-seed{seed}"
+def trial_id(algo: str, seed: int, cfg: int | None) -> str:
+    """``<algo>-seed<S>`` in a grid over seeds (``ppo-seed0``, the name of the committed runs
+    in ``agents/trained``), ``cfg<K>-seed<S>`` for Optuna's configuration K: ``agents.report``
+    groups ``<label>-seed<S>`` folders by label."""
+    return f"{algo}-seed{seed}" if cfg is None else f"cfg{cfg}-seed{seed}"
 
 
-def trial_of(config: Mapping[str, Any], seeds: Sequence[int]) -> tuple[str, int, int | None, dict[str, Any]]:
+def trial_of(config: Mapping[str, Any], seeds: Sequence[int], algo: str
+             ) -> tuple[str, int, int | None, dict[str, Any]]:
     """(trial id, seed, configuration number, sampled parameters) of a Tune trial config."""
     if CFG_INDEX in config:
         cfg = int(config[CFG_INDEX])
@@ -339,7 +344,7 @@ def trial_of(config: Mapping[str, Any], seeds: Sequence[int]) -> tuple[str, int,
         params = {k: v for k, v in config.items() if k not in (CFG_INDEX, TRIAL_INDEX)}
     else:
         cfg, seed, params = None, int(config["seed"]), {}
-    return trial_id(seed, cfg), seed, cfg, params
+    return trial_id(algo, seed, cfg), seed, cfg, params
 
 
 def train_command(sweep: Mapping[str, Any], seed: int, params: Mapping[str, Any], out: Path,
@@ -457,7 +462,7 @@ def run_trial(config: dict[str, Any], sweep: dict[str, Any]) -> None:
     """Tune's function trainable: one train.py run, idempotent (see the module docstring)."""
     from ray import tune
 
-    tid, seed, cfg, params = trial_of(config, sweep["seeds"])
+    tid, seed, cfg, params = trial_of(config, sweep["seeds"], sweep["algo"])
     root = Path(sweep["root"])
     run_dir, book = root / tid, _book(root)
     book.mkdir(parents=True, exist_ok=True)
@@ -557,10 +562,10 @@ def _trainable(cfg: SweepConfig, root: Path) -> Any:
 
 
 def _name_creator(cfg: SweepConfig) -> Any:
-    seeds = list(cfg.seeds)
+    seeds, algo = list(cfg.seeds), cfg.algo
 
     def name(trial: Any) -> str:
-        return trial_of(trial.config, seeds)[0]
+        return trial_of(trial.config, seeds, algo)[0]
 
     return name
 

@@ -110,6 +110,7 @@ def test_committed_sweeps_are_the_committed_recipes():
         "ppo", "otd_gym/EVLaneChange-v0", 1500000, (0, 1, 2), {})
     cycle = sweep.load_config(ROOT / "agents" / "sweeps" / "cycle_seeds.yml")
     assert (cycle.algo, cycle.env, cycle.timesteps, cycle.seeds) == ("sac", "otd_gym/EVCycle-v0", 250000, (0, 1, 2))
+    assert (lane.name, cycle.name) == ("EVLaneChange-v0", "EVCycle-v0")  # agents.report's task folders
     searches = [sweep.load_config(p) for p in sorted((ROOT / "agents" / "sweeps").glob("*.yml"))]
     assert any(s.search for s in searches)
     for s in searches:
@@ -142,6 +143,17 @@ def fake_run(root: Path, tid: str, seed: int, cfg: int | None, value: float | No
         (d / "eval.json").write_text(json.dumps({"mean": mean}))
         (d / "comparison.json").write_text(json.dumps({"policy": mean, "otd": {"yaw_rate_rmse": otd},
                                                        "even": {"yaw_rate_rmse": 5.0}}))
+
+
+def test_agents_report_groups_the_trial_folders_as_it_groups_the_committed_runs(tmp_path):
+    from agents.report import policies
+
+    for tid, seed, cfg in (("ppo-seed0", 0, None), ("ppo-seed1", 1, None), ("cfg0-seed0", 0, 0), ("cfg0-seed1", 1, 0)):
+        fake_run(tmp_path, tid, seed, cfg, 1.0)
+        (tmp_path / tid / "model.zip").write_bytes(b"")
+    assert sweep.trial_id("ppo", 1, None) == "ppo-seed1" and sweep.trial_id("sac", 2, 3) == "cfg3-seed2"
+    assert {k: [p.name for p in v] for k, v in policies(tmp_path).items()} == {
+        "ppo": ["ppo-seed0", "ppo-seed1"], "cfg0": ["cfg0-seed0", "cfg0-seed1"]}
 
 
 @pytest.mark.parametrize("mode", ["min", "max"])
@@ -197,31 +209,31 @@ def spec(tmp_path: Path) -> dict:
 
 
 def test_a_finished_trial_is_reported_not_retrained(tmp_path, monkeypatch):
-    fake_run(tmp_path / "t", "seed0", 0, None, 0.125, otd=0.5, minutes=4.0)
-    before = {f.name: f.read_bytes() for f in (tmp_path / "t" / "seed0").iterdir()}
+    fake_run(tmp_path / "t", "ppo-seed0", 0, None, 0.125, otd=0.5, minutes=4.0)
+    before = {f.name: f.read_bytes() for f in (tmp_path / "t" / "ppo-seed0").iterdir()}
     trainer = Trainer(monkeypatch)
     sweep.run_trial({"seed": 0}, spec(tmp_path))
     assert trainer.commands == []
     (rep,) = trainer.reports
     assert (rep["yaw_rate_rmse"], rep["otd"], rep["train_minutes"], rep["trial"], rep["skipped"]) == (
-        0.125, 0.5, 4.0, "seed0", True)
+        0.125, 0.5, 4.0, "ppo-seed0", True)
     assert rep["vs_otd_pct"] == pytest.approx(-75.0)
-    after = {f.name: f.read_bytes() for f in (tmp_path / "t" / "seed0").iterdir() if f.name in before}
+    after = {f.name: f.read_bytes() for f in (tmp_path / "t" / "ppo-seed0").iterdir() if f.name in before}
     assert after == before
-    assert "finished before: reported, not retrained" in (tmp_path / "t" / "seed0" / "train.log").read_text()
+    assert "finished before: reported, not retrained" in (tmp_path / "t" / "ppo-seed0" / "train.log").read_text()
 
 
 def test_a_started_trial_resumes_and_a_new_one_starts(tmp_path, monkeypatch):
     trainer = Trainer(monkeypatch)
-    fake_run(tmp_path / "t", "seed1", 1, None, None)  # config.json "running": cut
+    fake_run(tmp_path / "t", "ppo-seed1", 1, None, None)  # config.json "running": cut
     sweep.run_trial({"seed": 1}, spec(tmp_path))
     sweep.run_trial({"seed": 0}, spec(tmp_path))
     resumed, fresh = trainer.commands
     assert resumed[-1] == "--resume" and "--resume" not in fresh
-    assert [r["trial"] for r in trainer.reports] == ["seed1", "seed0"] and not trainer.reports[0]["skipped"]
-    assert json.loads((tmp_path / "t" / sweep.BOOK / "seed0.json").read_text()) == {
-        "trial": "seed0", "seed": 0, "cfg": None, "params": {}}
-    for tid in ("seed0", "seed1"):  # the log moved into the run directory
+    assert [r["trial"] for r in trainer.reports] == ["ppo-seed1", "ppo-seed0"] and not trainer.reports[0]["skipped"]
+    assert json.loads((tmp_path / "t" / sweep.BOOK / "ppo-seed0.json").read_text()) == {
+        "trial": "ppo-seed0", "seed": 0, "cfg": None, "params": {}}
+    for tid in ("ppo-seed0", "ppo-seed1"):  # the log moved into the run directory
         assert "fake train.py output" in (tmp_path / "t" / tid / "train.log").read_text()
         assert not (tmp_path / "t" / sweep.BOOK / f"{tid}.log").exists()
 
@@ -242,8 +254,8 @@ def test_a_failed_train_py_fails_the_trial_with_its_log(tmp_path, monkeypatch):
     with pytest.raises(RuntimeError, match=r"(?s)train.py exited 3.*boom"):
         sweep.run_trial({"seed": 0}, spec(tmp_path))
     # it failed before train.py made a run directory: the log stays in the sweep's records
-    assert "boom" in (tmp_path / "t" / sweep.BOOK / "seed0.log").read_text()
-    assert not (tmp_path / "t" / "seed0").exists()
+    assert "boom" in (tmp_path / "t" / sweep.BOOK / "ppo-seed0.log").read_text()
+    assert not (tmp_path / "t" / "ppo-seed0").exists()
 
 
 # -- sweeps on a local Ray -------------------------------------------------------------------
@@ -266,10 +278,10 @@ def test_two_trial_sweep_writes_both_runs_and_the_results_table(tmp_path):
     root = tmp_path / "out" / "two"
     values = {}
     for seed in (0, 1):
-        run = root / f"seed{seed}"
+        run = root / f"ppo-seed{seed}"
         ev = assert_done(run, seed, 500)
         comp = json.loads((run / "comparison.json").read_text())
-        values[f"seed{seed}"] = (ev["mean"]["yaw_rate_rmse"], comp["otd"]["yaw_rate_rmse"])
+        values[f"ppo-seed{seed}"] = (ev["mean"]["yaw_rate_rmse"], comp["otd"]["yaw_rate_rmse"])
     table = json.loads((root / "results.json").read_text())
     assert table["complete"] and [t["trial"] for t in table["trials"]] == sorted(values, key=lambda k: values[k][0])
     for t in table["trials"]:
@@ -277,7 +289,7 @@ def test_two_trial_sweep_writes_both_runs_and_the_results_table(tmp_path):
     (g,) = table["configurations"]
     assert g["mean"] == pytest.approx(sum(v for v, _ in values.values()) / 2) and g["ci95"] is not None
     md = (root / "results.md").read_text()
-    assert "`seed0`" in md and "`seed1`" in md and "± " in md
+    assert "`ppo-seed0`" in md and "`ppo-seed1`" in md and "± " in md
     assert (root / "ray").is_dir()  # Tune's experiment state
 
 
