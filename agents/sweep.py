@@ -66,8 +66,9 @@ trial itself is idempotent: a run directory whose ``config.json`` says ``"status
 and that holds ``eval.json`` and ``comparison.json`` is reported, not retrained; one that
 was started is continued with ``train.py --resume`` (from its last checkpoint); a trial
 whose record (``.trials/<trial>.json``) names other parameters is refused, not overwritten. ``train.py`` dies
-with the Ray worker that started it (Linux ``PR_SET_PDEATHSIG``) and holds the trial's
-lock (``flock``) while it runs, so a resumed sweep never has two writers in one directory.
+with the Ray worker that started it (Linux ``PR_SET_PDEATHSIG``), is interrupted (SIGINT)
+when the trial sees that the driver on its machine has died, and holds the trial's lock
+(``flock``) while it runs, so a resumed sweep never has two writers in one directory.
 Without ``--resume`` an existing sweep folder is an error, and ``--resume`` refuses a
 configuration other than the one the sweep started with (``DIR/<sweep>/sweep.json``). A
 restored experiment keeps the ``--max-concurrent`` it started with (Tune restores its search
@@ -96,6 +97,8 @@ import os
 import re
 import resource
 import shlex
+import signal
+import socket
 import subprocess
 import sys
 import time
@@ -396,13 +399,16 @@ def _trial_lock(path: Path) -> Iterator[int]:
         os.close(fd)
 
 
-# run in the child before train.py: die with the parent (the Ray worker), then become train.py
+# run in the child before train.py: die with the parent (the Ray worker), take SIGINT, then become train.py
 _LAUNCH = (
     "import ctypes, os, signal, sys\n"
     "try:\n"
     "    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG\n"
     "except (AttributeError, OSError):\n"
     "    pass\n"
+    "for sig in (signal.SIGINT, signal.SIGTERM):  # a Ray worker ignores them; train.py must not\n"
+    "    signal.signal(sig, signal.SIG_DFL)\n"
+    "signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})  # and block them\n"
     "if os.getppid() != int(sys.argv[1]):\n"
     "    sys.exit('the sweep worker that started this trial is gone')\n"
     "os.execv(sys.executable, [sys.executable, *sys.argv[2:]])\n"
@@ -458,6 +464,25 @@ def _move_log(staging: Path, run_dir: Path) -> Path:
     return staging if staging.exists() else target
 
 
+def _process_start(pid: int) -> str | None:
+    """The start time of process ``pid`` (clock ticks since boot, /proc/<pid>/stat field 22)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return None
+
+
+def _driver_identity() -> dict[str, Any]:
+    return {"host": socket.gethostname(), "pid": os.getpid(), "start": _process_start(os.getpid())}
+
+
+def _driver_gone(driver: Mapping[str, Any] | None) -> bool:
+    """Whether the driver that started this trial has died (known only on the driver's machine)."""
+    if not driver or driver.get("start") is None or driver.get("host") != socket.gethostname():
+        return False
+    return _process_start(int(driver["pid"])) != driver["start"]
+
+
 def run_trial(config: dict[str, Any], sweep: dict[str, Any]) -> None:
     """Tune's function trainable: one train.py run, idempotent (see the module docstring)."""
     from ray import tune
@@ -493,6 +518,17 @@ def run_trial(config: dict[str, Any], sweep: dict[str, Any]) -> None:
                 while proc.poll() is None:
                     if log_path == staging:
                         log_path = _move_log(staging, run_dir)
+                    if _driver_gone(sweep.get("driver")):
+                        # Ray takes a while to retire a dead driver's workers; stop now, keep the checkpoints
+                        log.write(f"# {_now()} the sweep's driver is gone: train.py interrupted (SIGINT); "
+                                  "--resume continues it\n")
+                        proc.send_signal(signal.SIGINT)
+                        try:
+                            proc.wait(timeout=60)
+                        except subprocess.TimeoutExpired:
+                            proc.kill()
+                            proc.wait()
+                        break
                     time.sleep(0.5)
                 r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
                 cost = {"attempt_wall_s": round(time.monotonic() - t0, 1),
@@ -557,7 +593,7 @@ def param_space(cfg: SweepConfig) -> dict[str, Any]:
 def _trainable(cfg: SweepConfig, root: Path) -> Any:
     from ray import tune
 
-    sweep = {**cfg.to_dict(), "root": str(root)}
+    sweep = {**cfg.to_dict(), "root": str(root), "driver": _driver_identity()}
     return tune.with_resources(tune.with_parameters(run_trial, sweep=sweep), {"cpu": cfg.cpus_per_trial})
 
 
