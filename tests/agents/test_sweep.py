@@ -261,7 +261,9 @@ def test_a_failed_train_py_fails_the_trial_with_its_log(tmp_path, monkeypatch):
 # -- sweeps on a local Ray -------------------------------------------------------------------
 def assert_done(run: Path, seed: int, timesteps: int) -> dict:
     cfg = json.loads((run / "config.json").read_text())
-    assert cfg["status"] == "done" and cfg["seed"] == seed and cfg["timesteps"] == timesteps, cfg
+    # a run resumed from a checkpoint between rollouts ends on a rollout boundary past its target
+    assert cfg["status"] == "done" and cfg["seed"] == seed and cfg["target_timesteps"] == timesteps, cfg
+    assert timesteps <= cfg["timesteps"] < timesteps + 500, cfg
     assert f"--out {run}" in cfg["command"] and "--no-progress" in cfg["command"]
     ev = json.loads((run / "eval.json").read_text())
     assert set(METRIC_KEYS) <= set(ev["mean"])
