@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import math
 import shlex
 import shutil
 import sys
@@ -20,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.run_config import CONFIG, MODEL, NORM, VECNORM, NormStats, RunConfig, write_json_atomic
-from otd_gym.metrics import METRIC_KEYS
+from otd_gym.metrics import J2951_KEYS, METRIC_KEYS
 
 LOWER_IS_BETTER = ("energy_kJ", "wh_per_km", "speed_rmse_kmh", "yaw_rate_rmse", "max_abs_sideslip_rad",
                    "path_rmse_m")
@@ -41,20 +42,36 @@ def evaluate_command(cfg: RunConfig, out: Path) -> str:
                        *(["--env-kwargs", *kw] if kw else []), "--seed", str(cfg.seed)])
 
 
+def _value(row: dict[str, Any], key: str) -> float:
+    v = row.get(key)
+    return float("nan") if v is None else float(v)
+
+
+def _columns(rows: dict[str, dict[str, Any]]) -> list[str]:
+    """The evaluate schema's keys; the J2951 ratings only where the env has a speed trace."""
+    has_trace = any(math.isfinite(_value(r, "er_pct")) for r in rows.values())
+    return [k for k in METRIC_KEYS if has_trace or k not in J2951_KEYS]
+
+
 def comparison_table(rows: dict[str, dict[str, Any]]) -> str:
     """One table, the evaluate schema's metric names as columns, one row per agent."""
-    width = max(len(k) for k in METRIC_KEYS) + 2
-    lines = [f"{'agent':<8}" + "".join(f"{k:>{width}}" for k in METRIC_KEYS)]
+    keys = _columns(rows)
+    width = max(len(k) for k in keys) + 2
+    lines = [f"{'agent':<8}" + "".join(f"{k:>{width}}" for k in keys)]
     for name, row in rows.items():
-        lines.append(f"{name:<8}" + "".join(f"{float(row[k]):>{width}.6g}" for k in METRIC_KEYS))
+        lines.append(f"{name:<8}" + "".join(f"{_value(row, k):>{width}.6g}" for k in keys))
     return "\n".join(lines)
 
 
 def verdict(policy: dict[str, Any], otd: dict[str, Any]) -> str:
     """One line: the policy against OTD on each metric (better or worse, by how much)."""
     parts = []
-    for k in METRIC_KEYS:
-        p, o = float(policy[k]), float(otd[k])
+    drive = []
+    for k in _columns({"policy": policy, "otd": otd}):
+        p, o = _value(policy, k), _value(otd, k)
+        if k in J2951_KEYS:  # how it drove against the trace: neither better nor worse in itself
+            drive.append(f"{k} {p:+.3g} vs {o:+.3g}")
+            continue
         if k == "distance_km":
             rel = f"{100.0 * (p / o - 1.0):+.2f} %" if o else f"{p:.4g} vs 0"
             parts.append(f"{k} {rel} (neither: the task sets the distance)")
@@ -65,7 +82,8 @@ def verdict(policy: dict[str, Any], otd: dict[str, Any]) -> str:
         better = (p < o) if k in LOWER_IS_BETTER else (p > o)
         size = f"{abs(100.0 * (p / o - 1.0)):.2f} %" if o else f"{p:.4g} vs 0"
         parts.append(f"{k} {size} {'better' if better else 'worse'}")
-    return "vs OTD: " + "; ".join(parts)
+    line = "vs OTD: " + "; ".join(parts)
+    return line + ("\nSAE J2951 drive quality (policy vs OTD): " + "; ".join(drive) if drive else "")
 
 
 class ExperimentManager:

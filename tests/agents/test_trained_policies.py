@@ -20,6 +20,7 @@ import stable_baselines3  # noqa: F401  (imported before pickle is patched below
 from agents.policy import _custom_objects, load_policy, policy_spaces
 from agents.run_config import RunConfig
 from otd_gym.evaluate import evaluate, make_env
+from otd_gym.metrics import J2951_KEYS
 from otd_gym.scenarios.cycles import load_cycle
 
 TRAINED = Path(__file__).resolve().parents[2] / "agents" / "trained"
@@ -55,8 +56,10 @@ def test_committed_policy_reproduces_its_eval_json(run, monkeypatch):
         m.setattr(cloudpickle, "load", no_unpickling)
         agent = load_policy(run / "model.zip", env)
     res = evaluate(agent, ref["env"], ref["env_kwargs"], episodes=len(ref["episodes"]), seed=ref["seed"])
-    assert res["episodes"] == ref["episodes"]
-    assert res["mean"] == ref["mean"]
+    # the committed eval.json predates the J2951 ratings: every key it has reproduces to the bit
+    for got, want in zip(res["episodes"] + [res["mean"]], ref["episodes"] + [ref["mean"]]):
+        assert {k: got[k] for k in want} == want
+        assert set(J2951_KEYS) <= set(got)
 
 
 @pytest.mark.parametrize("run", RUNS, ids=_id)

@@ -12,9 +12,10 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from otd_gym.metrics import METRIC_KEYS
+from otd_gym.metrics import J2951_KEYS, METRIC_KEYS
 
 ROOT = Path(__file__).resolve().parents[2]
 PPO_SMALL = ["n_steps=250", "batch_size=100"]
@@ -58,12 +59,13 @@ def test_a_run_writes_its_files_one_table_a_verdict_and_the_command(finished):
     heads = [i for i, line in enumerate(lines) if line.split()[:1] == ["agent"]]
     assert len(heads) == 1, res.stdout  # ONE table
     h = heads[0]
-    assert lines[h].split() == ["agent", *METRIC_KEYS]
+    lane_keys = [k for k in METRIC_KEYS if k not in J2951_KEYS]  # no speed trace: no J2951 columns
+    assert lines[h].split() == ["agent", *lane_keys]
     assert [line.split()[0] for line in lines[h + 1:h + 4]] == ["policy", "otd", "even"]
     comp = json.loads((out / "comparison.json").read_text())
     assert float(lines[h + 2].split()[1]) == pytest.approx(comp["otd"]["energy_kJ"], rel=1e-5)
     verdict = next(line for line in lines if line.startswith("vs OTD: "))
-    for k in METRIC_KEYS:
+    for k in lane_keys:
         assert k in verdict
     assert any(w in verdict for w in ("better", "worse")) and "%" in verdict
     ev = next(line for line in lines if line.startswith("evaluate: "))[len("evaluate: "):]
@@ -71,7 +73,8 @@ def test_a_run_writes_its_files_one_table_a_verdict_and_the_command(finished):
     cli = subprocess.run([*ev.replace("python", sys.executable, 1).split(), "--json", str(out / "cli.json")],
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert cli.returncode == 0, cli.stderr[-2000:]
-    assert json.loads((out / "cli.json").read_text())["mean"] == json.loads((out / "eval.json").read_text())["mean"]
+    np.testing.assert_equal(json.loads((out / "cli.json").read_text())["mean"],
+                            json.loads((out / "eval.json").read_text())["mean"])
 
 
 def test_resume_on_a_finished_run_leaves_it_alone(finished):

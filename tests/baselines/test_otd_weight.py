@@ -38,7 +38,7 @@ def test_w_none_is_the_fuzzy_otd_bit_for_bit():
     m0, a0, _ = run("default")
     m1, a1, _ = run(None)
     assert np.array_equal(a0, a1)
-    assert m0 == m1
+    np.testing.assert_equal(m0, m1)  # NaN (the J2951 ratings of a manoeuvre) equals NaN here
     assert m0["yaw_rate_rmse"] == pytest.approx(0.0126, abs=5e-5)  # the headline figure
 
 
