@@ -16,6 +16,7 @@ car and paid back later: a short-horizon learner is otherwise paid for slowing d
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import gymnasium as gym
@@ -32,6 +33,8 @@ class SB3VecEnv(VecEnv):
                  gamma: float = 0.99, action_repeat: int = 1, distance_gain: float = 0.0) -> None:
         self.env_id = env_id
         self.env_kwargs = dict(env_kwargs or {})
+        self.env_seconds = 0.0  # [s] wall time spent stepping the env (training throughput)
+        self.env_steps = 0  # env steps taken (control steps x cars)
         self.venv = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
                                  autoreset_mode="SameStep", **self.env_kwargs)
         if not (isinstance(residual, (int, float)) and 0.0 <= residual <= 2.0):
@@ -71,6 +74,15 @@ class SB3VecEnv(VecEnv):
         self._actions = np.asarray(actions, np.float32)
 
     def step_wait(self):
+        t0 = time.perf_counter()
+        try:
+            return self._step_wait()
+        finally:
+            # wall time inside the env (plant, and OTD where a residual acts on it) and its steps
+            self.env_seconds += time.perf_counter() - t0
+            self.env_steps += self.num_envs * self.action_repeat
+
+    def _step_wait(self):
         assert self._actions is not None
         n = self.num_envs
         total = np.zeros(n)

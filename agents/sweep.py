@@ -445,7 +445,20 @@ def trial_result(run_dir: Path, metric: str) -> dict[str, Any]:
         "vs_otd_pct": 100.0 * (value - otd) / abs(otd) if otd != 0.0 and math.isfinite(otd) else float("nan"),
         "train_minutes": float(cfg.get("train_minutes", float("nan"))),
         "timesteps": int(cfg.get("timesteps", 0)),
+        **throughput(cfg),
     }
+
+
+def throughput(cfg: dict[str, Any]) -> dict[str, float]:
+    """The run's training throughput from its ``config.json`` history: env steps per second
+    of wall time and the share of wall time in the env, weighted by each invocation's
+    minutes (NaN where no invocation recorded them)."""
+    rows = [h for h in cfg.get("history", []) if isinstance(h, dict) and "env_steps_per_s" in h
+            and float(h.get("minutes", 0) or 0) > 0]
+    if not rows:
+        return {"env_steps_per_s": float("nan"), "env_time_share": float("nan")}
+    w = [float(h["minutes"]) for h in rows]
+    return {k: sum(wi * float(h[k]) for wi, h in zip(w, rows)) / sum(w) for k in ("env_steps_per_s", "env_time_share")}
 
 
 def _book(root: Path) -> Path:
@@ -653,12 +666,14 @@ def collect_results(cfg: SweepConfig, root: Path) -> dict[str, Any]:
             res = trial_result(run_dir, cfg.metric)
             row.update(status="done", value=_finite(res[cfg.metric]), otd=_finite(res["otd"]),
                        even=_finite(res["even"]), vs_otd_pct=_finite(res["vs_otd_pct"]),
-                       train_minutes=_finite(res["train_minutes"]), timesteps=res["timesteps"])
+                       train_minutes=_finite(res["train_minutes"]), timesteps=res["timesteps"],
+                       env_steps_per_s=_finite(res["env_steps_per_s"]), env_time_share=_finite(res["env_time_share"]))
         else:
             c = _read_json(run_dir / "config.json")
             row.update(status="unfinished", value=None, otd=None, even=None, vs_otd_pct=None,
                        train_minutes=_finite(c.get("train_minutes")) if isinstance(c, dict) else None,
-                       timesteps=int(c.get("timesteps", 0)) if isinstance(c, dict) else 0)
+                       timesteps=int(c.get("timesteps", 0)) if isinstance(c, dict) else 0,
+                       **{k: _finite(v) for k, v in throughput(c if isinstance(c, dict) else {}).items()})
         trials.append(row)
     sign = 1.0 if cfg.mode == "min" else -1.0
 
@@ -736,15 +751,22 @@ def results_markdown(res: dict[str, Any]) -> str:
         lines.append(f"| {i} | {name} | {_params(g['params'])} | {seeds} | {val} | {_fmt(g['otd'])} | "
                      f"{_pct(g['vs_otd_pct'])} | {_fmt(g['minutes_per_trial'], '.2f')} |")
     lines += ["", "## Trials", "",
-              f"| rank | trial | seed | parameters | {m} | otd | vs otd | even | train minutes | steps | status |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+              f"| rank | trial | seed | parameters | {m} | otd | vs otd | even | train minutes | steps | "
+              "env steps/s | env share of wall time | status |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for i, r in enumerate(res["trials"], 1):
         lines.append(f"| {i} | `{r['trial']}` | {r['seed']} | {_params(r['params'])} | {_fmt(r['value'])} | "
                      f"{_fmt(r['otd'])} | {_pct(r['vs_otd_pct'])} | {_fmt(r['even'])} | "
-                     f"{_fmt(r['train_minutes'], '.2f')} | {r['timesteps']} | {r['status']} |")
+                     f"{_fmt(r['train_minutes'], '.2f')} | {r['timesteps']} | "
+                     f"{_fmt(r.get('env_steps_per_s'), '.0f')} | "
+                     f"{_pct_share(r.get('env_time_share'))} | {r['status']} |")
     lines += ["", "Run directories: `<sweep>/<trial>/` (model.zip, config.json, eval.json, comparison.json, "
               "train.log); evaluate one with `python -m otd_gym evaluate --agent <sweep>/<trial>/model.zip`.", ""]
     return "\n".join(lines)
+
+
+def _pct_share(v: float | None) -> str:
+    return "–" if v is None else f"{100.0 * v:.0f} %"
 
 
 def write_results(cfg: SweepConfig, root: Path) -> dict[str, Any]:

@@ -54,7 +54,7 @@ def parse_extra(items: list[str]) -> list[tuple[str, str]]:
         label, sep, path = item.partition("=")
         if not sep:
             label, path = Path(item).stem, item
-        if not Path(path).is_file() and not Path(path + ".zip").is_file():
+        if not (Path(path).is_file() or Path(path + ".zip").is_file() or (Path(path) / "model.zip").is_file()):
             raise SystemExit(f"--agents {item!r}: no model file {path!r}")
         out.append((label, path))
     return out
@@ -66,8 +66,8 @@ def run_mu(mu: float, extra: list[tuple[str, str]]) -> list[dict]:
     env = make_env(ENV_ID, kwargs)
     rows = []
 
-    def add(label: str, kind: str, agent, w: float | None = None) -> None:
-        m = evaluate(agent, ENV_ID, kwargs)["mean"]
+    def add(label: str, kind: str, agent, w: float | None = None, agent_kwargs: dict | None = None) -> None:
+        m = evaluate(agent, ENV_ID, kwargs, agent_kwargs=agent_kwargs)["mean"]
         rows.append({"label": label, "kind": kind, "w": w, **{k: m[k] for k, _, _ in KEYS}})
         print(f"  mu {mu}: {label:<12} " + "  ".join(f"{k} {m[k]:.5g}" for k, _, _ in KEYS), flush=True)
 
@@ -81,7 +81,8 @@ def run_mu(mu: float, extra: list[tuple[str, str]]) -> list[dict]:
         add(f"mpc q_r={q_r:g} lam_e={lam_e:g} q_td={q_td:g}", "mpc-front",
             MPC(env, q_r=q_r, lam_e=lam_e, q_td=q_td))
     for label, path in extra:
-        add(label, "model", path)
+        # a policy trained on another env (the energy policies) is evaluated here on purpose
+        add(label, "model", path, agent_kwargs={"allow_env_mismatch": True})
     env.close()
     return rows
 

@@ -166,6 +166,13 @@ class ExperimentManager:
             self.cfg.timesteps = int(saved)
         h = self.cfg.history[-1]
         h["steps_to"], h["minutes"], h["status"] = int(steps_now), round(minutes, 3), status
+        base = getattr(self, "base", None)
+        if base is not None and minutes > 0:
+            # training throughput of this invocation: env steps per second of wall time and the
+            # share of that time spent in the env (the rest: the learner, callbacks, evaluation)
+            wall = minutes * 60.0
+            h["env_steps_per_s"] = round(base.env_steps / wall, 1)
+            h["env_time_share"] = round(min(base.env_seconds / wall, 1.0), 4)
         self.cfg.train_minutes = round(self._minutes_before + minutes, 3)
         self.cfg.status = "done" if status == "done" else "running"
         self.cfg.save(self.out)
@@ -269,5 +276,13 @@ class ExperimentManager:
         return "\n".join([
             f"{c.algo} on {c.env} {c.eval_env_kwargs}, seed {c.seed}: {c.timesteps} steps, {c.train_minutes} min",
             comparison_table(comparison), verdict(comparison["policy"], comparison["otd"]),
+            *self._throughput_line(),
             f"run: {self.out}", f"evaluate: {evaluate_command(c, self.out)}"])
+
+    def _throughput_line(self) -> list[str]:
+        h = self.cfg.history[-1] if self.cfg.history else {}
+        if "env_steps_per_s" not in h:
+            return []
+        return [f"throughput: {h['env_steps_per_s']:.0f} env steps/s; {100.0 * h['env_time_share']:.0f} % of "
+                "the wall time in the env, the rest in the learner, callbacks and evaluation"]
 

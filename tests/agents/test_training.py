@@ -231,3 +231,15 @@ def test_every_recipe_runs_under_rl_zoo(tmp_path, algo, env):
     m = {"ppo": PPO, "sac": SAC}[algo].load(model, device="cpu")  # our own file, just written
     obs_space, act_space = policy_spaces(cfg, make_env(env, CYCLE_KW if "Cycle" in env else {}))
     assert m.observation_space == obs_space and m.action_space == act_space  # train.py's policy interface
+
+
+def test_a_run_records_its_training_throughput(finished):
+    """Each invocation's entry in config.json says how fast the env ran and how much of
+    the wall time it took; the summary prints it."""
+    out, res = finished
+    h = json.loads((out / "config.json").read_text())["history"][-1]
+    assert h["env_steps_per_s"] > 0 and 0.0 < h["env_time_share"] <= 1.0
+    # the steps per second times the minutes are the steps this invocation took
+    steps = h["steps_to"] - h["steps_from"]
+    assert h["env_steps_per_s"] * h["minutes"] * 60.0 == pytest.approx(steps, rel=0.05)
+    assert any(line.startswith("throughput: ") for line in res.stdout.splitlines())
