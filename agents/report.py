@@ -23,6 +23,7 @@ import numpy as np
 from agents.policy import load_policy
 from agents.run_config import RunConfig
 from otd_gym.evaluate import evaluate, make_env
+from otd_gym.metrics import J2951_KEYS
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_CYCLES = ROOT.parent / "shared" / "data" / "cycles"
@@ -93,23 +94,31 @@ def _evaluate_run(run: Path, env_id: str, kwargs: dict) -> dict[str, Any]:
 
 
 def _fmt(x: float, key: str) -> str:
+    if not math.isfinite(x):
+        return "–"
     if key == "trace_valid":
         return f"{x:.2f}"
     return f"{x:.5g}"
 
 
+def _num(v: Any) -> float:
+    return float("nan") if v is None else float(v)
+
+
 def table(res: dict[str, Any], keys=KEYS) -> list[str]:
+    if any(math.isfinite(_num(r.get("er_pct"))) for r in res["baselines"].values()):
+        keys = tuple(keys) + J2951_KEYS  # a speed trace: the SAE J2951 ratings beside the energy
     lines = ["| agent | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
     for algo, seeds in res["policies"].items():
         cells = []
         for k in keys:
-            m, ci = mean_ci([float(s[k]) for s in seeds.values()])
+            m, ci = mean_ci([_num(s.get(k)) for s in seeds.values()])
             cells.append(f"{_fmt(m, k)} ± {ci:.2g}" if math.isfinite(ci) else _fmt(m, k))
         lines.append(f"| **{algo}** (mean ± 95 %, {len(seeds)} seeds) | " + " | ".join(cells) + " |")
         for name, s in seeds.items():
-            lines.append(f"| {name} | " + " | ".join(_fmt(float(s[k]), k) for k in keys) + " |")
+            lines.append(f"| {name} | " + " | ".join(_fmt(_num(s.get(k)), k) for k in keys) + " |")
     for b, row in res["baselines"].items():
-        lines.append(f"| {b} | " + " | ".join(_fmt(float(row[k]), k) for k in keys) + " |")
+        lines.append(f"| {b} | " + " | ".join(_fmt(_num(row.get(k)), k) for k in keys) + " |")
     return lines
 
 
