@@ -80,3 +80,18 @@ def test_an_oracle_is_labelled_in_the_result_and_the_table():
     assert res["oracle"] is True
     assert "ORACLE" in format_table(res).splitlines()[0]
     assert "oracle" not in evaluate("otd", CYCLE, {"window_s": 5})
+
+
+@pytest.mark.slow
+def test_the_core_evaluates_baselines_without_the_training_stack():
+    """A plain install (no [train] extra) has no torch or stable-baselines3: evaluating the
+    classical agents must not need them."""
+    code = ("import sys\nfor m in ('torch', 'stable_baselines3', 'tensorboard'):\n    sys.modules[m] = None\n"
+            "from otd_gym.evaluate import evaluate\n"
+            "for a in ('otd', 'even', 'mpc'):\n"
+            "    r = evaluate(a, 'otd_gym/EVCycle-v0', {'window_s': 5})\n"
+            "    assert r['mean']['energy_kJ'] == r['mean']['energy_kJ']\n"
+            "print('ok')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "ok"
