@@ -35,12 +35,14 @@ class Episode:
     last_info: Mapping[str, Any] = field(default_factory=dict)
 
 
-def progress(total: int | None, desc: str, enabled: bool | None, unit: str = "step") -> Any:
-    """A tqdm bar on stderr. ``enabled=None``: on only when stderr is a terminal (tqdm's
-    own rule for ``disable=None``)."""
+def progress(total: int | None, desc: str, enabled: bool | None, unit: str = "step", initial: int = 0,
+             leave: bool = False) -> Any:
+    """The project's one progress bar (tqdm on stderr), for episodes, runs and training.
+    ``enabled=None``: on only when stderr is a terminal (tqdm's own rule for
+    ``disable=None``); ``initial``: where a resumed count starts."""
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False,
+    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=leave, initial=initial,
                 disable=(None if enabled is None else not enabled), mininterval=0.5)
 
 

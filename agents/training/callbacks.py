@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import os
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -233,10 +232,9 @@ class ProgressBar(BaseCallback):
         self.bar: Any = None
 
     def _on_training_start(self) -> None:
-        from tqdm.auto import tqdm
+        from otd_gym.rollout import progress
 
-        self.bar = tqdm(total=self.target, initial=self.num_timesteps, unit="step", file=sys.stderr,
-                        mininterval=1.0, dynamic_ncols=True)
+        self.bar = progress(self.target, "train", True, initial=self.num_timesteps, leave=True)
         self._n = self.num_timesteps
 
     def _on_step(self) -> bool:
