@@ -186,14 +186,13 @@ def _add_scenarios(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
-    from otd_gym.agent_registry import allowed_agents, registered_agents
+    from otd_gym.agent_registry import allowed_agents, resolves
     from otd_gym.scenario_table import markdown, run_table
 
     parser: argparse.ArgumentParser = args.parser
     agents = [a.strip() for a in args.agents.split(",") if a.strip()]
-    names = registered_agents()
     for a in agents:
-        if a.lower() not in names and not (Path(a).is_file() or (Path(a) / "model.zip").is_file()):
+        if not resolves(a):
             parser.error(f"--agents: {a!r} is neither a registered agent nor a model file; allowed: "
                          f"{allowed_agents()}")
     only = [s.strip() for s in args.only.split(",")] if args.only else None

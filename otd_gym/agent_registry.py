@@ -160,6 +160,17 @@ def _model_path(path: Path) -> Path | None:
     return None
 
 
+def resolves(name_or_path: Any) -> bool:
+    """Whether :func:`make_agent` would find this agent: a registered name, or the path of
+    a policy file a registered loader reads (checked without importing anything)."""
+    _load_plugins()
+    key = str(name_or_path)
+    if key.lower() in _AGENTS:
+        return True
+    model = _model_path(Path(key))
+    return model is not None and model.is_file()
+
+
 def make_agent(name_or_path: Any, env: Any, **agent_kwargs: Any) -> Any:
     """The agent for a registered name or a trained model's path, acting on ``env``.
 
@@ -187,4 +198,4 @@ def make_agent(name_or_path: Any, env: Any, **agent_kwargs: Any) -> Any:
 
 
 __all__ = ["AGENT_GROUP", "LOADER_GROUP", "AgentError", "AgentSpec", "allowed_agents", "make_agent",
-           "register_agent", "register_policy_loader", "registered_agents"]
+           "register_agent", "register_policy_loader", "registered_agents", "resolves"]

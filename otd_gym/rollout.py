@@ -25,8 +25,9 @@ StepHook = Callable[[int, np.ndarray, "np.ndarray | None", float, Mapping[str, A
 @dataclass
 class Episode:
     """What one episode ends with: the env's ``episode_metrics`` and, where it has them,
-    ``manoeuvre_metrics`` (plain Python values), the number of steps, whether it was
-    terminated (loss of control) and the last step's info."""
+    ``manoeuvre_metrics`` (as the env gives them; :func:`otd_gym.evaluate.to_jsonable`
+    makes them plain), the number of steps, whether it was terminated (loss of control)
+    and the last step's info."""
 
     metrics: dict[str, Any]
     steps: int
@@ -52,16 +53,6 @@ def episode_length(env: gym.Env) -> int | None:
         return int(env.unwrapped.core.length[0])
     except (AttributeError, IndexError, TypeError):
         return None
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value)
-    return value
 
 
 def rollout(agent: Any, env: gym.Env, seed: int | None = None, on_step: StepHook | None = None,
@@ -94,9 +85,8 @@ def rollout(agent: Any, env: gym.Env, seed: int | None = None, on_step: StepHook
         bar.close()
     if "episode_metrics" not in info:
         raise RuntimeError("the env's last step carries no info['episode_metrics']")
-    metrics = {k: _plain(v) for k, v in info["episode_metrics"].items()}
-    man = {k: _plain(v) for k, v in info.get("manoeuvre_metrics", {}).items()}
-    return Episode(metrics, steps, bool(terminated), man, info)
+    return Episode(dict(info["episode_metrics"]), steps, bool(terminated), dict(info.get("manoeuvre_metrics", {})),
+                   info)
 
 
 __all__ = ["Episode", "StepHook", "episode_length", "progress", "rollout"]

@@ -95,3 +95,10 @@ def test_the_core_evaluates_baselines_without_the_training_stack():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == "ok"
+
+
+def test_resolves_names_and_model_paths_without_loading():
+    run = "agents/trained/EVLaneChange-v0/ppo-seed0"
+    assert R.resolves("otd") and R.resolves("OTD")
+    assert R.resolves(run) and R.resolves(f"{run}/model.zip") and R.resolves(f"{run}/model")
+    assert not R.resolves("nosuch") and not R.resolves("/nonexistent/model.zip")

@@ -312,6 +312,7 @@ def post_step(k: int, first: bool, voff: float, plant: tuple, control: tuple, sc
     u, v, r = st[V.S_U], st[V.S_V], st[V.S_R]
     beta = math.atan2(v, max(abs(u), 0.1))
     v_now = vref_k[kidx]
+    speed_hist[k, kidx] = u  # the driven trace, for the J2951 ratings
     delta = scenario_inputs(st, p, cp, kidx, steer_k, mu, sm[k], path[k], road[k])
     r_d, beta_d = reference(st, refv, cp, mu, delta, first)
     if not first:
@@ -334,7 +335,7 @@ def env_step(action: np.ndarray, plant: tuple, control: tuple, scenario: tuple, 
     p, envelope, loss, speed_max, torque_max, n_sub, h, regen = plant
     length, vref, steer, band_lo, band_hi, sm, path, road = scenario
     state, kidx, mu, avail, active, v_offset = cars
-    obs, obs_si, info, reward, terms, terminated, truncated, speed_hist = out
+    obs, obs_si, info, reward, terms, terminated, truncated, _ = out
     n = state.shape[0]
     act = np.empty((n, 4))
     delta = np.empty(n)
@@ -351,7 +352,6 @@ def env_step(action: np.ndarray, plant: tuple, control: tuple, scenario: tuple, 
         V.integrate(state[k:k + 1], act[k:k + 1], delta[k:k + 1], mu[k:k + 1], regen, p,
                     envelope, loss, speed_max, torque_max, n_sub, h, avail[k:k + 1])
         kidx[k] += 1
-        speed_hist[k, kidx[k]] = state[k, V.S_U]  # the driven trace, for the J2951 ratings
         rew, term, trunc = post_step(k, False, v_offset[k], plant, control, scenario, cars, out)
         reward[k] = rew
         terminated[k] = term
@@ -372,7 +372,6 @@ def env_reset_row(k: int, plant: tuple, control: tuple, scenario: tuple, cars: t
         road_mu(st, p, sm[k], road[k], mu[k])
     u0 = vref[k, 0]
     st[V.S_U] = u0
-    out[7][k, 0] = u0  # speed_hist
     for i in range(4):
         st[V.S_OMEGA + i] = u0 / p[V.P_RW]
     # a zero-length step fills the diagnostics (loads, envelope) without moving the car
