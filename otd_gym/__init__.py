@@ -6,6 +6,7 @@ Importing the package registers the environments (idempotent)::
     otd_gym/EVLaneChange-v0   lane-change yaw-tracking task
     otd_gym/EVDoubleLaneChange-v0  ISO 3888-1/-2 double lane change, closed-loop steering
     otd_gym/EVSineWithDwell-v0     FMVSS 126 / ISO 19365 sine with dwell
+    otd_gym/EVRoute-v0        a road (curves, friction, hills) along a speed trace
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ _ENVS = {
     "otd_gym/EVLaneChange-v0": ("make_lane_change", "make_lane_change_vec"),
     "otd_gym/EVDoubleLaneChange-v0": ("make_double_lane_change", "make_double_lane_change_vec"),
     "otd_gym/EVSineWithDwell-v0": ("make_sine_with_dwell", "make_sine_with_dwell_vec"),
+    "otd_gym/EVRoute-v0": ("make_route", "make_route_vec"),
 }
 
 

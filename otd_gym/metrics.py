@@ -13,7 +13,9 @@ turns them into the metrics dict that ``info["episode_metrics"]`` carries::
     yaw_rate_rmse      RMS of (r - r_ref) [rad/s]
     max_abs_sideslip_rad  max |beta| [rad]
     path_rmse_m        RMS lateral distance to the desired path [m], measured across the
-                       desired heading (along-track differences are a speed matter)
+                       desired heading (along-track differences are a speed matter); on a
+                       route the desired path is the road's centre line
+    max_abs_lateral_accel_mps2  peak |a_y| [m/s^2]
     er_pct, dr_pct, eer_pct, ascr_pct, iwr_pct, rmsse_kmh
                        on a speed trace (drive cycles), the SAE J2951 drive-quality
                        ratings of the speed driven against the trace (:func:`j2951_ratings`);
@@ -28,20 +30,20 @@ import numpy as np
 from numba import njit
 
 # accumulator offsets inside a metrics block
-A_N, A_SSE_V, A_SSE_R, A_MAXB, A_SSE_PATH, A_INVALID, A_DIST, A_KE0, A_DIST_REF = range(9)
-N_ACC = 9
+A_N, A_SSE_V, A_SSE_R, A_MAXB, A_SSE_PATH, A_INVALID, A_DIST, A_KE0, A_DIST_REF, A_MAXAY = range(10)
+N_ACC = 10
 
 # SAE J2951 drive-quality ratings against the speed trace (see j2951_ratings; NaN without a trace)
 J2951_KEYS = ("er_pct", "dr_pct", "eer_pct", "ascr_pct", "iwr_pct", "rmsse_kmh")
 METRIC_KEYS = (
     "energy_kJ", "wh_per_km", "distance_km", "speed_rmse_kmh", "trace_valid",
-    "yaw_rate_rmse", "max_abs_sideslip_rad", "path_rmse_m", *J2951_KEYS,
+    "yaw_rate_rmse", "max_abs_sideslip_rad", "path_rmse_m", "max_abs_lateral_accel_mps2", *J2951_KEYS,
 )
 
 
 @njit(cache=True)
 def accumulate(acc: np.ndarray, off: int, dt: float, u: float, v_ref: float, lo: float,
-               hi: float, r: float, r_ref: float, beta: float, e_lat: float) -> None:
+               hi: float, r: float, r_ref: float, beta: float, e_lat: float, ay: float) -> None:
     """Add one control step to the accumulators ``acc[off:off + N_ACC]``."""
     acc[off + A_N] += 1.0
     dv = (u - v_ref) * 3.6
@@ -51,6 +53,8 @@ def accumulate(acc: np.ndarray, off: int, dt: float, u: float, v_ref: float, lo:
     if abs(beta) > acc[off + A_MAXB]:
         acc[off + A_MAXB] = abs(beta)
     acc[off + A_SSE_PATH] += e_lat * e_lat
+    if abs(ay) > acc[off + A_MAXAY]:
+        acc[off + A_MAXAY] = abs(ay)
     if u < lo or u > hi:
         acc[off + A_INVALID] += 1.0
     acc[off + A_DIST] += u * dt
@@ -70,6 +74,7 @@ def finalize(acc: np.ndarray, energy_j: float) -> dict[str, float | bool]:
         "yaw_rate_rmse": math.sqrt(float(acc[A_SSE_R]) / n),
         "max_abs_sideslip_rad": float(acc[A_MAXB]),
         "path_rmse_m": math.sqrt(float(acc[A_SSE_PATH]) / n),
+        "max_abs_lateral_accel_mps2": float(acc[A_MAXAY]),
     }
 
 

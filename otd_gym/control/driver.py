@@ -3,10 +3,11 @@
 It turns the reference speed into the total wheel-torque demand ``Td`` [N m] (the
 accelerator/brake pedal of the paper's Fig. 1)::
 
-    Td = r_w [ m_eq (a_ff + Kp e) + Ki I + F_aero(u) + F_roll ],   e = v_ref - u,  I = int e dt
+    Td = r_w [ m_eq (a_ff + Kp e) + Ki I + F_aero(u) + F_roll + F_grade ],   e = v_ref - u,  I = int e dt
 
 with ``m_eq = m + 4 Jw / r_w^2`` (rotating wheels), the feedforward acceleration ``a_ff``
-from the reference ``lookahead_s`` ahead, and the road-load feedforward. ``Td`` is
+from the reference ``lookahead_s`` ahead, and the road-load feedforward (the slope force
+``F_grade = m g sin(theta)`` on a route with hills, as a driver feels it). ``Td`` is
 limited to what the four motors can give (``td_min <= Td <= td_max``); the integrator
 stops while the demand is saturated (anti-windup). At a standstill reference the driver
 never asks to drive: with the reference at 0 now and ahead, ``Td <= 0``, and once the car
@@ -46,13 +47,15 @@ def driver_vector(vehicle: VehicleParams, driver: DriverParams) -> np.ndarray:
 @njit(cache=True)
 def driver_torque(
     dv: np.ndarray, u: float, v_now: float, v_ahead: float, lookahead_s: float,
-    integ: float, dt: float, td_min: float, td_max: float,
+    integ: float, dt: float, td_min: float, td_max: float, f_grade: float = 0.0,
 ) -> tuple[float, float]:
-    """Return ``(Td [N m], new integrator state [m])`` for one control step ``dt``."""
+    """Return ``(Td [N m], new integrator state [m])`` for one control step ``dt``;
+    ``f_grade`` [N] the slope force (> 0 uphill)."""
     m_eq, rw, kp, ki, cda, f_roll = dv[0], dv[1], dv[2], dv[3], dv[4], dv[5]
     e = v_now - u
     a_ff = (v_ahead - v_now) / lookahead_s if lookahead_s > 0.0 else 0.0
-    road = cda * u * abs(u) + (f_roll if u > 0.05 or v_now > 0.0 else 0.0)
+    moving = u > 0.05 or v_now > 0.0
+    road = cda * u * abs(u) + (f_roll + f_grade if moving else 0.0)
     i_new = integ + e * dt
     td = rw * (m_eq * (a_ff + kp * e) + ki * m_eq * i_new + road)
     if td > td_max:

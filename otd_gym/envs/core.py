@@ -67,27 +67,97 @@ def _interp_uniform(y: np.ndarray, n: int, x0: float, dx: float, x: float) -> fl
 
 
 @njit(cache=True)
-def pursuit_steer(st: np.ndarray, p: np.ndarray, sm: np.ndarray, path: np.ndarray) -> float:
-    """Pure-pursuit steer [rad] toward the path point a preview distance ahead.
+def _road_at(path: np.ndarray, n: int, ds: float, col: int, s: float) -> float:
+    """Column ``col`` of a road table (``layout.RT_*``) at distance ``s`` [m], linear
+    between grid points, held beyond the ends."""
+    f = s / ds
+    if f <= 0.0:
+        return path[col]
+    if f >= n - 1:
+        return path[(n - 1) * L.RT_N + col]
+    i = int(f)
+    w = f - i
+    return path[i * L.RT_N + col] * (1.0 - w) + path[(i + 1) * L.RT_N + col] * w
 
-    The path is ``y(x)`` on a uniform grid; the preview distance is ``max(preview_min,
-    u preview_s)`` from the front axle; the steer is ``atan(2 L sin(alpha) / l_d)`` with
-    ``alpha`` the angle, seen from the rear axle, between the heading and the target point
-    (kinematic pure pursuit), limited to +-0.6 rad."""
-    n = int(sm[L.SM_PATH_N])
-    x0, dx = sm[L.SM_PATH_X0], sm[L.SM_PATH_DX]
+
+@njit(cache=True)
+def _pursuit(st: np.ndarray, p: np.ndarray, xt: float, yt: float) -> float:
+    """Kinematic pure-pursuit steer [rad] toward the target point (xt, yt): ``atan(2 L
+    sin(alpha) / l_d)`` with ``alpha`` the angle, seen from the rear axle, between the
+    heading and the target, limited to +-0.6 rad."""
     psi = st[V.S_PSI]
     a, b = p[V.P_A], p[V.P_B]
-    c, s_ = math.cos(psi), math.sin(psi)
-    xr, yr = st[V.S_X] - b * c, st[V.S_Y] - b * s_
-    ld = max(sm[L.SM_PREVIEW_MIN], abs(st[V.S_U]) * sm[L.SM_PREVIEW_S])
-    xt = st[V.S_X] + a * c + ld
-    yt = _interp_uniform(path, n, x0, dx, xt)
+    xr, yr = st[V.S_X] - b * math.cos(psi), st[V.S_Y] - b * math.sin(psi)
     ddx, ddy = xt - xr, yt - yr
     alpha = math.atan2(ddy, ddx) - psi
     dist = math.sqrt(ddx * ddx + ddy * ddy)
     d = math.atan(2.0 * (a + b) * math.sin(alpha) / max(dist, 0.1))
     return min(max(d, -0.6), 0.6)
+
+
+@njit(cache=True)
+def pursuit_steer(st: np.ndarray, p: np.ndarray, sm: np.ndarray, path: np.ndarray) -> float:
+    """Pure-pursuit steer [rad] toward the path point a preview distance ahead.
+
+    The preview distance is ``max(preview_min, u preview_s)`` from the front axle. The path
+    is ``y(x)`` on a uniform grid (``SM_PATH_MODE`` 0: the target is that far ahead in x)
+    or a road table along the distance (mode 1: the target is the centre-line point that
+    far ahead of the front axle's station, so the road may turn any angle)."""
+    n = int(sm[L.SM_PATH_N])
+    x0, dx = sm[L.SM_PATH_X0], sm[L.SM_PATH_DX]
+    ld = max(sm[L.SM_PREVIEW_MIN], abs(st[V.S_U]) * sm[L.SM_PREVIEW_S])
+    if sm[L.SM_PATH_MODE] > 0:
+        s_t = st[L.C_STATION] + p[V.P_A] + ld
+        return _pursuit(st, p, _road_at(path, n, dx, L.RT_X, s_t), _road_at(path, n, dx, L.RT_Y, s_t))
+    xt = st[V.S_X] + p[V.P_A] * math.cos(st[V.S_PSI]) + ld
+    return _pursuit(st, p, xt, _interp_uniform(path, n, x0, dx, xt))
+
+
+@njit(cache=True)
+def road_station(st: np.ndarray, sm: np.ndarray, path: np.ndarray) -> None:
+    """Project the car's centre of gravity onto the road's centre line (a road table),
+    searching the segments near its last station (a car moves less than a metre per
+    step). Writes ``C_STATION`` [m], the nearest centre-line point and heading (``C_XD``,
+    ``C_YD``, ``C_PSID``) and the signed lateral offset from it (``C_ELAT``, left > 0)."""
+    n = int(sm[L.SM_PATH_N])
+    ds = sm[L.SM_PATH_DX]
+    x, y = st[V.S_X], st[V.S_Y]
+    j0 = int(st[L.C_STATION] / ds)
+    lo = max(0, j0 - 8)
+    hi = min(n - 2, j0 + 8 + int(4.0 / ds))
+    best, bj, bt = 1e300, lo, 0.0
+    for j in range(lo, hi + 1):
+        xa, ya = path[j * L.RT_N + L.RT_X], path[j * L.RT_N + L.RT_Y]
+        ex = path[(j + 1) * L.RT_N + L.RT_X] - xa
+        ey = path[(j + 1) * L.RT_N + L.RT_Y] - ya
+        l2 = ex * ex + ey * ey
+        t = ((x - xa) * ex + (y - ya) * ey) / l2 if l2 > 0.0 else 0.0
+        t = min(max(t, 0.0), 1.0)
+        qx, qy = x - (xa + t * ex), y - (ya + t * ey)
+        d2 = qx * qx + qy * qy
+        if d2 < best:
+            best, bj, bt = d2, j, t
+    s = (bj + bt) * ds
+    xd = _road_at(path, n, ds, L.RT_X, s)
+    yd = _road_at(path, n, ds, L.RT_Y, s)
+    psid = _road_at(path, n, ds, L.RT_PSI, s)
+    st[L.C_STATION], st[L.C_XD], st[L.C_YD], st[L.C_PSID] = s, xd, yd, psid
+    st[L.C_ELAT] = -(x - xd) * math.sin(psid) + (y - yd) * math.cos(psid)
+
+
+@njit(cache=True)
+def road_inputs(st: np.ndarray, p: np.ndarray, sm: np.ndarray, path: np.ndarray, mu: np.ndarray) -> None:
+    """What the road gives the car at its station (a road table): the station itself
+    (:func:`road_station`), each wheel's mu at the wheel's own station (front axle ``+a``,
+    rear ``-b``; with ``SM_ROAD_MU``) and the grade under the car (``S_SIN_GRADE``)."""
+    road_station(st, sm, path)
+    n = int(sm[L.SM_PATH_N])
+    ds = sm[L.SM_PATH_DX]
+    s = st[L.C_STATION]
+    if sm[L.SM_ROAD_MU] > 0:
+        for i in range(4):
+            mu[i] = _road_at(path, n, ds, L.RT_MU, s + (p[V.P_A] if i < 2 else -p[V.P_B]))
+    st[V.S_SIN_GRADE] = _road_at(path, n, ds, L.RT_SIN_GRADE, s)
 
 
 @njit(cache=True)
@@ -110,11 +180,15 @@ def scenario_inputs(st: np.ndarray, p: np.ndarray, cp: np.ndarray, kidx: int, st
                     mu: np.ndarray, sm: np.ndarray, path: np.ndarray, road: np.ndarray) -> float:
     """The road and the steer at step ``kidx``; returns the front-wheel steer [rad].
 
-    With a road table (``sm[SM_ROAD_N] > 0``) each wheel's mu is set from its position
-    along x; with a path (``sm[SM_PATH_ON]``) the steer of the coming step is the
-    path-following driver's (:func:`pursuit_steer`), written into ``steer`` and held over
-    the steer preview (the held value is what the observation previews)."""
-    if sm[L.SM_ROAD_N] > 0:
+    On a route (``sm[SM_PATH_MODE]``, a road table along the distance) the station, the
+    wheels' mu and the grade come from :func:`road_inputs`; with a friction table along x
+    (``sm[SM_ROAD_N] > 0``) each wheel's mu is set from its position along x; with a path
+    (``sm[SM_PATH_ON]``) the steer of the coming step is the path-following driver's
+    (:func:`pursuit_steer`), written into ``steer`` and held over the steer preview (the
+    held value is what the observation previews)."""
+    if sm[L.SM_PATH_MODE] > 0:
+        road_inputs(st, p, sm, path, mu)
+    elif sm[L.SM_ROAD_N] > 0:
         road_mu(st, p, sm, road, mu)
     if sm[L.SM_PATH_ON] > 0:
         d = pursuit_steer(st, p, sm, path)
@@ -126,15 +200,20 @@ def scenario_inputs(st: np.ndarray, p: np.ndarray, cp: np.ndarray, kidx: int, st
 
 @njit(cache=True)
 def reference(st: np.ndarray, refv: np.ndarray, cp: np.ndarray, mu: np.ndarray, delta: float,
-              first: bool) -> tuple[float, float]:
+              first: bool, on_road: bool) -> tuple[float, float]:
     """Desired yaw rate and sideslip (2-DOF reference at the actual speed and the mean mu
     of the four wheels), the desired path (the reference model's motion integrated at the
     actual speed, trapezoidal in heading) and the lateral error to it. Writes ``C_RREF``,
-    ``C_BREF``, ``C_XD``, ``C_YD``, ``C_PSID``, ``C_ELAT``; returns ``(r_d, beta_d)``."""
+    ``C_BREF``, ``C_XD``, ``C_YD``, ``C_PSID``, ``C_ELAT``; returns ``(r_d, beta_d)``.
+    ``on_road``: the desired path is the road's centre line, already written by
+    :func:`road_station`."""
     dt = cp[L.CP_DT]
     u = st[V.S_U]
     mu_mean = 0.25 * (mu[0] + mu[1] + mu[2] + mu[3])
     r_d, beta_d = desired_motion(refv, u, delta, mu_mean)
+    if on_road:
+        st[L.C_RREF], st[L.C_BREF] = r_d, beta_d
+        return r_d, beta_d
     if first:  # the desired path starts where the car is, along x
         st[L.C_XD], st[L.C_YD], st[L.C_PSID] = st[V.S_X], st[V.S_Y], 0.0
     else:
@@ -167,7 +246,8 @@ def driver_demand(st: np.ndarray, p: np.ndarray, dv: np.ndarray, cp: np.ndarray,
     integ = 0.0 if first else st[L.C_DRV_I]
     vo = voff if (v_now > 0.0 and v_ahead > 0.0) else 0.0
     td, integ = driver_torque(dv, st[V.S_U], max(v_now + vo, 0.0), max(v_ahead + vo, 0.0), cp[L.CP_LOOK_S],
-                              integ, 0.0 if first else cp[L.CP_DT], td_min, td_max)
+                              integ, 0.0 if first else cp[L.CP_DT], td_min, td_max,
+                              p[V.P_M] * G * st[V.S_SIN_GRADE])
     st[L.C_TD], st[L.C_DRV_I] = td, integ
     return td
 
@@ -239,6 +319,10 @@ def write_info(info: np.ndarray, st: np.ndarray, dt: float, kidx: int, v_now: fl
     info[L.I_DELTA] = delta
     info[L.I_ELAT] = st[L.C_ELAT]
     info[L.I_PSI] = st[V.S_PSI]
+    info[L.I_STATION] = st[L.C_STATION]
+    sg = st[V.S_SIN_GRADE]
+    info[L.I_GRADE] = 100.0 * sg / math.sqrt(max(1.0 - sg * sg, 1e-12))
+    info[L.I_EPOT] = st[V.S_E_GRADE]
     for i in range(4):
         info[L.I_TQ + i] = st[V.S_TQ_MEAN + i]
         info[L.I_TMAX + i] = st[V.S_TMAX + i]
@@ -314,10 +398,13 @@ def post_step(k: int, first: bool, voff: float, plant: tuple, control: tuple, sc
     v_now = vref_k[kidx]
     speed_hist[k, kidx] = u  # the driven trace, for the J2951 ratings
     delta = scenario_inputs(st, p, cp, kidx, steer_k, mu, sm[k], path[k], road[k])
-    r_d, beta_d = reference(st, refv, cp, mu, delta, first)
+    on_road = sm[k, L.SM_PATH_MODE] > 0
+    r_d, beta_d = reference(st, refv, cp, mu, delta, first, on_road)
     if not first:
         M.accumulate(st, L.C_ACC, dt, u, v_now, band_lo[k, kidx], band_hi[k, kidx], r, r_d, beta,
-                     st[L.C_ELAT])
+                     st[L.C_ELAT], st[V.S_AY])
+    if not on_road:  # off a route the station is the distance driven
+        st[L.C_STATION] = st[L.C_ACC + M.A_DIST]
     driver_demand(st, p, dv, cp, vref_k, kidx, voff, first)
     yaw_moment(st, p, refv, gains, mu, delta, beta, r_d, beta_d)
     rew, terminated, truncated = reward_terms(terms[k], cp, st, v_now, band_lo[k, kidx], band_hi[k, kidx],
@@ -368,7 +455,10 @@ def env_reset_row(k: int, plant: tuple, control: tuple, scenario: tuple, cars: t
     state, kidx, mu, avail, active, v_offset = cars
     st = state[k]
     st[:] = 0.0
-    if sm[k, L.SM_ROAD_N] > 0:  # the road under the wheels before the first integration
+    # the road under the wheels before the first integration
+    if sm[k, L.SM_PATH_MODE] > 0:
+        road_inputs(st, p, sm[k], path[k], mu[k])
+    elif sm[k, L.SM_ROAD_N] > 0:
         road_mu(st, p, sm[k], road[k], mu[k])
     u0 = vref[k, 0]
     st[V.S_U] = u0
@@ -382,6 +472,7 @@ def env_reset_row(k: int, plant: tuple, control: tuple, scenario: tuple, cars: t
     st[V.S_P_BATT] = 0.0
     for j in range(V.N_PLANT, V.S_FZ):  # energy accumulators start at 0
         st[j] = 0.0
+    st[V.S_E_GRADE] = 0.0
     st[L.C_ACC + M.A_KE0] = V.kinetic_energy(p, st)
     post_step(k, True, 0.0, plant, control, scenario, cars, out)
 
@@ -403,6 +494,20 @@ class RewardWeights:
             val = getattr(self, name)
             if not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
                 raise ValueError(f"reward weight w_{name} = {val!r}; allowed: a finite number >= 0")
+
+
+@dataclass(frozen=True, eq=False)
+class RoadPath:
+    """A road for the core (a route's centre line and surface along the distance):
+    ``table`` ``(n, RT_N)`` rows every ``ds`` metres (columns ``layout.RT_*``), the
+    pure-pursuit preview ``preview_s`` [s] (distance ``max(preview_min, u preview_s)``)
+    and ``mu_from_road``: the wheels' mu comes from the table (False: the env's fixed mu)."""
+
+    table: np.ndarray
+    ds: float
+    preview_s: float
+    preview_min: float
+    mu_from_road: bool = True
 
 
 @dataclass
@@ -503,25 +608,34 @@ class EnvCore:
             setattr(self, name, new)
 
     def load_profile(self, k: int, v_ref: np.ndarray, steer: np.ndarray, mu: np.ndarray,
-                     path: tuple[np.ndarray, float, float, float, float] | None = None,
+                     path: tuple[np.ndarray, float, float, float, float] | RoadPath | None = None,
                      road: np.ndarray | None = None) -> None:
         """Load car k's reference speed [m/s] and steer [rad] (grid k dt, k = 0..T).
 
         ``path``: ``(y, x0, dx, preview_s, preview_min)``, a path ``y(x)`` [m] on the grid
         ``x0 + j dx`` that a pure-pursuit driver follows (the steer profile is then only
-        its initial value); ``road``: ``(3, n)`` segment starts x [m] and the left/right mu
-        of each segment (the wheels' mu then comes from their position)."""
+        its initial value), or a :class:`RoadPath` (a route: the driver follows its centre
+        line, and the station, grade and, with ``mu_from_road``, the wheels' mu come from
+        it); ``road``: ``(3, n)`` segment starts x [m] and the left/right mu of each
+        segment (the wheels' mu then comes from their position)."""
         sm = self.sm[k]
         sm[:] = 0.0
         if path is not None:
-            y, x0, dx, pv_s, pv_min = path
-            y = np.asarray(y, float)
-            if y.size > self.path.shape[1]:
-                new = np.zeros((self.n, y.size))
+            if isinstance(path, RoadPath):
+                flat = np.ascontiguousarray(path.table, float).ravel()
+                x0, dx, pv_s, pv_min, n_pts = 0.0, path.ds, path.preview_s, path.preview_min, path.table.shape[0]
+                sm[L.SM_PATH_MODE] = 1.0
+                sm[L.SM_ROAD_MU] = 1.0 if path.mu_from_road else 0.0
+            else:
+                y, x0, dx, pv_s, pv_min = path
+                flat = np.asarray(y, float)
+                n_pts = flat.size
+            if flat.size > self.path.shape[1]:
+                new = np.zeros((self.n, flat.size))
                 new[:, : self.path.shape[1]] = self.path
                 self.path = new
-            self.path[k, : y.size] = y
-            sm[L.SM_PATH_ON], sm[L.SM_PATH_X0], sm[L.SM_PATH_DX], sm[L.SM_PATH_N] = 1.0, x0, dx, y.size
+            self.path[k, : flat.size] = flat
+            sm[L.SM_PATH_ON], sm[L.SM_PATH_X0], sm[L.SM_PATH_DX], sm[L.SM_PATH_N] = 1.0, x0, dx, n_pts
             sm[L.SM_PREVIEW_S], sm[L.SM_PREVIEW_MIN] = pv_s, pv_min
         if road is not None:
             road = np.asarray(road, float)
@@ -577,12 +691,14 @@ class EnvCore:
 
     # -- episode summaries ----------------------------------------------------------------
     def energy_audit(self, k: int) -> dict[str, float]:
-        """Energy terms of car k since reset [J] and the audit residual."""
+        """Energy terms of car k since reset [J] and the audit residual ``battery -
+        kinetic_change - potential_change - losses``."""
         st = self.state[k]
         out = {name: float(st[V.S_E_BATT + j]) for j, name in enumerate(V.ENERGY_TERMS)}
         out["kinetic_change"] = float(V.kinetic_energy(self.p, st) - st[L.C_ACC + M.A_KE0])
+        out["potential_change"] = float(st[V.S_E_GRADE])  # m g dz along the road driven
         losses = sum(out[n] for n in V.ENERGY_TERMS[1:])
-        out["residual"] = out["battery"] - out["kinetic_change"] - losses
+        out["residual"] = out["battery"] - out["kinetic_change"] - out["potential_change"] - losses
         return out
 
     def episode_metrics(self, k: int) -> dict[str, float | bool]:

@@ -38,7 +38,8 @@ INFO_SCALARS = (
     ("x_m", L.I_X), ("y_m", L.I_Y), ("x_ref_m", L.I_XD), ("y_ref_m", L.I_YD),
     ("driver_torque_demand_Nm", L.I_TD), ("yaw_moment_demand_Nm", L.I_MYAW),
     ("battery_power_W", L.I_PB), ("battery_energy_J", L.I_EB), ("steer_rad", L.I_DELTA),
-    ("path_error_m", L.I_ELAT), ("yaw_angle", L.I_PSI),
+    ("path_error_m", L.I_ELAT), ("yaw_angle", L.I_PSI), ("station_m", L.I_STATION),
+    ("grade_pct", L.I_GRADE), ("potential_energy_J", L.I_EPOT),
 )
 INFO_VECTORS = (
     ("motor_torque_Nm", L.I_TQ), ("motor_torque_max_Nm", L.I_TMAX),

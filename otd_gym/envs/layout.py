@@ -33,7 +33,8 @@ C_RREF = C_DRV_I + 3  # desired yaw rate [rad/s]
 C_BREF = C_DRV_I + 4  # desired sideslip [rad]
 C_XD, C_YD, C_PSID = C_DRV_I + 5, C_DRV_I + 6, C_DRV_I + 7  # desired path [m, m, rad]
 C_ELAT = C_DRV_I + 8  # lateral error to the desired path [m]
-C_ACC = C_DRV_I + 9  # metrics accumulators (metrics.N_ACC)
+C_STATION = C_DRV_I + 9  # distance along the road of the car's nearest road point [m] (routes)
+C_ACC = C_DRV_I + 10  # metrics accumulators (metrics.N_ACC)
 N_COLS = C_ACC + M.N_ACC
 
 # ---- control-parameter vector -----------------------------------------------------------
@@ -161,11 +162,23 @@ O_TIME_LEFT = obs_index("time_left")
 # wheel speed [rad/s], vertical load [N]
 I_TQ, I_TMAX, I_TGEN, I_OMEGA, I_FZ = 19, 23, 27, 31, 35
 I_PSI = 39  # yaw angle [rad]
-N_INFO = 40
+I_STATION = 40  # distance along the road [m] (routes; the distance driven elsewhere)
+I_GRADE = 41  # road grade under the car [%] (> 0 uphill)
+I_EPOT = 42  # potential-energy change since reset m g dz [J]
+N_INFO = 43
 
 # ---- scenario meta vector per car (closed-loop steering path, road friction along x) -----
-(SM_PATH_ON, SM_PATH_X0, SM_PATH_DX, SM_PATH_N, SM_ROAD_N, SM_PREVIEW_S, SM_PREVIEW_MIN) = range(7)
-N_SM = 7
+(SM_PATH_ON, SM_PATH_X0, SM_PATH_DX, SM_PATH_N, SM_ROAD_N, SM_PREVIEW_S, SM_PREVIEW_MIN,
+ SM_PATH_MODE,  # 0: the path is y(x) on a uniform x grid; 1: a road table (RT_*) along distance
+ SM_ROAD_MU,  # road table: 1 when the wheels' mu comes from the table's RT_MU column
+ ) = range(9)
+N_SM = 9
+
+# ---- road table (SM_PATH_MODE 1): per grid point j (distance j SM_PATH_DX), RT_N values
+# at path[j RT_N + RT_*]: centre line x, y [m], heading [rad], curvature [1/m] (> 0 left),
+# mu [-], sine of the grade (> 0 uphill)
+RT_X, RT_Y, RT_PSI, RT_KAPPA, RT_MU, RT_SIN_GRADE = range(6)
+RT_N = 6
 
 # ---- reward terms -------------------------------------------------------------------------
 REWARD_TERMS = ("energy", "speed", "yaw", "sideslip", "termination", "trace", "progress")

@@ -18,7 +18,7 @@ import numpy as np
 
 from otd_gym.envs.core import RewardWeights
 from otd_gym.envs.ev_env import EVEnv, EVVectorEnv
-from otd_gym.envs.tasks import CycleTask, ManoeuvreTask
+from otd_gym.envs.tasks import CycleTask, ManoeuvreTask, RouteTask
 from otd_gym.envs.validation import build_config
 from otd_gym.params import SimParams
 from otd_gym.scenarios import manoeuvres as MN
@@ -245,3 +245,56 @@ def make_sine_with_dwell(
 
 make_double_lane_change_vec = _vec(make_double_lane_change)
 make_sine_with_dwell_vec = _vec(make_sine_with_dwell)
+
+
+@_keywords("otd_gym/EVRoute-v0")
+def make_route(
+    *, route: Any = "rural", cycle: str | Path | DriveCycle | None = None, mu: Any = None,
+    mu_range: tuple[float, float] | None = None, regen: bool = True,
+    ay_comfort: float = 2.0, accel: float = 1.0, decel: float = 1.5, stop_s: float = 5.0,
+    preview_s: float = 0.5, preview_min: float = 3.0,
+    control_dt: float = 0.02, physics_dt: float = _PHYS_DT,
+    w_energy: float = 1.0, w_speed: float = 1.0, w_yaw: float = 0.5, w_sideslip: float = 0.1,
+    w_termination: float = 100.0, w_trace: float = 0.0, w_progress: float = 0.0,
+    vehicle: Any = None, tyre: Any = None, motor: Any = None,
+    render_mode: str | None = None,
+) -> EVEnv:
+    """``otd_gym/EVRoute-v0``: drive a road (curves, friction, hills) along a speed trace;
+    energy and yaw tracking both count.
+
+    Parameters
+    ----------
+    route : a built-in road (``urban``, ``rural``, ``motorway``), ``random`` (a new road per
+        reset from the env's generator, drawn from the same families) or the path of a CSV
+        with columns ``distance_m,curvature_1pm`` and optional ``mu``, ``grade_pct``,
+        ``speed_limit_kmh`` (:class:`otd_gym.scenarios.routes.Route`)
+    cycle : None (the trace is built from the road's speed limits, curvature and stops:
+        ``ay_comfort``, ``accel``, ``decel`` [m/s^2], ``stop_s`` [s], see
+        :func:`otd_gym.scenarios.routes.speed_trace`), or a cycle as in ``EVCycle-v0``
+        driven along the road (the road runs on straight beyond its end)
+    mu : None (the road's own friction under each wheel), or a number in (0, 1.2], a
+        surface name or four of them, overriding the road's friction
+    mu_range : None, or (low, high): one mu drawn at each reset, overriding the road's
+    preview_s, preview_min : the pure-pursuit steering driver's preview: ``max(preview_min,
+        u preview_s)`` [m] ahead of the front axle
+    others : as in :func:`make_cycle` (the yaw weight defaults to 0.5: both count)
+    """
+    for name, value, lo, hi in (("ay_comfort", ay_comfort, 0.1, 10.0), ("accel", accel, 0.1, 10.0),
+                                ("decel", decel, 0.1, 10.0), ("stop_s", stop_s, 0.0, 600.0),
+                                ("preview_s", preview_s, 0.05, 3.0), ("preview_min", preview_min, 0.5, 50.0)):
+        if not (isinstance(value, (int, float)) and not isinstance(value, bool) and lo <= value <= hi):
+            raise ValueError(f"{name} = {value!r}; allowed: a number in [{lo:g}, {hi:g}]")
+    if isinstance(route, (str, Path)) and str(route) not in ("random", "urban", "rural", "motorway") \
+            and not Path(route).is_file():
+        raise ValueError(f"route = {route!r}; allowed: 'urban', 'rural', 'motorway', 'random', or the path "
+                         "of an existing CSV (distance_m,curvature_1pm[,mu][,grade_pct][,speed_limit_kmh])")
+    w = _weights(w_energy, w_speed, w_yaw, w_sideslip, w_termination, w_trace, w_progress)
+    cfg, mu_arr = build_config(mu=0.8 if mu is None else mu, regen=regen, control_dt=control_dt,
+                               physics_dt=physics_dt, vehicle=vehicle, tyre=tyre, motor=motor, weights=w)
+    task = RouteTask(route, cycle, mu_from_road=mu is None and mu_range is None, preview_s=preview_s,
+                     preview_min=preview_min,
+                     trace_kwargs={"ay_comfort": ay_comfort, "accel": accel, "decel": decel, "stop_s": stop_s})
+    return EVEnv(task, cfg, mu_arr, render_mode=render_mode, mu_range=mu_range)
+
+
+make_route_vec = _vec(make_route)

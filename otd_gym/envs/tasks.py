@@ -3,7 +3,9 @@
 
 * :class:`CycleTask`: a drive cycle (whole, a random window of it, or a new random cycle);
 * :class:`ManoeuvreTask`: a steering manoeuvre of :mod:`otd_gym.scenarios.manoeuvres`
-  (fixed, or at a speed drawn at each reset).
+  (fixed, or at a speed drawn at each reset);
+* :class:`RouteTask`: a road of :mod:`otd_gym.scenarios.routes` (built-in, a CSV, or a new
+  random one each episode) driven along a speed trace (the road's own, or a cycle).
 """
 
 from __future__ import annotations
@@ -15,9 +17,12 @@ from typing import Any
 
 import numpy as np
 
+from otd_gym.envs import layout as L
+from otd_gym.envs.core import RoadPath
 from otd_gym.envs.validation import check_range, check_road
 from otd_gym.scenarios.cycles import DriveCycle, load_cycle, random_cycle
 from otd_gym.scenarios.manoeuvres import Road
+from otd_gym.scenarios.routes import Route, load_route, random_route, speed_trace
 
 
 class CycleTask:
@@ -78,3 +83,75 @@ class ManoeuvreTask:
         v, steer = man.profile(dt)
         path = man.path_spec() if hasattr(man, "path_spec") else None
         return v, steer, path, None if self.road is None else self.road.table()
+
+
+class RouteTask:
+    """A road driven along a speed trace: the pure-pursuit driver steers along the centre
+    line, and each wheel's mu and the grade come from the car's station along it.
+
+    ``route``: a built-in name, ``"random"`` (a new road from the episode's generator at
+    each reset) or a CSV path / :class:`~otd_gym.scenarios.routes.Route`; ``cycle``: None
+    (the trace is built from the road, :func:`~otd_gym.scenarios.routes.speed_trace`
+    with ``trace_kwargs``) or a drive cycle (name, CSV, DriveCycle) driven along the road;
+    ``mu_from_road``: False when the env's ``mu`` overrides the road's friction. Beyond
+    its last row the road runs on straight (same mu and grade) as far as the trace goes."""
+
+    manoeuvre = None
+    speed_trace = True
+    DS = 0.5  # [m] road-table grid
+    RUN_OUT = 100.0  # [m] of straight road kept beyond the distance the trace covers
+
+    def __init__(self, route: str | Path | Route, cycle: str | Path | DriveCycle | None = None,
+                 mu_from_road: bool = True, preview_s: float = 0.5, preview_min: float = 3.0,
+                 trace_kwargs: dict[str, float] | None = None) -> None:
+        self.random = isinstance(route, str) and route == "random"
+        self.route = None if self.random else load_route(route)
+        self.cycle = None if cycle is None else load_cycle(cycle)
+        self.mu_from_road = bool(mu_from_road)
+        self.preview_s, self.preview_min = float(preview_s), float(preview_min)
+        self.trace_kwargs = dict(trace_kwargs or {})
+        self._fixed: dict[float, tuple] = {}
+        if self.route is not None:  # a bad road or trace is an error now, not at reset
+            self._trace(self.route)
+
+    def _trace(self, route: Route) -> DriveCycle:
+        return self.cycle if self.cycle is not None else speed_trace(route, **self.trace_kwargs)
+
+    def road_path(self, route: Route, length_m: float) -> RoadPath:
+        """The core's road table of ``route`` on the :attr:`DS` grid, run on straight to
+        ``length_m`` [m] when the road is shorter."""
+        g = route.geometry(self.DS)
+        s_end = float(g["s"][-1])
+        extra = max(0.0, length_m - s_end)
+        n_ext = int(math.ceil(extra / self.DS))
+        ext = s_end + self.DS * np.arange(1, n_ext + 1)
+        psi_end = float(g["psi"][-1])
+        cols = {
+            L.RT_X: np.concatenate([g["x"], g["x"][-1] + math.cos(psi_end) * (ext - s_end)]),
+            L.RT_Y: np.concatenate([g["y"], g["y"][-1] + math.sin(psi_end) * (ext - s_end)]),
+            L.RT_PSI: np.concatenate([g["psi"], np.full(n_ext, psi_end)]),
+            L.RT_KAPPA: np.concatenate([g["curvature"], np.zeros(n_ext)]),
+            L.RT_MU: np.concatenate([g["mu"], np.full(n_ext, g["mu"][-1])]),
+            L.RT_SIN_GRADE: np.sin(np.arctan(np.concatenate([g["grade_pct"], np.full(n_ext, g["grade_pct"][-1])])
+                                             / 100.0)),
+        }
+        table = np.empty((g["s"].size + n_ext, L.RT_N))
+        for j, col in cols.items():
+            table[:, j] = col
+        return RoadPath(table, self.DS, self.preview_s, self.preview_min, self.mu_from_road)
+
+    def build(self, route: Route, dt: float) -> tuple:
+        trace = self._trace(route)
+        v_ref, steer = trace.profile(dt)
+        dist = float(np.sum(v_ref) * dt)
+        return v_ref, steer, self.road_path(route, max(dist, route.length_m) + self.RUN_OUT), None
+
+    def sample(self, rng: np.random.Generator, dt: float) -> tuple:
+        """``(v_ref, steer, path, road)`` of a new episode (see ``EnvCore.load_profile``):
+        ``path`` is the road (:class:`~otd_gym.envs.core.RoadPath`)."""
+        if self.random:
+            return self.build(random_route(rng), dt)
+        assert self.route is not None
+        if dt not in self._fixed:
+            self._fixed[dt] = self.build(self.route, dt)
+        return self._fixed[dt]

@@ -4,7 +4,8 @@ One compiled kernel, :func:`integrate`, advances a batch of cars over one contro
 ``n_sub`` fixed substeps. It knows nothing of Gymnasium, draws no random numbers and writes
 only into the arrays it is given. Equations (spec §3, paper eqs. 1-14):
 
-* (1) ``m a_x = sum Fx_i - 1/2 rho C_D A_f u|u|``
+* (1) ``m a_x = sum Fx_i - 1/2 rho C_D A_f u|u| - m g sin(theta)`` (road grade theta, 0 on
+  the paper's flat road)
 * (2) ``m a_y = sum Fy_i``
 * (3) ``Iz r' = (-Fx_FL - Fx_RL + Fx_FR + Fx_RR) B/2 + (Fy_FL + Fy_FR) a - (Fy_RL + Fy_RR) b``
   (body-frame forces: the front tyre forces are rotated by the steer angle delta)
@@ -13,7 +14,9 @@ only into the arrays it is given. Equations (spec §3, paper eqs. 1-14):
 * (6) ``Jw w_i' = T_wheel,i - Fx_i r_w - Fz_i d`` (rolling-resistance lever arm d)
 * (7-10) slip angles from the wheel-frame velocities (front wheels steered by delta)
 * (11-14) quasi-static load transfer from the accelerations of the previous substep;
-  a load that would go negative is held at 0 (wheel lift).
+  a load that would go negative is held at 0 (wheel lift). On a grade the static loads
+  scale with ``cos(theta)`` and the pitch moment of the slope force ``m g sin(theta) h``
+  adds to that of ``m a_x h`` (the tyres carry both).
 
 Numerics (the car must be stable from standstill to 135 km/h):
 
@@ -30,7 +33,9 @@ Numerics (the car must be stable from standstill to 135 km/h):
 
 Energy bookkeeping (per car, in J, accumulated over substeps with mid-step speeds):
 battery, motor loss, reducer loss, friction-brake loss, rolling loss, tyre-slip loss,
-aerodynamic loss. ``battery = dKE + sum(losses)`` closes to the discretisation error.
+aerodynamic loss, and the work against gravity ``int m g sin(theta) u dt`` (``S_E_GRADE``,
+the potential-energy change). ``battery = dKE + dPE + sum(losses)`` closes to the
+discretisation error.
 """
 
 from __future__ import annotations
@@ -62,7 +67,9 @@ S_TGEN = 39  # 39..42 generating envelope at the step end [N m]
 S_P_BATT = 43  # mean battery power over the step [W]
 S_FX = 44  # 44..47 longitudinal tyre forces (wheel frame) [N]
 S_FY = 48  # 48..51 lateral tyre forces (wheel frame) [N]
-N_STATE = 52
+S_SIN_GRADE = 52  # input: sine of the road's grade under the car (> 0 uphill), set by the env
+S_E_GRADE = 53  # work done against gravity [J]: the potential-energy change m g dz
+N_STATE = 54
 
 ENERGY_TERMS = ("battery", "motor", "reducer", "friction_brake", "rolling", "tyre_slip", "aero")
 
@@ -94,12 +101,17 @@ def pack_params(vehicle: VehicleParams, tyre: TyreParams, sim: SimParams) -> np.
 
 
 @njit(cache=True)
-def wheel_loads(p: np.ndarray, ax: float, ay: float, out: np.ndarray) -> None:
-    """Quasi-static loads FL, FR, RL, RR [N], eqs. (11)-(14); negative loads held at 0."""
+def wheel_loads(p: np.ndarray, ax: float, ay: float, out: np.ndarray, sin_grade: float = 0.0) -> None:
+    """Quasi-static loads FL, FR, RL, RR [N], eqs. (11)-(14); negative loads held at 0.
+    ``sin_grade``: the road's grade (> 0 uphill): static loads times ``cos(theta)``, and
+    the slope force ``m g sin(theta)`` at the centre of gravity unloads the front like an
+    acceleration does."""
     m, a, b, h, tr = p[P_M], p[P_A], p[P_B], p[P_H], p[P_TRACK]
     l = a + b
-    front = m * G * b / (2 * l) - m * ax * h / (2 * l)
-    rear = m * G * a / (2 * l) + m * ax * h / (2 * l)
+    gz = G * math.sqrt(max(1.0 - sin_grade * sin_grade, 0.0))
+    ax_t = ax + G * sin_grade  # what the tyres carry along the road, per unit mass
+    front = m * gz * b / (2 * l) - m * ax_t * h / (2 * l)
+    rear = m * gz * a / (2 * l) + m * ax_t * h / (2 * l)
     lat_f = m * ay * h * b / (tr * l)
     lat_r = m * ay * h * a / (tr * l)
     out[0] = max(front - lat_f, 0.0)
@@ -150,7 +162,8 @@ def integrate(
     ``|a| T_gen,max``) or by the friction brake otherwise. ``delta[k]`` is the front-wheel
     steer angle [rad], ``mu[k, i]`` the road friction under each wheel, ``avail[k, i]`` in
     [0, 1] the share of motor i's envelope that is available (0: a failed motor gives no
-    torque, driving or braking, and reports a zero envelope).
+    torque, driving or braking, and reports a zero envelope). The grade under the car is
+    the state's ``S_SIN_GRADE`` (held over the step).
     """
     n = state.shape[0]
     m, iz, a, b, tr = p[P_M], p[P_IZ], p[P_A], p[P_B], p[P_TRACK]
@@ -171,9 +184,11 @@ def integrate(
         sd = math.sin(delta[k])
         e_batt = 0.0
         tq_sum = np.zeros(4)
+        sg = st[S_SIN_GRADE]
+        f_grade = m * G * sg  # slope force along the road [N], resisting uphill
         for _ in range(n_sub):
             u, v, r = st[S_U], st[S_V], st[S_R]
-            wheel_loads(p, st[S_AX], st[S_AY], fz)
+            wheel_loads(p, st[S_AX], st[S_AY], fz, sg)
             sum_fx = 0.0
             sum_fy = 0.0
             mz = 0.0
@@ -255,7 +270,7 @@ def integrate(
                 sum_fy += fyb
                 mz += xw[i] * fyb - yw[i] * fxb
             drag = cda * u * abs(u)
-            ax = (sum_fx - drag) / m
+            ax = (sum_fx - drag - f_grade) / m
             ay = sum_fy / m
             u_new = u + h * (ax + v * r)
             v_new = v + h * (ay - u * r)
@@ -264,6 +279,7 @@ def integrate(
             vm = 0.5 * (v + v_new)
             rm = 0.5 * (r + r_new)
             st[S_E_AERO] += h * drag * um
+            st[S_E_GRADE] += h * f_grade * um
             st[S_E_SLIP] += h * (p_tyre_in - (sum_fx * um + sum_fy * vm + mz * rm))
             psi = st[S_PSI]
             st[S_X] += h * (um * math.cos(psi) - vm * math.sin(psi))
@@ -274,7 +290,7 @@ def integrate(
         st[S_E_BATT] += e_batt
         st[S_P_BATT] = e_batt / (h * n_sub) if n_sub > 0 else 0.0
         # diagnostics at the step end
-        wheel_loads(p, st[S_AX], st[S_AY], fz)
+        wheel_loads(p, st[S_AX], st[S_AY], fz, sg)
         u, v, r = st[S_U], st[S_V], st[S_R]
         for i in range(4):
             cs = cd if i < 2 else 1.0

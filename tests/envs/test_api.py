@@ -11,8 +11,11 @@ import otd_gym
 from baselines.simple import Even
 from otd_gym.metrics import METRIC_KEYS
 
-IDS = ["otd_gym/EVCycle-v0", "otd_gym/EVLaneChange-v0"]
-SHORT = {"otd_gym/EVCycle-v0": {"window_s": 20.0}, "otd_gym/EVLaneChange-v0": {}}
+IDS = ["otd_gym/EVCycle-v0", "otd_gym/EVLaneChange-v0", "otd_gym/EVRoute-v0"]
+SHORT = {"otd_gym/EVCycle-v0": {"window_s": 20.0}, "otd_gym/EVLaneChange-v0": {}, "otd_gym/EVRoute-v0": {"route": "urban"}}
+# a scenario drawn per reset from the env's generator (seeding must reach it)
+DRAWN = {"otd_gym/EVCycle-v0": {"window_s": 10.0}, "otd_gym/EVLaneChange-v0": {},
+         "otd_gym/EVRoute-v0": {"route": "random"}}
 INFO_KEYS = (
     "time_s speed_mps speed_ref_mps yaw_rate yaw_rate_ref sideslip lateral_accel x_m y_m "
     "motor_torque_Nm motor_torque_max_Nm driver_torque_demand_Nm yaw_moment_demand_Nm "
@@ -55,7 +58,7 @@ def test_registering_twice_is_harmless():
 def test_seeded_rollouts_equal_to_the_bit(env_id):
     rng = np.random.default_rng(0)
     acts = rng.uniform(-1, 1, (200, 4)).astype(np.float32)
-    kw = {"window_s": 10.0} if "Cycle" in env_id else {}
+    kw = DRAWN[env_id]
     a = rollout(gym.make(env_id, **kw), acts, seed=11)
     b = rollout(gym.make(env_id, **kw), acts, seed=11)
     assert len(a) == len(b)
@@ -76,7 +79,7 @@ def test_random_windows_differ_by_seed_and_start_at_reference_speed():
 @pytest.mark.parametrize("env_id", IDS)
 def test_single_env_equals_vector_env(env_id):
     n = 3
-    kw = {"window_s": 4.0} if "Cycle" in env_id else {}
+    kw = {"window_s": 4.0} if "Cycle" in env_id else DRAWN[env_id]
     rng = np.random.default_rng(5)
     acts = rng.uniform(-1, 1, (400, n, 4)).astype(np.float32)
     venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kw)

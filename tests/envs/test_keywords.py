@@ -8,7 +8,7 @@ import pytest
 import otd_gym  # noqa: F401
 
 IDS = ["otd_gym/EVCycle-v0", "otd_gym/EVLaneChange-v0", "otd_gym/EVDoubleLaneChange-v0",
-       "otd_gym/EVSineWithDwell-v0"]
+       "otd_gym/EVSineWithDwell-v0", "otd_gym/EVRoute-v0"]
 
 
 @pytest.mark.parametrize("env_id", IDS)
