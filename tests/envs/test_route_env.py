@@ -1,0 +1,190 @@
+"""otd_gym/EVRoute-v0: a road driven along a speed trace (curves, friction, hills).
+
+Physics on purpose-built roads (steady cornering, a climb, a descent, a mu step), the
+baselines on the built-in roads, and the env's errors."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import otd_gym  # noqa: F401
+from otd_gym.agent_registry import make_agent
+from otd_gym.params import G
+from otd_gym.physics import vehicle as V
+from otd_gym.rollout import rollout
+from otd_gym.scenarios.routes import BUILTIN_ROUTES, Route
+
+
+def drive(route, agent: str = "even", **kw):
+    """Run one episode; returns the env, the infos (reset first) and the state rows."""
+    env = gym.make("otd_gym/EVRoute-v0", route=route, **kw).unwrapped
+    ag = make_agent(agent, env)
+    obs, info = env.reset(seed=0)
+    infos, states = [info], [env.core.state[0].copy()]
+    while True:
+        a, _ = ag.predict(obs, deterministic=True)
+        obs, _, te, tr, info = env.step(a)
+        infos.append(info)
+        states.append(env.core.state[0].copy())
+        if te or tr:
+            return env, infos, np.array(states)
+
+
+def column(infos, key: str) -> np.ndarray:
+    return np.array([i[key] for i in infos])
+
+
+def test_steady_cornering_yaw_rate_is_speed_over_radius():
+    radius = 100.0
+    s = np.array([0.0, 200.0, 200.01, 800.0])
+    road = Route("circle", s, np.array([0.0, 0.0, 1 / radius, 1 / radius]), speed_limit_kmh=np.full(4, 50.0))
+    _, infos, _ = drive(road)
+    st, r, u = column(infos, "station_m"), column(infos, "yaw_rate"), column(infos, "speed_mps")
+    arc = (st > 300.0) & (st < 700.0)  # well inside the arc, at the limit speed
+    assert np.ptp(u[arc]) < 0.1
+    assert np.mean(r[arc]) == pytest.approx(np.mean(u[arc]) / radius, rel=0.03)
+    assert np.max(np.abs(column(infos, "path_error_m")[arc])) < 0.3
+
+
+def hill(grade_pct: float) -> Route:
+    s = np.array([0.0, 300.0, 300.01, 1300.0, 1300.01, 1500.0])
+    return Route(f"grade{grade_pct:g}", s, np.zeros(6), grade_pct=np.array([0, 0, 1, 1, 0, 0]) * grade_pct,
+                 speed_limit_kmh=np.full(6, 50.0))
+
+
+def over_the_hill(grade_pct: float) -> dict[str, float]:
+    """Battery energy, energy reaching the wheels and the work against gravity [J] between
+    the foot and the top of the 1000 m hill of :func:`hill`, and the whole audit."""
+    env, infos, st = drive(hill(grade_pct))
+    stn = column(infos, "station_m")
+    i1, i2 = np.searchsorted(stn, 300.01), np.searchsorted(stn, 1300.0)
+    batt = st[:, V.S_E_BATT]
+    wheel = batt - st[:, V.S_E_MOTOR] - st[:, V.S_E_GEAR]
+    audit = env.energy_audit()
+    return {"battery": batt[i2] - batt[i1], "wheel": wheel[i2] - wheel[i1],
+            "gravity": st[i2, V.S_E_GRADE] - st[i1, V.S_E_GRADE], "residual": audit["residual"] / audit["battery"],
+            "mass": env.core.cfg.vehicle.mass, "speed_span": np.ptp(column(infos, "speed_mps")[i1:i2])}
+
+
+def test_a_climb_costs_m_g_dh_through_the_drivetrain_efficiency():
+    flat, up = over_the_hill(0.0), over_the_hill(4.0)
+    dh = 1000.0 * math.sin(math.atan(0.04))
+    assert up["speed_span"] < 0.2  # constant speed on the climb
+    assert up["gravity"] == pytest.approx(up["mass"] * G * dh, rel=0.002)
+    eta = up["wheel"] / up["battery"]  # drivetrain (motors and reducers) efficiency on the climb
+    assert 0.6 < eta < 0.98
+    extra = up["battery"] - flat["battery"]
+    assert extra == pytest.approx(up["mass"] * G * dh / eta, rel=0.05)
+    assert abs(up["residual"]) < 0.005 and abs(flat["residual"]) < 0.005
+
+
+def test_a_descent_regenerates_and_friction_braking_does_not():
+    down = over_the_hill(-6.0)
+    assert down["gravity"] < 0 and down["battery"] < 0  # the motors recover part of m g dh
+    assert abs(down["battery"]) < abs(down["gravity"])
+    env, _, st = drive(hill(-6.0), regen=False)
+    i = np.argmax(st[:, V.S_E_BRAKE] > 0)
+    assert st[-1, V.S_E_BRAKE] > 0.5 * abs(down["gravity"]) and i > 0
+
+
+def test_wheels_meet_a_friction_change_at_their_own_station():
+    s = np.array([0.0, 200.0, 200.01, 400.0])
+    road = Route("wet", s, np.zeros(4), mu=np.array([0.8, 0.8, 0.3, 0.3]), speed_limit_kmh=np.full(4, 40.0))
+    env = gym.make("otd_gym/EVRoute-v0", route=road).unwrapped
+    obs, info = env.reset(seed=0)
+    j = env.obs_scales
+    mu_at = []
+    ag = make_agent("even", env)
+    while True:
+        a, _ = ag.predict(obs)
+        obs, _, te, tr, info = env.step(a)
+        from otd_gym.envs.layout import O_MU
+
+        mu_at.append((info["station_m"], obs[O_MU:O_MU + 4] * j[O_MU:O_MU + 4]))
+        if te or tr:
+            break
+    veh = env.core.cfg.vehicle
+    front_wet = next(st for st, m in mu_at if m[0] < 0.5)
+    rear_wet = next(st for st, m in mu_at if m[2] < 0.5)
+    assert front_wet == pytest.approx(200.0 - veh.a, abs=0.6)
+    assert rear_wet == pytest.approx(200.0 + veh.b, abs=0.6)
+    # an explicit mu overrides the road's
+    env = gym.make("otd_gym/EVRoute-v0", route=road, mu=0.5).unwrapped
+    ep = rollout(make_agent("even", env), env, seed=0)
+    assert ep.steps > 0
+    from otd_gym.envs.layout import O_MU
+
+    assert np.allclose(env.core.obs_si[0, O_MU:O_MU + 4], 0.5)
+
+
+@pytest.mark.parametrize("name", sorted(BUILTIN_ROUTES))
+def test_otd_drives_every_builtin_route_and_tracks_yaw_better_than_even(name):
+    eps = {}
+    for agent in ("otd", "even"):
+        env = gym.make("otd_gym/EVRoute-v0", route=name).unwrapped
+        eps[agent] = rollout(make_agent(agent, env), env, seed=0)
+    otd, even = eps["otd"], eps["even"]
+    assert not otd.terminated
+    m = otd.metrics
+    assert m["trace_valid"] and m["path_rmse_m"] < 0.3
+    assert m["yaw_rate_rmse"] < even.metrics["yaw_rate_rmse"]
+    assert abs(otd.last_info["energy_audit"]["residual"]) < 0.005 * abs(otd.last_info["energy_audit"]["battery"])
+    # the metrics of a drive cycle and of a manoeuvre, every episode
+    assert math.isfinite(m["er_pct"]) and math.isfinite(m["wh_per_km"])
+    assert m["max_abs_lateral_accel_mps2"] > 1.0 and m["max_abs_sideslip_rad"] > 0
+    # the car covers the road (the trace ends at rest at its end)
+    assert m["distance_km"] * 1000 == pytest.approx(BUILTIN_ROUTES[name]().length_m, rel=0.01)
+
+
+def test_random_roads_are_new_per_reset_and_seeded():
+    env = gym.make("otd_gym/EVRoute-v0", route="random").unwrapped
+    lengths = []
+    for seed in (0, 1, 0):
+        env.reset(seed=seed)
+        lengths.append(int(env.core.length[0]))
+    assert lengths[0] == lengths[2] and lengths[0] != lengths[1]
+    env.reset()
+    assert int(env.core.length[0]) not in lengths[:2]
+
+
+def test_a_cycle_can_be_driven_along_a_road():
+    env = gym.make("otd_gym/EVRoute-v0", route="rural", cycle="ece15").unwrapped
+    ep = rollout(make_agent("otd", env), env, seed=0)
+    assert ep.metrics["trace_valid"] and ep.steps == int(round(195.0 / 0.02))
+
+
+def _csv(tmp_path, text: str) -> str:
+    f = tmp_path / "road.csv"
+    f.write_text(text)
+    return str(f)
+
+
+@pytest.mark.parametrize("text, match", [
+    ("distance_m,speed_limit_kmh\n0,50\n100,50\n", r"missing column curvature_1pm; required: distance_m, curvature_1pm"),
+    ("distance_m,curvature_1pm,speed_limit_kmh\n0,0,50\n100,nan,50\n", r"curvature_1pm = nan; allowed: a finite"),
+    ("distance_m,curvature_1pm,speed_limit_kmh\n0,0,50\n100,0,50\n100,0,50\n", r"distance_m = 100.0 does not increase"),
+    ("distance_m,curvature_1pm,speed_limit_kmh\n0,0,50\n100,0.25,50\n", r"\|curvature_1pm\| <= 0.2 \(a 5 m radius\)"),
+    ("distance_m,curvature_1pm,mu,speed_limit_kmh\n0,0,0.8,50\n100,0,1.5,50\n", r"mu = 1.5; allowed: mu in \(0, 1.2\]"),
+    ("distance_m,curvature_1pm,grade_pct,speed_limit_kmh\n0,0,0,50\n100,0,-31,50\n", r"allowed: grade_pct within \+-30 %"),
+    ("distance_m,curvature_1pm\n0,0\n100,0\n", r"no speed_limit_kmh column and no cycle was given"),
+])
+def test_bad_road_files_are_named_errors(tmp_path, text, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make("otd_gym/EVRoute-v0", route=_csv(tmp_path, text))
+
+
+def test_bad_keywords_are_named_errors(tmp_path):
+    with pytest.raises(ValueError, match=r"route = 'nowhere'; allowed: 'urban', 'rural', 'motorway', 'random'"):
+        gym.make("otd_gym/EVRoute-v0", route="nowhere")
+    with pytest.raises(ValueError, match=r"ay_comfort = 0; allowed: a number in \[0.1, 10\]"):
+        gym.make("otd_gym/EVRoute-v0", ay_comfort=0)
+    with pytest.raises(ValueError, match=r"mu = 2.0 is outside the allowed range \(0, 1.2\]"):
+        gym.make("otd_gym/EVRoute-v0", mu=2.0)
+    # a road without limits is fine with a cycle
+    path = _csv(tmp_path, "distance_m,curvature_1pm\n0,0\n100,0\n")
+    env = gym.make("otd_gym/EVRoute-v0", route=path, cycle="ece15")
+    assert env.reset(seed=0)[0].shape == (48,)
