@@ -3,7 +3,8 @@
 Commands::
 
     evaluate   run an agent (baseline name or trained-model path) on an env, print a
-               table, optionally write JSON (--json) and figures (--plot)
+               table, optionally write JSON (--json), figures (--plot) and the first
+               episode step by step as CSV (--trace)
     reproduce-paper
                the paper's Table 3 and figures into --out DIR (default docs/paper)
     scenarios  every standard manoeuvre, road, fault and cycle with every agent: one table
@@ -53,9 +54,9 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "evaluate", help="evaluate an agent on an env",
         description="Run an agent on an env for some episodes; print the metrics table and "
-                    "optionally write JSON and time-series figures.",
+                    "optionally write JSON, time-series figures and a step-by-step CSV trace.",
         epilog="example: python -m otd_gym evaluate --agent even --env otd_gym/EVLaneChange-v0 "
-               "--env-kwargs mu=0.55 --json out.json --plot figs",
+               "--env-kwargs mu=0.55 --json out.json --plot figs --trace trace.csv",
     )
     p.add_argument("--agent", required=True,
                    help="a registered agent name (otd, even, fwd, rwd, otd-exact, ...) or the path of a "
@@ -78,6 +79,13 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the result as JSON")
     p.add_argument("--plot", type=Path, default=None, metavar="DIR",
                    help="write time-series figures (PNG) of every episode into DIR")
+    p.add_argument("--trace", type=Path, default=None, metavar="FILE.csv",
+                   help="write the first episode (seed S; one file, as one agent is evaluated) step by step "
+                        "as CSV: a header of the info dict's scalar keys in the env's order (time_s, "
+                        "speed_mps, ...), the per-wheel vectors as _fl/_fr/_rl/_rr columns, reward_<term>, "
+                        "reward and action_fl..action_rr; one row per control step from the reset (time 0) "
+                        "to the last step; floats at full precision, booleans 0/1. The folder must exist; "
+                        "the file is written under a temporary name there and renamed when the episode ends")
     _progress_flags(p, None, "always show the progress bar (default: only when stderr is a terminal)")
     p.set_defaults(func=_cmd_evaluate, parser=p)
 
@@ -94,6 +102,7 @@ def _progress_flags(p: argparse.ArgumentParser, default: bool | None, on_help: s
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from otd_gym.evaluate import (
         ConfigError,
+        check_trace_path,
         evaluate,
         format_table,
         parse_env_kwargs,
@@ -115,12 +124,20 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             parser.error(f"--allow-env-mismatch: agent {args.agent!r} is not a trained model; the flag "
                          "applies to model paths only")
         agent_kwargs["allow_env_mismatch"] = True
+    if args.trace is not None:
+        try:
+            check_trace_path(args.trace, "--trace")
+        except ConfigError as exc:
+            parser.error(str(exc))
     try:
         result = evaluate(args.agent, args.env, env_kwargs, episodes=args.episodes, seed=args.seed,
-                          record=args.plot is not None, progress=args.progress, agent_kwargs=agent_kwargs)
+                          record=args.plot is not None, progress=args.progress, agent_kwargs=agent_kwargs,
+                          trace=args.trace)
     except ConfigError as exc:
         parser.error(str(exc))
     print(format_table(result))
+    if args.trace is not None:
+        print(f"wrote {args.trace} (episode seed {args.seed})")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(to_jsonable(result), indent=2, allow_nan=False) + "\n")

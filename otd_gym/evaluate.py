@@ -10,14 +10,18 @@ JSON-serialisable dict::
 
 Episode ``i`` is reset with seed ``seed + i``. Non-finite floats become ``None`` (strict
 JSON). With ``record=True`` the result also holds ``"traces"`` (one dict of numpy arrays
-per episode; not JSON, :func:`to_jsonable` drops it) for :func:`plot_trace`.
+per episode; not JSON, :func:`to_jsonable` drops it) for :func:`plot_trace`. With
+``trace=PATH`` the first episode is also written step by step as CSV (:class:`TraceWriter`).
 """
 
 from __future__ import annotations
 
+import csv
 import json
 import math
+import os
 import re
+import uuid
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -29,7 +33,7 @@ import otd_gym  # noqa: F401  (registers the env ids)
 from otd_gym.agent_registry import AgentError, make_agent
 from otd_gym.envs.ev_env import INFO_SCALARS, INFO_VECTORS
 from otd_gym.metrics import J2951_KEYS, METRIC_KEYS, mean_metrics
-from otd_gym.rollout import Episode, rollout
+from otd_gym.rollout import Episode, StepHook, rollout
 
 
 class ConfigError(ValueError):
@@ -157,16 +161,168 @@ class _Recorder:
 
 
 def _run_episode(agent: Any, env: gym.Env, seed: int | None, record: bool, progress: bool | None,
-                 desc: str) -> tuple[Episode, dict[str, np.ndarray] | None]:
+                 desc: str, on_step: StepHook | None = None) -> tuple[Episode, dict[str, np.ndarray] | None]:
     rec = _Recorder() if record else None
-    episode = rollout(agent, env, seed, on_step=rec, progress_bar=progress, desc=desc)
+    hooks = [h for h in (rec, on_step) if h is not None]
+
+    def both(*args: Any) -> None:
+        for h in hooks:
+            h(*args)
+
+    hook = both if len(hooks) > 1 else (hooks[0] if hooks else None)
+    episode = rollout(agent, env, seed, on_step=hook, progress_bar=progress, desc=desc)
     return episode, (rec.trace(episode) if rec is not None else None)
+
+
+# -- step trace (CSV) ----------------------------------------------------------------------
+_WHEELS = ("fl", "fr", "rl", "rr")
+
+
+def _is_scalar(v: Any) -> bool:
+    return isinstance(v, (bool, int, float, np.bool_, np.integer, np.floating)) or (
+        isinstance(v, np.ndarray) and v.ndim == 0 and v.dtype.kind in "biuf")
+
+
+def _suffixes(n: int) -> tuple[str, ...]:
+    return _WHEELS if n == 4 else tuple(str(j) for j in range(n))
+
+
+def _cell_csv(v: Any) -> str:
+    """Full precision: ``repr`` of the float (shortest round trip), ints as they are,
+    booleans 0/1, a missing value empty."""
+    if v is None:
+        return ""
+    if isinstance(v, (bool, np.bool_)) or (isinstance(v, np.ndarray) and v.dtype.kind == "b"):
+        return "1" if bool(v) else "0"
+    if isinstance(v, (int, np.integer)) or (isinstance(v, np.ndarray) and v.dtype.kind in "iu"):
+        return str(int(v))
+    return repr(float(v))
+
+
+def check_trace_path(path: str | Path, name: str = "trace") -> Path:
+    """``path`` as a :class:`~pathlib.Path` if a trace can be written there (its folder
+    exists and it is no folder itself); else :class:`ConfigError` (one line, starting with
+    ``name``)."""
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"{name}: {str(p)!r} is a folder; allowed: a file path (e.g. trace.csv)")
+    if not p.parent.is_dir():
+        raise ConfigError(f"{name}: folder {str(p.parent)!r} of {str(p)!r} does not exist; allowed: a file in "
+                          "an existing folder")
+    return p
+
+
+class TraceWriter:
+    """Per-step hook of :func:`otd_gym.rollout.rollout` writing one episode as CSV.
+
+    Columns, taken from the first info the hook sees (the reset's), so nothing is
+    env-specific: every scalar key of the info dict (plain or numpy ints, floats and
+    booleans) in the env's own order (``time_s, speed_mps, ..., battery_energy_J, ...``),
+    then every 1-D numeric vector as one column per element (``motor_torque_Nm_fl, _fr,
+    _rl, _rr`` for the four wheels; ``_0, _1, ...`` for another length), then every dict of
+    scalars flattened (``reward_terms`` as ``reward_<term>``, another dict ``d`` as
+    ``d_<key>``), then ``reward`` and the action (``action_fl`` ... ``action_rr``). One row
+    per call: the reset (time 0; reward and action ``nan``), then one per control step
+    up to the last. Floats are written with ``repr`` (full precision), booleans as 0/1, a
+    key missing from a later step's info as an empty cell; keys that only a later step
+    carries (``episode_metrics`` on the last) are not columns.
+
+    The rows go to a temporary file in the target's folder (created at construction, so
+    an unwritable folder fails before any simulation); :meth:`commit` renames it onto
+    ``path`` (replacing a file there), :meth:`discard` removes it. A missing folder
+    raises :class:`ConfigError`. Usage::
+
+        writer = TraceWriter("trace.csv")
+        try:
+            rollout(agent, env, seed, on_step=writer)
+            writer.commit()
+        finally:
+            writer.discard()  # nothing left behind after a failure; a no-op after commit
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = check_trace_path(path)
+        self.rows = 0
+        self._plan: list[tuple[str, str, Any]] | None = None
+        self._n_act = 4
+        self._tmp: Path | None = self.path.parent / f".{self.path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
+        try:
+            self._fh = open(self._tmp, "x", newline="", encoding="utf-8")  # closed in commit/discard
+        except OSError as exc:
+            self._tmp = None
+            raise ConfigError(f"trace: cannot write in folder {str(self.path.parent)!r}: "
+                              f"{exc.strerror or type(exc).__name__}") from exc
+        self._csv = csv.writer(self._fh, lineterminator="\n")
+
+    def _columns(self, info: Mapping[str, Any], action: np.ndarray | None) -> list[str]:
+        scalars, vectors, dicts = [], [], []
+        for key, v in info.items():
+            if _is_scalar(v):
+                scalars.append((str(key), "s", None))
+            elif isinstance(v, np.ndarray) and v.ndim == 1 and v.dtype.kind in "biuf":
+                vectors.append((str(key), "v", _suffixes(v.shape[0])))
+            elif isinstance(v, Mapping):
+                subs = tuple(str(k) for k, x in v.items() if _is_scalar(x))
+                if subs:
+                    dicts.append((str(key), "d", subs))
+        self._plan = scalars + vectors + dicts
+        header: list[str] = []
+        for key, kind, subs in self._plan:
+            if kind == "s":
+                header.append(key)
+            elif kind == "v":
+                header += [f"{key}_{s}" for s in subs]
+            else:
+                prefix = "reward" if key == "reward_terms" else key
+                header += [f"{prefix}_{s}" for s in subs]
+        if action is not None:
+            self._n_act = int(np.asarray(action).size)
+        header += ["reward"] + [f"action_{s}" for s in _suffixes(self._n_act)]
+        return header
+
+    def __call__(self, step: int, obs: np.ndarray, action: np.ndarray | None, reward: float,
+                 info: Mapping[str, Any]) -> None:
+        if self._plan is None:
+            self._csv.writerow(self._columns(info, action))
+        row: list[str] = []
+        for key, kind, subs in self._plan:  # type: ignore[union-attr]
+            v = info.get(key)
+            if kind == "s":
+                row.append(_cell_csv(v))
+            elif kind == "v":
+                arr = np.asarray(v).reshape(-1) if v is not None else ()
+                row += [_cell_csv(arr[j]) if j < len(arr) else "" for j in range(len(subs))]
+            else:
+                d = v if isinstance(v, Mapping) else {}
+                row += [_cell_csv(d.get(s)) for s in subs]
+        row.append(_cell_csv(reward))
+        act = np.full(self._n_act, np.nan) if action is None else np.asarray(action, dtype=float).reshape(-1)
+        row += [_cell_csv(act[j]) if j < act.size else "" for j in range(self._n_act)]
+        self._csv.writerow(row)
+        self.rows += 1
+
+    def commit(self) -> Path:
+        """Close the temporary file and rename it onto :attr:`path`; returns the path."""
+        if self._tmp is None:
+            raise RuntimeError("TraceWriter.commit() after commit() or discard()")
+        self._fh.close()
+        os.replace(self._tmp, self.path)
+        self._tmp = None
+        return self.path
+
+    def discard(self) -> None:
+        """Close and remove the temporary file (a no-op after :meth:`commit`)."""
+        if self._tmp is None:
+            return
+        self._fh.close()
+        self._tmp.unlink(missing_ok=True)
+        self._tmp = None
 
 
 def evaluate(agent_name: Any, env_id: str, env_kwargs: Mapping[str, Any] | None = None,
              episodes: int = 1, seed: int = 0, record: bool = False,
              progress: bool | None = False, agent_kwargs: Mapping[str, Any] | None = None,
-             ) -> dict[str, Any]:
+             trace: str | Path | None = None) -> dict[str, Any]:
     """Evaluate ``agent_name`` (a registered agent name, a model path or an object with
     ``predict``) on ``env_id`` over ``episodes`` episodes seeded ``seed, seed + 1, ...``.
     ``agent_kwargs`` go to the agent's factory (e.g. ``{"w": 0.3}`` for ``otd``; for a
@@ -174,31 +330,47 @@ def evaluate(agent_name: Any, env_id: str, env_kwargs: Mapping[str, Any] | None 
     trained on, with a warning). Each episode row holds the env's ``manoeuvre_metrics``
     where it reports them.
 
+    ``trace``: a CSV path; the first episode (seed ``seed``) is written there step by step
+    (the columns of :class:`TraceWriter`: the info dict's scalars, the per-wheel vectors,
+    ``reward_<term>``, reward and action; ``steps + 1`` rows from the reset to the last
+    step), through a temporary file in the same folder renamed when that episode ends, so
+    a failed run leaves no partial file. Its folder must exist: checked, like the other
+    arguments, before any simulation runs.
+
     Returns the result dict of the module docstring (JSON-serialisable without
-    ``"traces"``). A bad env id, env keyword or agent raises :class:`ConfigError`.
+    ``"traces"``). A bad env id, env keyword, agent or trace path raises
+    :class:`ConfigError`.
     """
     if not (isinstance(episodes, int) and not isinstance(episodes, bool) and episodes >= 1):
         raise ConfigError(f"episodes = {episodes!r}; allowed: an integer >= 1")
     if not (isinstance(seed, int) and not isinstance(seed, bool)):
         raise ConfigError(f"seed = {seed!r}; allowed: an integer")
     kwargs = dict(env_kwargs or {})
-    env = make_env(env_id, kwargs)
+    writer = TraceWriter(trace) if trace is not None else None
     try:
-        agent = _make_agent(agent_name, env, agent_kwargs)
-        rows: list[dict[str, Any]] = []
-        traces: list[dict[str, np.ndarray]] = []
-        for i in range(episodes):
-            s = seed + i
-            episode, trace = _run_episode(agent, env, s, record, progress, f"episode {i + 1}/{episodes} (seed {s})")
-            row: dict[str, Any] = {**_metrics(episode.metrics), "seed": s, "steps": episode.steps,
-                                   "terminated": episode.terminated}
-            if episode.manoeuvre_metrics:
-                row["manoeuvre_metrics"] = episode.manoeuvre_metrics
-            rows.append(row)
-            if trace is not None:
-                traces.append(trace)
+        env = make_env(env_id, kwargs)
+        try:
+            agent = _make_agent(agent_name, env, agent_kwargs)
+            rows: list[dict[str, Any]] = []
+            traces: list[dict[str, np.ndarray]] = []
+            for i in range(episodes):
+                s = seed + i
+                episode, rec = _run_episode(agent, env, s, record, progress, f"episode {i + 1}/{episodes} (seed {s})",
+                                            on_step=writer if i == 0 else None)
+                if i == 0 and writer is not None:
+                    writer.commit()
+                row: dict[str, Any] = {**_metrics(episode.metrics), "seed": s, "steps": episode.steps,
+                                       "terminated": episode.terminated}
+                if episode.manoeuvre_metrics:
+                    row["manoeuvre_metrics"] = episode.manoeuvre_metrics
+                rows.append(row)
+                if rec is not None:
+                    traces.append(rec)
+        finally:
+            env.close()
     finally:
-        env.close()
+        if writer is not None:
+            writer.discard()
     name = agent_name if isinstance(agent_name, (str, Path)) else getattr(agent_name, "name",
                                                                            type(agent_name).__name__)
     result: dict[str, Any] = {
@@ -334,5 +506,5 @@ def plot_result(result: Mapping[str, Any], out_dir: str | Path) -> list[Path]:
     return paths
 
 
-__all__ = ["ConfigError", "evaluate", "format_table", "make_env", "parse_env_kwargs", "plot_result",
-           "plot_trace", "run_episode", "to_jsonable"]
+__all__ = ["ConfigError", "TraceWriter", "check_trace_path", "evaluate", "format_table", "make_env",
+           "parse_env_kwargs", "plot_result", "plot_trace", "run_episode", "to_jsonable"]
