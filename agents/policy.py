@@ -85,13 +85,13 @@ def env_id_of(env: Any) -> str | None:
 def policy_spaces(cfg: RunConfig, env: Any) -> tuple[Any, Any]:
     """The observation and action spaces the policy was trained on (from the config)."""
     if cfg.residual_spec.active:
-        from agents.residual import residual_observation_space
-
-        n = 1 if cfg.residual_mode in ("demand", "speed") else 4
         from gymnasium import spaces
 
-        return (residual_observation_space(None, 1 if cfg.residual_distance_gain > 0 else 0),
-                spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32))
+        from agents.residual import action_size, residual_observation_space
+
+        n_obs = getattr(getattr(getattr(env, "unwrapped", env), "core", None), "n_obs", None)
+        return (residual_observation_space(None, 1 if cfg.residual_distance_gain > 0 else 0, n_obs),
+                spaces.Box(-1.0, 1.0, shape=(action_size(str(cfg.residual_mode)),), dtype=np.float32))
     return env.observation_space, env.action_space
 
 

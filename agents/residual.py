@@ -24,7 +24,12 @@ ways to correct OTD (``mode``):
   shift, ``- g e`` with ``e`` the distance driven minus the trace's so far [m] (the trace's
   schedule, as a driver keeps it), the sum limited to ``+-scale``; the policy sees
   ``e / 10 m`` as a 53rd entry. The distance criterion (within 0.5 % of the trace's) is a
-  constraint over the whole cycle, which a policy that cannot see its position cannot hold.
+  constraint over the whole cycle, which a policy that cannot see its position cannot hold;
+* ``"speed+action"``: both at once, for one controller of every task: the first of five
+  outputs shifts the driver's target speed by ``scale * a_0`` [m/s] (as ``"speed"``, decided
+  every step), the other four correct OTD's wheel actions by ``ACTION_SCALE * a_i`` (as
+  ``"action"``): the policy chooses the speed inside the band and reshapes the torques
+  for yaw, OTD still allocates the driver's demand.
 
 With ``scale = 0`` every mode is OTD exactly. The OTD is the baseline ``otd`` reading the
 same observation (nothing else).
@@ -39,12 +44,20 @@ from gymnasium import spaces
 
 from otd_gym.envs import spaces as S
 
-MODES = ("action", "axle", "demand", "speed")
+MODES = ("action", "axle", "demand", "speed", "speed+action")
+ACTION_SCALE = 0.25  # wheel-action correction per unit output in mode "speed+action"
 _TD = S.index("driver_torque_demand")
 
 
-def residual_observation_space(n_envs: int | None = None, extra: int = 0) -> spaces.Box:
-    n = len(S.OBS_FIELDS) + 4 + extra
+def action_size(mode: str) -> int:
+    """Outputs of a residual policy in ``mode``."""
+    return {"demand": 1, "speed": 1, "speed+action": 5}.get(mode, 4)
+
+
+def residual_observation_space(n_envs: int | None = None, extra: int = 0, n_obs: int | None = None) -> spaces.Box:
+    """The policy's observation: the env's ``n_obs`` entries (default: the base table; more
+    with the env's look-ahead option), OTD's four actions and ``extra`` entries."""
+    n = (len(S.OBS_FIELDS) if n_obs is None else int(n_obs)) + 4 + extra
     shape = (n,) if n_envs is None else (n_envs, n)
     return spaces.Box(-S.OBS_CLIP, S.OBS_CLIP, shape=shape, dtype=np.float32)
 
@@ -80,21 +93,22 @@ class Residual:
         self.bind(env)
 
     def bind(self, env: Any) -> None:
-        """Act on ``env`` (the "speed" mode writes its target-speed shift into its core)."""
-        if self.mode == "speed":
-            self.core = getattr(env, "unwrapped", env).core
+        """Act on ``env`` (the "speed" modes write their target-speed shift into its core)."""
+        core = getattr(getattr(env, "unwrapped", env), "core", None)
+        self.n_obs = None if core is None else int(core.n_obs)
+        if self.mode in ("speed", "speed+action"):
+            self.core = core
 
     @property
     def action_space(self) -> spaces.Box:
-        n = 1 if self.mode in ("demand", "speed") else 4
-        return spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32)
+        return spaces.Box(-1.0, 1.0, shape=(action_size(self.mode),), dtype=np.float32)
 
     @property
     def extra_obs(self) -> int:
         return 1 if self.distance_gain > 0 else 0
 
     def observation_space(self, n_envs: int | None = None) -> spaces.Box:
-        return residual_observation_space(n_envs, self.extra_obs)
+        return residual_observation_space(n_envs, self.extra_obs, self.n_obs)
 
     def distance_error(self) -> np.ndarray:
         """Distance driven minus the trace's so far [m], per car (the core's accumulators)."""
@@ -127,6 +141,11 @@ class Residual:
             decide = self.core.kidx % self.hold == 0
             self.core.v_offset[decide] = np.broadcast_to(new, self.core.v_offset.shape)[decide]
             return self.otd.predict(obs)[0]
+        if self.mode == "speed+action":
+            self.core.v_offset[:] = np.broadcast_to(self.scale * np.clip(corr[..., 0], -1.0, 1.0),
+                                                    self.core.v_offset.shape)
+            a_otd = self.otd.predict(obs)[0]
+            return np.clip(a_otd + ACTION_SCALE * corr[..., 1:], -1.0, 1.0).astype(np.float32)
         if self.mode == "demand":
             shifted = obs.copy()
             # Td' = Td + scale a Td_scale, i.e. + scale a in the observation's own units

@@ -7,6 +7,7 @@ Importing the package registers the environments (idempotent)::
     otd_gym/EVDoubleLaneChange-v0  ISO 3888-1/-2 double lane change, closed-loop steering
     otd_gym/EVSineWithDwell-v0     FMVSS 126 / ISO 19365 sine with dwell
     otd_gym/EVRoute-v0        a road (curves, friction, hills) along a speed trace
+    otd_gym/EVMixture-v0      a task drawn per episode (cycles, roads, lane changes): training
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ _ENVS = {
     "otd_gym/EVDoubleLaneChange-v0": ("make_double_lane_change", "make_double_lane_change_vec"),
     "otd_gym/EVSineWithDwell-v0": ("make_sine_with_dwell", "make_sine_with_dwell_vec"),
     "otd_gym/EVRoute-v0": ("make_route", "make_route_vec"),
+    "otd_gym/EVMixture-v0": ("make_mixture", "make_mixture_vec"),
 }
 
 

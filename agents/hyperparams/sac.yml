@@ -44,3 +44,26 @@ otd_gym/EVCycle-v0:
   normalize: {norm_obs: true, norm_reward: true}
   callback:
     - agents.training.callbacks.EvalVsOTD: {eval_freq: 25000}
+
+otd_gym/EVMixture-v0:
+  # the PPO recipe's task mixture, look-ahead, speed+action residual and shaping (see ppo.yml)
+  n_envs: 4
+  n_timesteps: 2000000
+  env_kwargs: {preview: true}
+  env_wrapper:
+    - agents.wrappers.ResidualOnOTD: {scale: 0.5, mode: speed+action}
+    - agents.wrappers.KineticEnergyShaping: {gamma: 0.99}
+  policy: MlpPolicy
+  buffer_size: 1000000
+  learning_starts: 5000
+  batch_size: 256
+  gamma: 0.99
+  tau: 0.02
+  learning_rate: 0.0003
+  train_freq: 8
+  gradient_steps: 2
+  ent_coef: auto
+  policy_kwargs: "dict(net_arch=[128, 128])"
+  normalize: {norm_obs: true, norm_reward: true}
+  callback:
+    - agents.training.callbacks.EvalVsOTD: {eval_freq: 200000}

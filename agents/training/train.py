@@ -30,6 +30,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from agents.run_config import RESIDUAL_MODES
+
 ROOT = Path(__file__).resolve().parents[2]  # the checkout: default run directories go to ROOT/runs
 HYPER = Path(__file__).resolve().parents[1] / "hyperparams"  # package data of agents
 ALGOS = ("ppo", "sac")
@@ -96,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="clear a used run directory first")
     p.add_argument("--residual", type=float, default=None,
                    help="residual scale on top of OTD (0: raw torques; see agents/residual.py)")
-    p.add_argument("--residual-mode", choices=("action", "axle", "demand", "speed"), default=None,
+    p.add_argument("--residual-mode", choices=RESIDUAL_MODES, default=None,
                    help="what the residual corrects (see agents/residual.py)")
     p.add_argument("--hyperparams", nargs="+", action="extend", default=None, metavar="K=V")
     p.add_argument("--conf-file", type=Path, default=None,

@@ -334,10 +334,12 @@ def write_info(info: np.ndarray, st: np.ndarray, dt: float, kidx: int, v_now: fl
 @njit(cache=True)
 def observe(obs: np.ndarray, si: np.ndarray, obs_scale: np.ndarray, cp: np.ndarray, info: np.ndarray,
             st: np.ndarray, p: np.ndarray, vref: np.ndarray, steer: np.ndarray, mu: np.ndarray, kidx: int,
-            length: int, regen: bool) -> None:
-    """The observation: each field of ``layout.OBS_FIELDS`` as its SI quantity (into ``si``,
-    from the info vector, the state and the scenario previews) over its scale from the same
-    table (``obs_scale``), clipped to the observation bound (into ``obs``)."""
+            length: int, regen: bool, lo: np.ndarray, hi: np.ndarray, sm: np.ndarray, path: np.ndarray,
+            road: np.ndarray) -> None:
+    """The observation: each field of ``layout.OBS_FIELDS`` (and, when ``obs`` is longer,
+    of ``PREVIEW_FIELDS``: :func:`observe_ahead`) as its SI quantity (into ``si``, from the
+    info vector, the state and the scenario previews) over its scale from the same table
+    (``obs_scale``), clipped to the observation bound (into ``obs``)."""
     n_ref = vref.size - 1
     si[L.O_SPEED] = info[L.I_U]
     si[L.O_SPEED_REF] = info[L.I_UREF]
@@ -368,10 +370,60 @@ def observe(obs: np.ndarray, si: np.ndarray, obs_scale: np.ndarray, cp: np.ndarr
     si[L.O_HEADING_ERROR] = st[V.S_PSI] - st[L.C_PSID]
     si[L.O_REGEN] = 1.0 if regen else 0.0
     si[L.O_TIME_LEFT] = max(length - kidx, 0) * cp[L.CP_DT]
+    if obs.size > L.N_OBS:
+        observe_ahead(si, cp, st, vref, lo, hi, sm, path, road, mu, kidx)
     clip = cp[L.CP_OBS_CLIP]
-    for j in range(L.N_OBS):
+    for j in range(obs.size):
         x = si[j] / obs_scale[j]
         obs[j] = min(max(x, -clip), clip)
+
+
+@njit(cache=True)
+def observe_ahead(si: np.ndarray, cp: np.ndarray, st: np.ndarray, vref: np.ndarray, lo: np.ndarray,
+                  hi: np.ndarray, sm: np.ndarray, path: np.ndarray, road: np.ndarray, mu: np.ndarray,
+                  kidx: int) -> None:
+    """The look-ahead fields (``layout.PREVIEW_FIELDS``, option ``preview``) in SI: the trace
+    and its band 5, 10, 20 s ahead; curvature, mu and grade 25-200 m ahead of the car's
+    station on a route (a road table), from the path ``y(x)`` (curvature) and the friction
+    table along x (mu) elsewhere, else straight, the wheels' mean mu and level."""
+    n_ref = vref.size - 1
+    for j in range(3):
+        kk = min(kidx + int(cp[L.CP_PVT1 + j]), n_ref)
+        si[L.O_PV_SPEED + j] = vref[kk]
+        si[L.O_PV_BAND_LO + j] = lo[kk]
+        si[L.O_PV_BAND_HI + j] = hi[kk]
+    mu_now = 0.25 * (mu[0] + mu[1] + mu[2] + mu[3])
+    on_road = sm[L.SM_PATH_MODE] > 0
+    n = int(sm[L.SM_PATH_N])
+    dx = sm[L.SM_PATH_DX]
+    for j in range(len(L.PREVIEW_DISTANCES_M)):
+        d = L.PREVIEW_DISTANCES_M[j]
+        kappa, mu_d, grade = 0.0, mu_now, 0.0
+        if on_road:
+            s_d = st[L.C_STATION] + d
+            kappa = _road_at(path, n, dx, L.RT_KAPPA, s_d)
+            mu_d = _road_at(path, n, dx, L.RT_MU, s_d)
+            sg = _road_at(path, n, dx, L.RT_SIN_GRADE, s_d)
+            grade = 100.0 * sg / math.sqrt(max(1.0 - sg * sg, 1e-12))
+        else:
+            xd = st[V.S_X] + d
+            if sm[L.SM_PATH_ON] > 0:  # curvature of y(x): y'' / (1 + y'^2)^1.5
+                x0 = sm[L.SM_PATH_X0]
+                h = 2.0 * dx
+                ym = _interp_uniform(path, n, x0, dx, xd - h)
+                y0 = _interp_uniform(path, n, x0, dx, xd)
+                yp = _interp_uniform(path, n, x0, dx, xd + h)
+                d1 = (yp - ym) / (2.0 * h)
+                kappa = (yp - 2.0 * y0 + ym) / (h * h) / (1.0 + d1 * d1) ** 1.5
+            nr = int(sm[L.SM_ROAD_N])
+            if nr > 0:
+                i = 0
+                while i + 1 < nr and road[0, i + 1] <= xd:
+                    i += 1
+                mu_d = 0.5 * (road[1, i] + road[2, i])
+        si[L.O_PV_CURV + j] = kappa
+        si[L.O_PV_MU + j] = mu_d
+        si[L.O_PV_GRADE + j] = grade
 
 
 @njit(cache=True, inline="always")
@@ -410,7 +462,8 @@ def post_step(k: int, first: bool, voff: float, plant: tuple, control: tuple, sc
     rew, terminated, truncated = reward_terms(terms[k], cp, st, v_now, band_lo[k, kidx], band_hi[k, kidx],
                                               beta, kidx, n_steps, first)
     write_info(info[k], st, dt, kidx, v_now, delta, beta)
-    observe(obs[k], obs_si[k], obs_scale, cp, info[k], st, p, vref_k, steer_k, mu, kidx, n_steps, regen)
+    observe(obs[k], obs_si[k], obs_scale, cp, info[k], st, p, vref_k, steer_k, mu, kidx, n_steps, regen,
+            band_lo[k], band_hi[k], sm[k], path[k], road[k])
     return rew, terminated, truncated
 
 
@@ -525,6 +578,7 @@ class CoreConfig:
     control_dt: float = 0.02
     beta_limit: float = 0.35  # [rad] |sideslip| beyond which control is lost (terminate)
     obs_clip: float = 10.0
+    preview: bool = False  # the look-ahead observation fields (layout.PREVIEW_FIELDS)
 
 
 class EnvCore:
@@ -556,6 +610,7 @@ class EnvCore:
         cp[L.CP_LOOK] = max(1, int(round(cfg.driver.lookahead_s / dt)))
         cp[L.CP_PV1], cp[L.CP_PV2], cp[L.CP_PV3] = (round(s / dt) for s in (0.5, 1.0, 2.0))
         cp[L.CP_PS1], cp[L.CP_PS2] = (round(s / dt) for s in (0.25, 0.5))
+        cp[L.CP_PVT1], cp[L.CP_PVT2], cp[L.CP_PVT3] = (round(s / dt) for s in L.PREVIEW_TIMES_S)
         w = cfg.weights
         cp[L.CP_W_E], cp[L.CP_W_V], cp[L.CP_W_R], cp[L.CP_W_B], cp[L.CP_W_T] = (
             w.energy, w.speed, w.yaw, w.sideslip, w.termination)
@@ -570,17 +625,19 @@ class EnvCore:
         cp[L.CP_OBS_CLIP] = cfg.obs_clip
         self.cp = cp
         # the observation's scales, from the table (nominal mass: the plant's may be randomised)
-        self.obs_scale = L.obs_scales(tpk, cfg.vehicle.gear_ratio, cfg.vehicle.mass)
+        self.obs_scale = L.obs_scales(tpk, cfg.vehicle.gear_ratio, cfg.vehicle.mass, cfg.preview)
         self.obs_scale.flags.writeable = False
-        self.preview = int(max(cp[L.CP_PV3], cp[L.CP_PS2], cp[L.CP_LOOK])) + 1
+        self.n_obs = L.N_OBS_PREVIEW if cfg.preview else L.N_OBS
+        far = cp[L.CP_PVT3] if cfg.preview else 0
+        self.preview = int(max(cp[L.CP_PV3], cp[L.CP_PS2], cp[L.CP_LOOK], far)) + 1
         self.state = np.zeros((n, L.N_COLS))
         self.kidx = np.zeros(n, np.int64)
         self.length = np.zeros(n, np.int64)
         self.mu = np.ones((n, 4))
         self.avail = np.ones((n, 4))  # available share of each motor's envelope (faults)
         self.active = np.ones(n, np.bool_)
-        self.obs = np.zeros((n, L.N_OBS), np.float32)
-        self.obs_si = np.zeros((n, L.N_OBS))  # the observed quantities in SI, before scaling
+        self.obs = np.zeros((n, self.n_obs), np.float32)
+        self.obs_si = np.zeros((n, L.N_OBS_PREVIEW))  # the observed quantities in SI, before scaling
         self.info = np.zeros((n, L.N_INFO))
         self.reward = np.zeros(n)
         self.terms = np.zeros((n, len(L.REWARD_TERMS)))

@@ -115,7 +115,7 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
         self.core.speed_trace = task.speed_trace
         self._mu = mu
         self.mu_range = check_range(mu_range, "mu_range", 0.05, 1.2)
-        self.observation_space = S.observation_space()
+        self.observation_space = S.observation_space((self.core.n_obs,))
         self.action_space = S.action_space()
         self.obs_scales = self.core.obs_scale  # read-only: the scales the core divides by
         self._action = np.zeros((1, 4))
@@ -259,9 +259,9 @@ class EVVectorEnv(VectorEnv):
         self.core.speed_trace = task.speed_trace
         self._mu = mu
         self.mu_range = check_range(mu_range, "mu_range", 0.05, 1.2)
-        self.single_observation_space = S.observation_space()
+        self.single_observation_space = S.observation_space((self.core.n_obs,))
         self.single_action_space = S.action_space()
-        self.observation_space = S.observation_space((num_envs, L.N_OBS))
+        self.observation_space = S.observation_space((num_envs, self.core.n_obs))
         self.action_space = S.action_space((num_envs, 4))
         self.obs_scales = self.core.obs_scale  # read-only: the scales the core divides by
         self._rngs = [np.random.default_rng() for _ in range(num_envs)]

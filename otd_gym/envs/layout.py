@@ -49,8 +49,9 @@ N_COLS = C_ACC + M.N_ACC
  CP_OBS_CLIP,  # observation bound
  CP_LOOK_S,  # driver look-ahead [s]
  CP_W_TR, CP_W_PG,  # reward weights: trace (tolerance band), progress
- ) = range(22)
-N_CP = 22
+ CP_PVT1, CP_PVT2, CP_PVT3,  # look-ahead of the trace 5 s, 10 s, 20 s [steps]
+ ) = range(25)
+N_CP = 25
 
 
 # ---- observation table --------------------------------------------------------------------
@@ -92,10 +93,34 @@ OBS_FIELDS: list[tuple[str, float | str, str, str]] = [
 ]
 N_OBS = len(OBS_FIELDS)
 
+#: horizon of the look-ahead option (``preview=True``): the trace and the road ahead, as a
+#: navigation system's electronic horizon gives them; appended after :data:`OBS_FIELDS`.
+PREVIEW_TIMES_S = (5.0, 10.0, 20.0)
+PREVIEW_DISTANCES_M = (25.0, 50.0, 100.0, 200.0)
+PREVIEW_FIELDS: list[tuple[str, float | str, str, str]] = [
+    *[(f"speed_ref_{t:g}s", 30.0, "m/s", f"reference speed {t:g} s ahead") for t in PREVIEW_TIMES_S],
+    *[(f"band_lo_{t:g}s", 30.0, "m/s", f"lower limit of the trace's tolerance band {t:g} s ahead")
+      for t in PREVIEW_TIMES_S],
+    *[(f"band_hi_{t:g}s", 30.0, "m/s", f"upper limit of the trace's tolerance band {t:g} s ahead")
+      for t in PREVIEW_TIMES_S],
+    *[(f"curvature_{d:g}m", 0.05, "1/m", f"road curvature {d:g} m ahead (> 0 left; 0 off a road or path)")
+      for d in PREVIEW_DISTANCES_M],
+    *[(f"mu_{d:g}m", 1.0, "-", f"road friction {d:g} m ahead (mean of the two sides)") for d in PREVIEW_DISTANCES_M],
+    *[(f"grade_{d:g}m", 10.0, "%", f"road grade {d:g} m ahead (> 0 uphill)") for d in PREVIEW_DISTANCES_M],
+]
+N_PREVIEW = len(PREVIEW_FIELDS)
+OBS_FIELDS_PREVIEW = OBS_FIELDS + PREVIEW_FIELDS  # the observation with preview=True
+N_OBS_PREVIEW = len(OBS_FIELDS_PREVIEW)
+
+
+def obs_fields(preview: bool = False) -> list[tuple[str, float | str, str, str]]:
+    """The observation table of an env made with ``preview``."""
+    return OBS_FIELDS_PREVIEW if preview else OBS_FIELDS
+
 
 def obs_index(name: str) -> int:
-    """Position of an observation field."""
-    for j, (n, _, _, _) in enumerate(OBS_FIELDS):
+    """Position of an observation field (the look-ahead fields follow the base ones)."""
+    for j, (n, _, _, _) in enumerate(OBS_FIELDS_PREVIEW):
         if n == name:
             return j
     raise KeyError(f"no observation field {name!r}")
@@ -109,12 +134,12 @@ def _wheel_block(name: str) -> int:
     return j
 
 
-def obs_scales(tpeak: float, gear_ratio: float, mass: float) -> np.ndarray:
+def obs_scales(tpeak: float, gear_ratio: float, mass: float, preview: bool = False) -> np.ndarray:
     """Numeric scale of every observation entry for one configuration: ``tpeak`` the motors'
     peak torque [N m], ``gear_ratio`` the wheel-hub reduction, ``mass`` the nominal mass [kg]
-    (the load scale is the static wheel load m g / 4)."""
+    (the load scale is the static wheel load m g / 4); ``preview``: with the look-ahead."""
     named = {"tpeak": tpeak, "td": 4.0 * tpeak * gear_ratio, "fz": mass * G / 4.0}
-    return np.array([named[s] if isinstance(s, str) else s for _, s, _, _ in OBS_FIELDS])
+    return np.array([named[s] if isinstance(s, str) else s for _, s, _, _ in obs_fields(preview)])
 
 
 # positions the core writes (a name missing from the table fails at import)
@@ -145,6 +170,12 @@ O_PATH_ERROR = obs_index("path_error")
 O_HEADING_ERROR = obs_index("heading_error")
 O_REGEN = obs_index("regen")
 O_TIME_LEFT = obs_index("time_left")
+O_PV_SPEED = obs_index("speed_ref_5s")  # then 10 s, 20 s
+O_PV_BAND_LO = obs_index("band_lo_5s")
+O_PV_BAND_HI = obs_index("band_hi_5s")
+O_PV_CURV = obs_index("curvature_25m")  # then 50, 100, 200 m
+O_PV_MU = obs_index("mu_25m")
+O_PV_GRADE = obs_index("grade_25m")
 
 # ---- info vector layout (SI) ----------------------------------------------------------------
 (I_T,  # time [s]

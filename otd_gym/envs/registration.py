@@ -18,7 +18,7 @@ import numpy as np
 
 from otd_gym.envs.core import RewardWeights
 from otd_gym.envs.ev_env import EVEnv, EVVectorEnv
-from otd_gym.envs.tasks import CycleTask, ManoeuvreTask, RouteTask
+from otd_gym.envs.tasks import CycleTask, ManoeuvreTask, MixtureTask, RouteTask
 from otd_gym.envs.validation import build_config
 from otd_gym.params import SimParams
 from otd_gym.scenarios import manoeuvres as MN
@@ -57,9 +57,9 @@ def _keywords(env_id: str, forwards_to: Callable[..., Any] | None = None,
 
 def _cycle_parts(cycle: str | Path | DriveCycle, window_s: float | None, mu: Any, regen: bool,
                  control_dt: float, physics_dt: float, vehicle: Any, tyre: Any, motor: Any,
-                 weights: RewardWeights, road: Any = None):
+                 weights: RewardWeights, road: Any = None, preview: Any = False):
     cfg, mu_arr = build_config(mu=mu, regen=regen, control_dt=control_dt, physics_dt=physics_dt,
-                               vehicle=vehicle, tyre=tyre, motor=motor, weights=weights)
+                               vehicle=vehicle, tyre=tyre, motor=motor, weights=weights, preview=preview)
     return CycleTask(cycle, window_s, road), cfg, mu_arr
 
 
@@ -77,7 +77,7 @@ def make_cycle(
     w_energy: float = 1.0, w_speed: float = 1.0, w_yaw: float = 0.1, w_sideslip: float = 0.1,
     w_termination: float = 100.0, w_trace: float = 0.0, w_progress: float = 0.0,
     vehicle: Any = None, tyre: Any = None,
-    motor: Any = None, road: Any = None,
+    motor: Any = None, road: Any = None, preview: bool = False,
     render_mode: str | None = None,
 ) -> EVEnv:
     """``otd_gym/EVCycle-v0``: drive a cycle on the least battery energy.
@@ -103,10 +103,13 @@ def make_cycle(
     road : None, or friction along the road (``otd_gym.scenarios.manoeuvres.Road``, a dict
         of its fields, a surface name or a mu): each wheel's mu then follows its position
         (split-mu, a mu step); overrides ``mu``
+    preview : True adds the look-ahead fields to the observation (the trace and its band 5,
+        10, 20 s ahead; curvature, mu and grade 25-200 m ahead: ``layout.PREVIEW_FIELDS``,
+        README), as a navigation system's electronic horizon gives them; default False
     """
     w = _weights(w_energy, w_speed, w_yaw, w_sideslip, w_termination, w_trace, w_progress)
     task, cfg, mu_arr = _cycle_parts(cycle, window_s, mu, regen, control_dt, physics_dt,
-                                     vehicle, tyre, motor, w, road)
+                                     vehicle, tyre, motor, w, road, preview)
     return EVEnv(task, cfg, mu_arr, render_mode=render_mode, mu_range=mu_range)
 
 
@@ -132,7 +135,7 @@ def make_lane_change(
     w_speed: float = 0.5, w_yaw: float = 1.0, w_sideslip: float = 0.5,
     w_termination: float = 100.0, w_trace: float = 0.0, w_progress: float = 0.0,
     vehicle: Any = None, tyre: Any = None,
-    motor: Any = None, road: Any = None, manoeuvre: Any = None,
+    motor: Any = None, road: Any = None, manoeuvre: Any = None, preview: bool = False,
     render_mode: str | None = None,
 ) -> EVEnv:
     """``otd_gym/EVLaneChange-v0``: single lane change at constant speed (paper §5).
@@ -157,7 +160,7 @@ def make_lane_change(
             raise ValueError(f"speed_kmh/amplitude: {exc}") from None
     w = _weights(w_energy, w_speed, w_yaw, w_sideslip, w_termination, w_trace, w_progress)
     cfg, mu_arr = build_config(mu=mu, regen=regen, control_dt=control_dt, physics_dt=physics_dt,
-                               vehicle=vehicle, tyre=tyre, motor=motor, weights=w)
+                               vehicle=vehicle, tyre=tyre, motor=motor, weights=w, preview=preview)
     task = ManoeuvreTask(manoeuvre, speed_range_kmh, road)
     return EVEnv(task, cfg, mu_arr, render_mode=render_mode, mu_range=mu_range)
 
@@ -256,7 +259,7 @@ def make_route(
     control_dt: float = 0.02, physics_dt: float = _PHYS_DT,
     w_energy: float = 1.0, w_speed: float = 1.0, w_yaw: float = 0.5, w_sideslip: float = 0.1,
     w_termination: float = 100.0, w_trace: float = 0.0, w_progress: float = 0.0,
-    vehicle: Any = None, tyre: Any = None, motor: Any = None,
+    vehicle: Any = None, tyre: Any = None, motor: Any = None, preview: bool = False,
     render_mode: str | None = None,
 ) -> EVEnv:
     """``otd_gym/EVRoute-v0``: drive a road (curves, friction, hills) along a speed trace;
@@ -290,7 +293,8 @@ def make_route(
                          "of an existing CSV (distance_m,curvature_1pm[,mu][,grade_pct][,speed_limit_kmh])")
     w = _weights(w_energy, w_speed, w_yaw, w_sideslip, w_termination, w_trace, w_progress)
     cfg, mu_arr = build_config(mu=0.8 if mu is None else mu, regen=regen, control_dt=control_dt,
-                               physics_dt=physics_dt, vehicle=vehicle, tyre=tyre, motor=motor, weights=w)
+                               physics_dt=physics_dt, vehicle=vehicle, tyre=tyre, motor=motor, weights=w,
+                               preview=preview)
     task = RouteTask(route, cycle, mu_from_road=mu is None and mu_range is None, preview_s=preview_s,
                      preview_min=preview_min,
                      trace_kwargs={"ay_comfort": ay_comfort, "accel": accel, "decel": decel, "stop_s": stop_s})
@@ -298,3 +302,60 @@ def make_route(
 
 
 make_route_vec = _vec(make_route)
+
+
+#: the tasks of ``otd_gym/EVMixture-v0`` and their default weights (per episode drawn)
+MIXTURE_TASKS = {
+    "nedc_window": 0.25,  # a 120 s window of NEDC, mu 0.8
+    "random_cycle": 0.15,  # a new synthetic 200 s cycle, mu 0.8
+    "random_route": 0.2,  # a new road (urban, rural or motorway family) with its own trace
+    "lane_change": 0.3,  # single lane change, 30-70 km/h, mu 0.3-1.0
+    "double_lane_change": 0.1,  # ISO 3888-1, 60-90 km/h, mu 0.7-1.0
+}
+
+
+@_keywords("otd_gym/EVMixture-v0")
+def make_mixture(
+    *, weights: dict[str, float] | None = None, regen: bool = True, preview: bool = False,
+    control_dt: float = 0.02, physics_dt: float = _PHYS_DT,
+    w_energy: float = 0.2, w_speed: float = 0.5, w_yaw: float = 2.0, w_sideslip: float = 1.0,
+    w_termination: float = 100.0, w_trace: float = 1.0, w_progress: float = 0.0,
+    vehicle: Any = None, tyre: Any = None, motor: Any = None,
+) -> EVEnv:
+    """``otd_gym/EVMixture-v0``: a task drawn per episode from :data:`MIXTURE_TASKS` (drive
+    cycles, roads, lane changes), one reward for all (training a single controller for
+    every situation; the exact built-in roads and the cycles of ``shared/data`` are never
+    drawn: windows of NEDC, synthetic cycles and ``random`` roads only).
+
+    ``weights``: task name -> weight >= 0 (missing names keep their defaults; 0 drops a
+    task); the other keywords as in :func:`make_cycle`.
+    """
+    w_tasks = dict(MIXTURE_TASKS)
+    if weights is not None:
+        if not isinstance(weights, dict):
+            raise ValueError(f"weights = {weights!r}; allowed: a dict of task name -> weight >= 0 "
+                             f"({', '.join(MIXTURE_TASKS)})")
+        for name, val in weights.items():
+            if name not in MIXTURE_TASKS:
+                raise ValueError(f"weights: unknown task {name!r}; allowed: {', '.join(MIXTURE_TASKS)}")
+            if not (isinstance(val, (int, float)) and not isinstance(val, bool) and val >= 0):
+                raise ValueError(f"weights[{name!r}] = {val!r}; allowed: a number >= 0")
+            w_tasks[name] = float(val)
+    if sum(w_tasks.values()) <= 0:
+        raise ValueError(f"weights = {weights!r}: every task has weight 0; allowed: at least one > 0")
+    w = _weights(w_energy, w_speed, w_yaw, w_sideslip, w_termination, w_trace, w_progress)
+    cfg, mu_arr = build_config(mu=0.8, regen=regen, control_dt=control_dt, physics_dt=physics_dt,
+                               vehicle=vehicle, tyre=tyre, motor=motor, weights=w, preview=preview)
+    build = {
+        "nedc_window": lambda: (CycleTask("nedc", 120.0), None),
+        "random_cycle": lambda: (CycleTask("random", 200.0), None),
+        "random_route": lambda: (RouteTask("random"), None),
+        "lane_change": lambda: (ManoeuvreTask(LaneChange(speed_kmh=40.0), (30.0, 70.0)), (0.3, 1.0)),
+        "double_lane_change": lambda: (ManoeuvreTask(MN.DoubleLaneChange(speed_kmh=80.0), (60.0, 90.0)),
+                                       (0.7, 1.0)),
+    }
+    entries = [(name, wt, *build[name]()) for name, wt in w_tasks.items() if wt > 0]
+    return EVEnv(MixtureTask(entries), cfg, mu_arr)
+
+
+make_mixture_vec = _vec(make_mixture)

@@ -155,3 +155,32 @@ class RouteTask:
         if dt not in self._fixed:
             self._fixed[dt] = self.build(self.route, dt)
         return self._fixed[dt]
+
+
+class MixtureTask:
+    """A task drawn per episode from weighted sub-tasks (training one controller for every
+    situation). ``entries``: ``(name, weight, task, mu_range)``; a sub-task without a road of
+    its own drives on one mu drawn from its ``mu_range`` (None: the env's mu)."""
+
+    manoeuvre = None
+    speed_trace = True
+
+    def __init__(self, entries: list[tuple[str, float, Any, tuple[float, float] | None]]) -> None:
+        if not entries:
+            raise ValueError("a task mixture needs at least one task with a weight > 0")
+        self.names = [e[0] for e in entries]
+        w = np.array([float(e[1]) for e in entries])
+        self.p = w / w.sum()
+        self.tasks = [e[2] for e in entries]
+        self.mu_ranges = [e[3] for e in entries]
+        self.last = ""  # the name of the task drawn last
+
+    def sample(self, rng: np.random.Generator, dt: float) -> tuple:
+        j = int(rng.choice(len(self.tasks), p=self.p))
+        self.last = self.names[j]
+        v_ref, steer, path, road = self.tasks[j].sample(rng, dt)
+        lo_hi = self.mu_ranges[j]
+        if road is None and lo_hi is not None and not isinstance(path, RoadPath):
+            mu = float(rng.uniform(*lo_hi))
+            road = np.array([[0.0], [mu], [mu]])
+        return v_ref, steer, path, road

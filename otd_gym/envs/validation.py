@@ -77,12 +77,14 @@ def motor_model(motor: Any) -> MotorModel:
 
 def build_config(
     *, mu: Any, regen: Any, control_dt: Any, physics_dt: Any, vehicle: Any, tyre: Any,
-    motor: Any, weights: RewardWeights,
+    motor: Any, weights: RewardWeights, preview: Any = False,
 ) -> tuple[CoreConfig, np.ndarray]:
     """Validate the common keyword arguments; returns the core configuration and the four
     wheels' mu."""
     if not isinstance(regen, (bool, np.bool_)):
         raise ValueError(f"regen = {regen!r}; allowed: True or False")
+    if not isinstance(preview, (bool, np.bool_)):
+        raise ValueError(f"preview = {preview!r}; allowed: True (the look-ahead observation fields) or False")
     if not (isinstance(control_dt, (int, float)) and 0.001 <= control_dt <= 0.5):
         raise ValueError(f"control_dt = {control_dt!r}; allowed range [0.001, 0.5] s")
     if vehicle is not None and not isinstance(vehicle, VehicleParams):
@@ -92,6 +94,6 @@ def build_config(
     sim = SimParams(physics_dt=min(float(physics_dt), float(control_dt)))
     cfg = CoreConfig(
         vehicle=vehicle or VehicleParams(), tyre=tyre or TyreParams(), motor=motor_model(motor),
-        sim=sim, weights=weights, regen=bool(regen), control_dt=float(control_dt),
+        sim=sim, weights=weights, regen=bool(regen), control_dt=float(control_dt), preview=bool(preview),
     )
     return cfg, mu_per_wheel(mu)
