@@ -110,3 +110,27 @@ def test_distance_keeper_bounds_the_lead_and_is_observed():
     assert r.observe(obs)[-1] == pytest.approx(lead[-1] / 10.0, rel=1e-5)
     with pytest.raises(ValueError, match="distance_gain"):
         Residual(env.unwrapped, 0.5, "demand", distance_gain=0.02)
+
+
+def test_speed_and_action_residual_is_otd_at_zero_and_does_both():
+    import gymnasium as gym
+    import numpy as np
+
+    import otd_gym  # noqa: F401
+    from agents.residual import ACTION_SCALE, Residual
+    from baselines.otd import OTD
+
+    env = gym.make("otd_gym/EVRoute-v0", route="urban", preview=True)
+    r = Residual(env.unwrapped, 0.5, "speed+action")
+    assert r.action_space.shape == (5,)
+    obs, _ = env.reset(seed=0)
+    assert r.observe(obs).shape == (69 + 4,) == r.observation_space().shape
+    otd = OTD(env.unwrapped)
+    for _ in range(300):
+        a = r.act(obs, np.zeros(5))
+        assert np.array_equal(a, otd.predict(obs)[0]) and env.unwrapped.core.v_offset[0] == 0.0
+        obs, *_ = env.step(a)
+    corr = np.array([-1.0, 0.4, -0.4, 0.4, -0.4])
+    a = r.act(obs, corr)
+    assert env.unwrapped.core.v_offset[0] == pytest.approx(-0.5)
+    assert np.allclose(a, np.clip(otd.predict(obs)[0] + ACTION_SCALE * corr[1:], -1, 1))
