@@ -12,7 +12,8 @@ from baselines.simple import Even
 from otd_gym.metrics import METRIC_KEYS
 
 IDS = ["otd_gym/EVCycle-v0", "otd_gym/EVLaneChange-v0", "otd_gym/EVRoute-v0"]
-SHORT = {"otd_gym/EVCycle-v0": {"window_s": 20.0}, "otd_gym/EVLaneChange-v0": {}, "otd_gym/EVRoute-v0": {"route": "urban"}}
+SHORT = {"otd_gym/EVCycle-v0": {"window_s": 20.0}, "otd_gym/EVLaneChange-v0": {},
+         "otd_gym/EVRoute-v0": {"route": "urban"}}
 # a scenario drawn per reset from the env's generator (seeding must reach it)
 DRAWN = {"otd_gym/EVCycle-v0": {"window_s": 10.0}, "otd_gym/EVLaneChange-v0": {},
          "otd_gym/EVRoute-v0": {"route": "random"}}

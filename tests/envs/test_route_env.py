@@ -163,13 +163,16 @@ def _csv(tmp_path, text: str) -> str:
     return str(f)
 
 
+H = "distance_m,curvature_1pm"
+
+
 @pytest.mark.parametrize("text, match", [
-    ("distance_m,speed_limit_kmh\n0,50\n100,50\n", r"missing column curvature_1pm; required: distance_m, curvature_1pm"),
-    ("distance_m,curvature_1pm,speed_limit_kmh\n0,0,50\n100,nan,50\n", r"curvature_1pm = nan; allowed: a finite"),
-    ("distance_m,curvature_1pm,speed_limit_kmh\n0,0,50\n100,0,50\n100,0,50\n", r"distance_m = 100.0 does not increase"),
-    ("distance_m,curvature_1pm,speed_limit_kmh\n0,0,50\n100,0.25,50\n", r"\|curvature_1pm\| <= 0.2 \(a 5 m radius\)"),
-    ("distance_m,curvature_1pm,mu,speed_limit_kmh\n0,0,0.8,50\n100,0,1.5,50\n", r"mu = 1.5; allowed: mu in \(0, 1.2\]"),
-    ("distance_m,curvature_1pm,grade_pct,speed_limit_kmh\n0,0,0,50\n100,0,-31,50\n", r"allowed: grade_pct within \+-30 %"),
+    ("distance_m,speed_limit_kmh\n0,50\n100,50\n", r"missing column curvature_1pm; required: distance_m"),
+    (H + ",speed_limit_kmh\n0,0,50\n100,nan,50\n", r"curvature_1pm = nan; allowed: a finite"),
+    (H + ",speed_limit_kmh\n0,0,50\n100,0,50\n100,0,50\n", r"distance_m = 100.0 does not increase"),
+    (H + ",speed_limit_kmh\n0,0,50\n100,0.25,50\n", r"\|curvature_1pm\| <= 0.2 \(a 5 m radius\)"),
+    (H + ",mu,speed_limit_kmh\n0,0,0.8,50\n100,0,1.5,50\n", r"mu = 1.5; allowed: mu in \(0, 1.2\]"),
+    (H + ",grade_pct,speed_limit_kmh\n0,0,0,50\n100,0,-31,50\n", r"allowed: grade_pct within \+-30 %"),
     ("distance_m,curvature_1pm\n0,0\n100,0\n", r"no speed_limit_kmh column and no cycle was given"),
 ])
 def test_bad_road_files_are_named_errors(tmp_path, text, match):
