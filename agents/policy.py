@@ -77,6 +77,10 @@ def run_files(path: str | Path) -> tuple[Path, Path]:
     return p.parent, p
 
 
+#: a policy trained on one of these drives every otd_gym env (with its own observation option)
+GENERALIST_ENVS = ("otd_gym/EVMixture-v0",)
+
+
 def env_id_of(env: Any) -> str | None:
     spec = getattr(env, "spec", None) or getattr(getattr(env, "unwrapped", None), "spec", None)
     return getattr(spec, "id", None)
@@ -139,7 +143,9 @@ def load_policy(path: str | Path, env: Any, *, allow_env_mismatch: bool = False,
     Raises :class:`RunFilesError` naming what is missing (``config.json``, ``model.zip``, the
     normalisation statistics ``normalization.npz`` of a run with normalised observations)
     and :class:`EnvMismatchError` when ``env`` is not the env the run names, unless
-    ``allow_env_mismatch`` (then it warns).
+    ``allow_env_mismatch`` (then it warns) or the run was trained on the task mixture
+    (:data:`GENERALIST_ENVS`: it is meant for every env), and when the env's look-ahead
+    option (``preview``) is not the run's.
     """
     import torch
 
@@ -158,7 +164,16 @@ def load_policy(path: str | Path, env: Any, *, allow_env_mismatch: bool = False,
                                 f"lacks {NORM} (obs mean, var, epsilon, clip_obs){hint}")
         norm = NormStats.load(run_dir / NORM)
     got = env_id_of(env)
-    if got != cfg.env:
+    wants_preview = bool(cfg.env_kwargs.get("preview", False))
+    core = getattr(getattr(env, "unwrapped", env), "core", None)
+    has_preview = bool(getattr(getattr(core, "cfg", None), "preview", False))
+    if core is not None and wants_preview != has_preview:
+        raise EnvMismatchError(f"{path}: the policy observes {'with' if wants_preview else 'without'} the "
+                               f"look-ahead fields (preview={wants_preview} in config.json), the env "
+                               f"{'has' if has_preview else 'has not'}; make the env with preview={wants_preview}")
+    if got != cfg.env and cfg.env in GENERALIST_ENVS and str(got).startswith("otd_gym/"):
+        pass  # trained on the task mixture: the one controller for every env
+    elif got != cfg.env:
         msg = f"{path}: the policy was trained on {cfg.env!r} (config.json), not {got!r}"
         if not allow_env_mismatch:
             raise EnvMismatchError(msg + "; pass allow_env_mismatch=True (on the command line "
