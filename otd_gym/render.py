@@ -3,7 +3,11 @@
 The frame (default 480 x 640, uint8 RGB) has two parts:
 
 * a **top view** (default 20 m x 12 m, fixed scale, world axes: x to the right, y up) that
-  follows the car: the road's lane markings (dashed light lines every 3.5 m in world y),
+  follows the car: the road's lane markings (dashed light lines every 3.5 m in world y) or,
+  on a route (``otd_gym/EVRoute-v0``), the road itself from the route's table near the
+  car: the lane the driver follows (edges at +-1.75 m of the centre line, solid; the
+  centre line dashed; wet stretches, ``mu < 0.6``, tinted blue) on a green verge, so the
+  road turns in the frame as it turns in the world;
   the reference path (blue) and the driven path (green) from the env's path history,
   optional cones (orange triangles), the body as a rotated rectangle (length a + b + 1 m,
   width track + 0.3 m), the four wheels (front ones turned by the steer angle) and at each
@@ -38,9 +42,14 @@ if TYPE_CHECKING:  # the renderer reads an EnvCore's arrays through the layout, 
 LANE_WIDTH_M = 3.5
 LANE_OFFSET_M = LANE_WIDTH_M / 2  # markings at y = +-1.75 + 3.5 k: the car starts mid-lane
 DASH_M = (3.0, 3.0)  # dash, gap [m] (fixed in the world frame, so motion is visible)
+ROUTE_HALF_WIDTH_M = LANE_WIDTH_M / 2  # a route's lane edges, either side of its centre line
+WET_MU = 0.6  # a route's stretch below this mu is drawn wet
+ROUTE_CHUNK = 20  # road-table points per filled polygon (short pieces stay simple in tight turns)
 FORCE_M_PER_N = 1.0 / 3000.0  # friction circles and force vectors: 3 kN per metre
 
 BG_ROAD = (58, 60, 66)
+WET_ROAD = (50, 68, 104)
+VERGE = (62, 88, 56)
 LANE = (205, 205, 205)
 REF_PATH = (90, 180, 255)
 ACT_PATH = (110, 235, 110)
@@ -106,6 +115,9 @@ class EVRenderer:
         self.width, self.height, self.strip_px = int(width), int(height), int(strip_px)
         self.view_h = self.height - self.strip_px
         self.ppm = self.width / float(view_width_m)
+        # metres of a route drawn either side of the car's station: three half-diagonals of
+        # the view, so a road that bends back into the view (a tight turn) is still drawn
+        self.route_reach_m = 1.5 * math.hypot(self.width, self.view_h) / self.ppm
         self.human = human
         self.fps = float(fps)
         self.font = _font(12)
@@ -132,10 +144,14 @@ class EVRenderer:
     def draw(self, core: EnvCore, path: Iterable[tuple[float, float, float, float]] | None = None,
              cones: Any = None, k: int = 0) -> np.ndarray:
         st, info = core.state[k], core.info[k]
-        img = Image.new("RGB", (self.width, self.height), BG_ROAD)
+        route = bool(core.sm[k, L.SM_PATH_MODE] > 0)
+        img = Image.new("RGB", (self.width, self.height), VERGE if route else BG_ROAD)
         d = ImageDraw.Draw(img)
         xc, yc = float(st[V.S_X]), float(st[V.S_Y])
-        self._road(d, xc, yc)
+        if route:
+            self._route(d, core, k, xc, yc)
+        else:
+            self._road(d, xc, yc)
         if path is not None:
             hist = np.asarray(list(path) if not isinstance(path, np.ndarray) else path, float)
             if hist.ndim == 2 and hist.shape[0] >= 2:
@@ -144,7 +160,7 @@ class EVRenderer:
         if cones is not None:
             self._cones(d, np.asarray(cones, float).reshape(-1, 2), xc, yc)
         self._car(d, core, k, xc, yc)
-        self._overlay(d, core, k)
+        self._overlay(d, core, k, route)
         self._strip(d, core, info)
         return np.asarray(img, dtype=np.uint8)
 
@@ -186,6 +202,51 @@ class EVRenderer:
                 a = self.width / 2 + (xs - xc) * self.ppm
                 b = a + DASH_M[0] * self.ppm
                 d.line([(a, py), (b, py)], fill=LANE, width=2)
+
+    def _route(self, d: ImageDraw.ImageDraw, core: EnvCore, k: int, xc: float, yc: float) -> None:
+        """The road of a route near the car: its table rows within :attr:`route_reach_m` of
+        the car's station (``C_STATION``), the lane filled (tinted where wet), its edges
+        solid and its centre line dashed (fixed along the distance, so motion shows)."""
+        sm = core.sm[k]
+        n, ds = int(sm[L.SM_PATH_N]), float(sm[L.SM_PATH_DX])
+        if n < 2 or not ds > 0:
+            return
+        j0 = int(core.state[k, L.C_STATION] / ds)
+        reach = int(math.ceil(self.route_reach_m / ds))
+        lo, hi = max(0, j0 - reach), min(n, j0 + reach + 1)
+        if hi - lo < 2:
+            return
+        seg = core.path[k, lo * L.RT_N:hi * L.RT_N].reshape(hi - lo, L.RT_N)
+        psi = seg[:, L.RT_PSI]
+        off = ROUTE_HALF_WIDTH_M * np.column_stack((-np.sin(psi), np.cos(psi)))
+        centre = seg[:, [L.RT_X, L.RT_Y]]
+        left, right = self._px(centre + off, xc, yc), self._px(centre - off, xc, yc)
+        mid = self._px(centre, xc, yc)
+        # which rows could show: within the view plus a margin (the lane's width)
+        pad = 2 * ROUTE_HALF_WIDTH_M * self.ppm
+        vis = (mid[:, 0] > -pad) & (mid[:, 0] < self.width + pad) & (mid[:, 1] > -pad) & (mid[:, 1] < self.view_h + pad)
+        if not vis.any():
+            return
+        wet = (seg[:, L.RT_MU] < WET_MU) if sm[L.SM_ROAD_MU] > 0 else np.zeros(hi - lo, np.bool_)
+        # filled pieces: a new piece at every wet/dry change and every ROUTE_CHUNK rows
+        cuts = set(range(0, hi - lo - 1, ROUTE_CHUNK)) | set((np.flatnonzero(np.diff(wet)) + 1).tolist())
+        starts = sorted(cuts)
+        ends = starts[1:] + [hi - lo - 1]
+        for a, b in zip(starts, ends):
+            if b <= a or not vis[a:b + 1].any():
+                continue
+            poly = np.concatenate((left[a:b + 1], right[a:b + 1][::-1]))
+            d.polygon(self._poly(poly), fill=WET_ROAD if wet[a] else BG_ROAD)
+        for edge in (left, right):
+            d.line(self._poly(edge), fill=LANE, width=2)
+        # centre line: dashes along the distance, only those in view
+        s = (lo + np.arange(hi - lo)) * ds
+        on = (np.mod(s, DASH_M[0] + DASH_M[1]) < DASH_M[0]) & vis
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], on.astype(np.int8), [0]))))
+        for a, b in zip(edges[0::2], edges[1::2]):
+            pts = mid[a:min(b + 1, hi - lo)]
+            if pts.shape[0] >= 2:
+                d.line(self._poly(pts), fill=LANE, width=2)
 
     def _polyline(self, d: ImageDraw.ImageDraw, pts: np.ndarray, xc: float, yc: float,
                   color: tuple[int, int, int], width: int) -> None:
@@ -250,7 +311,7 @@ class EVRenderer:
                     by = tip[1] - h * (uy * 0.87 + sgn * ux * 0.5)
                     d.line([tip, (bx, by)], fill=FORCE, width=2)
 
-    def _overlay(self, d: ImageDraw.ImageDraw, core: EnvCore, k: int) -> None:
+    def _overlay(self, d: ImageDraw.ImageDraw, core: EnvCore, k: int, route: bool = False) -> None:
         info = core.info[k]
         mu = core.mu[k]
         mu_txt = f"{mu[0]:.2f}" if np.all(mu == mu[0]) else "/".join(f"{m:.2f}" for m in mu)
@@ -267,6 +328,9 @@ class EVRenderer:
         d.text((124, y - 7), "actual", fill=TEXT, font=self.font)
         d.line([(180, y), (200, y)], fill=FORCE, width=3)
         d.text((204, y - 7), f"tyre force ({1 / FORCE_M_PER_N / 1000:g} kN/m)", fill=TEXT, font=self.font)
+        if route:
+            d.rectangle([334, y - 5, 350, y + 4], fill=WET_ROAD)
+            d.text((354, y - 7), f"wet (mu < {WET_MU:g})", fill=TEXT, font=self.font)
         x1 = self.width - 10
         x0 = x1 - 5 * self.ppm
         d.line([(x0, y), (x1, y)], fill=TEXT, width=2)

@@ -197,7 +197,9 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
     def render(self):
         """Top view and gauges (see :mod:`otd_gym.render`).
 
-        ``rgb_array``: a uint8 (480, 640, 3) frame. ``human``: shown in a matplotlib window,
+        ``rgb_array``: a uint8 (480, 640, 3) frame; on a route the top view draws the road
+        near the car from the route's table (lane edges, centre line, wet stretches).
+        ``human``: shown in a matplotlib window,
         also at every reset/step; headless (no display or a non-interactive backend) it draws
         nothing. Returns None in ``human`` mode and, with a warning, when render_mode is None.
         """
