@@ -7,8 +7,9 @@ Commands::
                episode step by step as CSV (--trace)
     reproduce-paper
                the paper's Table 3 and figures into --out DIR (default docs/paper)
-    scenarios  every standard manoeuvre, road, fault and cycle with every agent: one table
-               (Markdown + JSON) and the figures into --out DIR (default docs/scenarios)
+    scenarios  every standard manoeuvre, road, fault, cycle and built-in route with every
+               agent: one table (Markdown + JSON) and the figures into --out DIR (default
+               docs/scenarios)
 
 Each command is a ``_add_<name>(subparsers)`` that registers its parser and sets
 ``func``; add more (scenarios, ...) the same way in :func:`build_parser`.
@@ -187,8 +188,9 @@ def _add_scenarios(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "scenarios", help="run every scenario with every agent",
         description="Run the standard manoeuvres (ISO 3888-1/-2, FMVSS 126 sine with dwell, "
-                    "ISO 7401, ISO 4138), split-mu and mu-step roads, motor faults and the drive "
-                    "cycles with every agent; write scenarios.md, scenarios.json and figures/.",
+                    "ISO 7401, ISO 4138), split-mu and mu-step roads, motor faults, the drive "
+                    "cycles and the built-in routes (EVRoute-v0) with every agent; write "
+                    "scenarios.md, scenarios.json and figures/.",
         epilog="example: python -m otd_gym scenarios --agents otd,even,fwd "
                "--cycles-dir ../shared/data/cycles --out docs/scenarios",
     )

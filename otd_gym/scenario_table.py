@@ -1,5 +1,6 @@
-"""The scenario table: every standard manoeuvre, road and fault, and the drive cycles, run
-with every agent (``python -m otd_gym scenarios --agents otd,even,fwd[,MODEL...] --out DIR``).
+"""The scenario table: every standard manoeuvre, road and fault, the drive cycles and the
+built-in routes (``otd_gym/EVRoute-v0``), run with every agent (``python -m otd_gym
+scenarios --agents otd,even,fwd[,MODEL...] --out DIR``).
 
 Writes ``DIR/scenarios.md`` (one table: a row per scenario and headline metric, a column
 per agent), ``DIR/scenarios.json`` (every metric of every run, with the command) and
@@ -25,6 +26,7 @@ from otd_gym.agent_registry import make_agent
 from otd_gym.rollout import rollout
 from otd_gym.scenarios import manoeuvres as MN
 from otd_gym.scenarios.cycles import BUILTIN_CYCLES, available_cycles, register_cycle_dir
+from otd_gym.scenarios.routes import BUILTIN_ROUTES
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,13 @@ _SWD = (("yaw ratio 1.0 s (<= 0.35)", "ratio_1s", "{:.3f}"), ("yaw ratio 1.75 s 
 _LINE = (("mean accel [m/s^2]", "mean_accel", "{:.2f}"), ("heading change [deg]", "heading_change_deg", "{:.2f}"),
          ("lateral drift [m]", "lateral_drift_m", "{:.2f}"))
 _CYC = (("energy [Wh/km]", "wh_per_km", "{:.2f}"), ("trace valid", "trace_valid", "{}"))
+_ROUTE = (*_CYC, ("yaw-rate RMSE [rad/s]", "yaw_rate_rmse", "{:.4f}"), ("path RMSE [m]", "path_rmse_m", "{:.3f}"),
+          ("peak lateral accel [m/s^2]", "max_abs_lateral_accel_mps2", "{:.2f}"))
+_ROUTE_WHAT = {
+    "urban": "urban road: 90 degree turns of 12-25 m radius, stops, 50 km/h, mu 0.8",
+    "rural": "rural road: curves of 80-400 m radius, 70-100 km/h, mu 0.8 with a wet stretch (0.5), hills up to 6 %",
+    "motorway": "motorway: radii 1000-3000 m, 120-130 km/h, lane changes, mu 0.8",
+}
 
 
 def _fault(mode: str) -> Callable[[gym.Env], gym.Env]:
@@ -97,6 +106,10 @@ def scenarios(cycle_dirs: Sequence[str | Path] = ()) -> list[Scenario]:
                  {"mu": 0.8}, _LC, _fault("stuck"), "MotorFault(wheel='fl', at_s=1.0, mode='stuck', stuck_at=1.0)"),
         Scenario("nedc", "whole NEDC, mu 0.8, regen", "otd_gym/EVCycle-v0", {}, _CYC),
     ]
+    for name in BUILTIN_ROUTES:  # every built-in road, along the trace built from it
+        what = _ROUTE_WHAT.get(name, f"{name} road")
+        out.append(Scenario(f"route_{name}", f"built-in {what}, regen", "otd_gym/EVRoute-v0",
+                            {"route": name}, _ROUTE))
     for d in cycle_dirs:
         register_cycle_dir(d)
     for name in available_cycles():

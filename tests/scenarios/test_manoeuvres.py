@@ -233,3 +233,9 @@ def test_scenarios_command_writes_the_table(tmp_path):
         main(["scenarios", "--agents", "otd,nobody", "--out", str(out)])
     with pytest.raises(SystemExit):
         main(["scenarios", "--only", "moose_test", "--out", str(out)])
+    from otd_gym.scenario_table import scenarios
+
+    routes = {s.name: s for s in scenarios() if s.env_id == "otd_gym/EVRoute-v0"}
+    assert {n: (s.env_kwargs, [h[1] for h in s.headline]) for n, s in routes.items()} == {
+        f"route_{r}": ({"route": r}, ["wh_per_km", "trace_valid", "yaw_rate_rmse", "path_rmse_m",
+                                      "max_abs_lateral_accel_mps2"]) for r in ("urban", "rural", "motorway")}
