@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    python benchmarks/throughput.py [--json PATH] [--quick]
+    python benchmarks/throughput.py [--json PATH] [--quick] [--routes]
 
 Prints a table with a PASS/FAIL column against the targets (figures only, nothing fails):
 
@@ -11,6 +11,11 @@ Prints a table with a PASS/FAIL column against the targets (figures only, nothin
   MuJoCo ``HalfCheetah-v5`` measured in the same run with the same loop: target >= 2x;
 * the whole NEDC (1180 s at 50 Hz, 59 000 steps) with a constant action through
   ``env.step``: wall time, target <= 1 s;
+* a whole built-in route (``EVRoute-v0``: urban, rural, motorway; the trace built from the
+  road, a constant action through ``env.step``): simulated seconds per wall second, and
+  the ratio to the same figure of EVCycle-v0 on the whole NEDC, measured in the same run
+  (the episodes interleaved, best of 5 each): target >= 1.0 (the road table's station
+  search, pure pursuit and per-wheel mu cost no more than a cycle step);
 * native vector env, 64 envs of EVCycle-v0 (``window_s=60``), random actions:
   env-steps/s, target >= 100 000;
 * the plant kernel ``otd_gym.physics.vehicle.integrate`` on 64 cars: substeps x cars per
@@ -99,6 +104,57 @@ def nedc_wall_time(env, action_value=0.1):
     return best_of(episode), counter["n"]
 
 
+def episode_sim_rates(envs, action_value=0.1, repeats=REPEATS):
+    """Simulated seconds per wall second of one whole episode of each env (a dict name ->
+    env) with a constant action; the episodes are interleaved (round r runs each env once)
+    so a load change on the machine reaches them all alike. Returns name -> (rate, wall
+    time [s], steps, terminated)."""
+    a = np.full(4, action_value, np.float32)
+    best = {name: float("inf") for name in envs}
+    steps, ended = {}, {}
+    for env in envs.values():  # warm-up (numba, caches)
+        env.reset(seed=0)
+        for _ in range(50):
+            env.step(a)
+    for _ in range(repeats):
+        for name, env in envs.items():
+            t0 = time.perf_counter()
+            env.reset(seed=0)
+            step = env.step
+            n = 0
+            while True:
+                _, _, te, tr, _ = step(a)
+                n += 1
+                if te or tr:
+                    break
+            best[name] = min(best[name], time.perf_counter() - t0)
+            steps[name], ended[name] = n, te
+    return {name: (steps[name] * env.unwrapped.core.cfg.control_dt / best[name], best[name], steps[name],
+                   ended[name]) for name, env in envs.items()}
+
+
+def route_rows(fig, rows):
+    """The route figure: every built-in route against EVCycle-v0 on the whole NEDC."""
+    from otd_gym.scenarios.routes import BUILTIN_ROUTES
+
+    envs = {"nedc": gym.make("otd_gym/EVCycle-v0", cycle="nedc", window_s=None)}
+    for name in BUILTIN_ROUTES:
+        envs[name] = gym.make("otd_gym/EVRoute-v0", route=name)
+    rates = episode_sim_rates(envs, repeats=5)
+    for env in envs.values():
+        env.close()
+    base, t_base, n_base, _ = rates.pop("nedc")
+    fig["route_nedc_sim_s_per_wall_s"] = base
+    rows.append((f"whole NEDC, EVCycle-v0, {n_base} steps", base, "sim s / s", "", None))
+    for name, (rate, t, n, term) in rates.items():
+        fig[f"route_{name}_sim_s_per_wall_s"] = rate
+        fig[f"route_{name}_wall_s"], fig[f"route_{name}_steps"] = t, n
+        fig[f"route_{name}_vs_cycle"] = rate / base
+        what = " (terminated)" if term else ""
+        rows.append((f"whole route {name}, {n} steps{what}", rate, "sim s / s", "", None))
+        rows.append(("  ratio to EVCycle-v0 (NEDC)", rate / base, "x", ">= 1.0 x EVCycle", rate >= base))
+
+
 def vector_rate(num_envs, n_steps, **kw):
     venv = gym.make_vec("otd_gym/EVCycle-v0", num_envs=num_envs,
                         vectorization_mode="vector_entry_point", **kw)
@@ -180,6 +236,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", metavar="PATH", help="write the figures to this JSON file")
     ap.add_argument("--quick", action="store_true", help="fewer steps (a smoke run)")
+    ap.add_argument("--routes", action="store_true",
+                    help="only the route figure (every built-in route against EVCycle-v0 on the NEDC)")
     args = ap.parse_args(argv)
     scale = 0.2 if args.quick else 1.0
     n_single = int(20000 * scale)
@@ -188,6 +246,10 @@ def main(argv=None):
 
     fig = {}
     rows = []  # (name, value, unit, target text, pass or None)
+    if args.routes:
+        route_rows(fig, rows)
+        _report(fig, rows, args.json)
+        return
 
     env = gym.make("otd_gym/EVCycle-v0", cycle="nedc", window_s=60)
     fig["cycle_single_steps_per_s"] = single_env_rate(env, n_single)
@@ -230,6 +292,8 @@ def main(argv=None):
     rows.append(("  same, env.unwrapped (info)", t_raw, "s", "", None))
     env.close()
 
+    route_rows(fig, rows)
+
     vr = vector_rate(64, n_vec, cycle="nedc", window_s=60)
     fig["vector64_env_steps_per_s"] = vr
     rows.append(("vector env, 64 x EVCycle-v0", vr, "env-steps/s", ">= 100000", vr >= 1e5))
@@ -243,18 +307,21 @@ def main(argv=None):
     rows.append(("bare loop, same equations", b_rate, "car-substeps/s", "", None))
     rows.append(("  kernel_time / bare_time", b_rate / k_rate, "x", "<= 2", b_rate / k_rate <= 2.0))
     rows.append(("  max |state diff| kernel-bare, act=0, 2 s", du, "(SI)", "~0", du < 1e-9))
+    _report(fig, rows, args.json)
 
+
+def _report(fig, rows, json_path):
     print()
-    print(f"{'figure':<42} {'value':>14} {'unit':<15} {'target':<10} result")
-    print("-" * 90)
+    print(f"{'figure':<42} {'value':>14} {'unit':<15} {'target':<17} result")
+    print("-" * 97)
     for name, val, unit, target, ok in rows:
         res = "" if ok is None else ("PASS" if ok else "FAIL")
         sval = f"{val:,.0f}" if abs(val) >= 100 else f"{val:.3g}"
-        print(f"{name:<42} {sval:>14} {unit:<15} {target:<10} {res}")
-    if args.json:
-        with open(args.json, "w") as fh:
+        print(f"{name:<42} {sval:>14} {unit:<15} {target:<17} {res}")
+    if json_path:
+        with open(json_path, "w") as fh:
             json.dump(fig, fh, indent=2)
-        print(f"\nfigures written to {args.json}")
+        print(f"\nfigures written to {json_path}")
 
 
 if __name__ == "__main__":
