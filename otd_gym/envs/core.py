@@ -116,15 +116,15 @@ def pursuit_steer(st: np.ndarray, p: np.ndarray, sm: np.ndarray, path: np.ndarra
 @njit(cache=True)
 def road_station(st: np.ndarray, sm: np.ndarray, path: np.ndarray) -> None:
     """Project the car's centre of gravity onto the road's centre line (a road table),
-    searching the segments near its last station (a car moves less than a metre per
-    step). Writes ``C_STATION`` [m], the nearest centre-line point and heading (``C_XD``,
+    searching the segments from 1 m behind to 2 m ahead of its last station (a car moves
+    less than a metre per control step). Writes ``C_STATION`` [m], the nearest centre-line point and heading (``C_XD``,
     ``C_YD``, ``C_PSID``) and the signed lateral offset from it (``C_ELAT``, left > 0)."""
     n = int(sm[L.SM_PATH_N])
     ds = sm[L.SM_PATH_DX]
     x, y = st[V.S_X], st[V.S_Y]
     j0 = int(st[L.C_STATION] / ds)
-    lo = max(0, j0 - 8)
-    hi = min(n - 2, j0 + 8 + int(4.0 / ds))
+    lo = max(0, j0 - 2)  # a car moves less than 1 m per control step: 2 m ahead is enough
+    hi = min(n - 2, j0 + 1 + int(2.0 / ds))
     best, bj, bt = 1e300, lo, 0.0
     for j in range(lo, hi + 1):
         xa, ya = path[j * L.RT_N + L.RT_X], path[j * L.RT_N + L.RT_Y]

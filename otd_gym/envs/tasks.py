@@ -99,7 +99,7 @@ class RouteTask:
     manoeuvre = None
     speed_trace = True
     DS = 0.5  # [m] road-table grid
-    RUN_OUT = 100.0  # [m] of straight road kept beyond the distance the trace covers
+    RUN_OUT = 100.0  # [m] of straight road kept beyond the distance the trace covers (at least)
 
     def __init__(self, route: str | Path | Route, cycle: str | Path | DriveCycle | None = None,
                  mu_from_road: bool = True, preview_s: float = 0.5, preview_min: float = 3.0,
@@ -144,7 +144,9 @@ class RouteTask:
         trace = self._trace(route)
         v_ref, steer = trace.profile(dt)
         dist = float(np.sum(v_ref) * dt)
-        return v_ref, steer, self.road_path(route, max(dist, route.length_m) + self.RUN_OUT), None
+        # a car that drives ahead of its trace still finds road: a run-out of 100 m or 20 %
+        run_out = max(self.RUN_OUT, 0.2 * dist)
+        return v_ref, steer, self.road_path(route, max(dist, route.length_m) + run_out), None
 
     def sample(self, rng: np.random.Generator, dt: float) -> tuple:
         """``(v_ref, steer, path, road)`` of a new episode (see ``EnvCore.load_profile``):
