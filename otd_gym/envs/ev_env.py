@@ -1,13 +1,15 @@
 """Gymnasium adapters: the single env and the native vector env over one compiled core.
 
-The four registered ids share the classes (compose, don't multiply): each is a task
+The registered ids share the classes (compose, don't multiply): each is a task
 (:mod:`otd_gym.envs.tasks`) and a core configuration (:mod:`otd_gym.envs.validation`)
 built by its factory in :mod:`otd_gym.envs.registration`:
 
 * ``otd_gym/EVCycle-v0``: follow a drive cycle with the least battery energy;
 * ``otd_gym/EVLaneChange-v0``: track the desired yaw rate in a single lane change;
 * ``otd_gym/EVDoubleLaneChange-v0``: ISO 3888-1/-2 double lane change, closed-loop steering;
-* ``otd_gym/EVSineWithDwell-v0``: FMVSS 126 / ISO 19365 sine with dwell.
+* ``otd_gym/EVSineWithDwell-v0``: FMVSS 126 / ISO 19365 sine with dwell;
+* ``otd_gym/EVRoute-v0``: a road (curves, friction, grade, stops) along a speed trace;
+* ``otd_gym/EVMixture-v0``: a task drawn per episode from the above (training).
 
 The info dict of every step holds the SI scalars :data:`INFO_SCALARS`, the per-wheel
 vectors :data:`INFO_VECTORS` (FL, FR, RL, RR) and ``reward_terms``.
