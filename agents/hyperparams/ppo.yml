@@ -56,7 +56,7 @@ otd_gym/EVMixture-v0:
   # target speed (up to 0.5 m/s) and corrects the four wheel actions (agents/residual.py,
   # mode speed+action), kinetic-energy shaping of the energy term
   n_envs: 8
-  n_timesteps: 20000000
+  n_timesteps: 14000000
   env_kwargs: {preview: true}
   env_wrapper:
     - agents.wrappers.ResidualOnOTD: {scale: 0.5, mode: speed+action}

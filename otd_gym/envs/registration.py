@@ -305,12 +305,12 @@ make_route_vec = _vec(make_route)
 
 
 #: the tasks of ``otd_gym/EVMixture-v0`` and their default weights (per episode drawn)
-MIXTURE_TASKS = {
-    "nedc_window": 0.25,  # a 120 s window of NEDC, mu 0.8
-    "random_cycle": 0.15,  # a new synthetic 200 s cycle, mu 0.8
-    "random_route": 0.2,  # a new road (urban, rural or motorway family) with its own trace
-    "lane_change": 0.3,  # single lane change, 30-70 km/h, mu 0.3-1.0
-    "double_lane_change": 0.1,  # ISO 3888-1, 60-90 km/h, mu 0.7-1.0
+MIXTURE_TASKS = {  # per-episode weights; as shares of the control steps about 20/15/25/28/12 %
+    "nedc_window": 0.023,  # a 120 s window of NEDC, mu 0.8
+    "random_cycle": 0.010,  # a new synthetic 200 s cycle, mu 0.8
+    "random_route": 0.015,  # a new road (urban, rural or motorway family) with its own trace
+    "lane_change": 0.765,  # single lane change, 30-70 km/h, mu 0.3-1.0 (5 s)
+    "double_lane_change": 0.187,  # ISO 3888-1, 60-90 km/h, mu 0.7-1.0
 }
 
 
@@ -318,7 +318,7 @@ MIXTURE_TASKS = {
 def make_mixture(
     *, weights: dict[str, float] | None = None, regen: bool = True, preview: bool = False,
     control_dt: float = 0.02, physics_dt: float = _PHYS_DT,
-    w_energy: float = 0.2, w_speed: float = 0.5, w_yaw: float = 2.0, w_sideslip: float = 1.0,
+    w_energy: float = 0.5, w_speed: float = 0.3, w_yaw: float = 2.0, w_sideslip: float = 1.0,
     w_termination: float = 100.0, w_trace: float = 1.0, w_progress: float = 0.0,
     vehicle: Any = None, tyre: Any = None, motor: Any = None,
 ) -> EVEnv:

@@ -67,7 +67,7 @@ def test_preview_sees_the_double_lane_change_course_bend():
 def test_mixture_draws_every_task_seeded_and_validates_weights():
     env = gym.make("otd_gym/EVMixture-v0", preview=True).unwrapped
     seen = []
-    for seed in range(40):
+    for seed in range(400):
         env.reset(seed=seed)
         seen.append(env.task.last)
     assert set(seen) == {"nedc_window", "random_cycle", "random_route", "lane_change", "double_lane_change"}
