@@ -201,6 +201,9 @@ def _add_scenarios(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--only", default=None, help="comma-separated scenario names (default: all)")
     p.add_argument("--cycles-dir", action="append", default=[], metavar="DIR",
                    help="a folder of cycle CSVs whose cycles are added to the table (repeatable)")
+    p.add_argument("--preview", action="store_true",
+                   help="every env with the look-ahead observation (preview=True), for every agent: "
+                        "what a policy trained with it (the generalist) needs")
     p.set_defaults(func=_cmd_scenarios, parser=p)
 
 
@@ -218,7 +221,8 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     command = "python -m otd_gym " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["scenarios"] else \
         f"python -m otd_gym scenarios --agents {args.agents} --out {args.out}"
     try:
-        result = run_table(agents, args.out, command, only=only, cycle_dirs=args.cycles_dir)
+        result = run_table(agents, args.out, command, only=only, cycle_dirs=args.cycles_dir,
+                           env_kwargs={"preview": True} if args.preview else None)
     except ValueError as exc:
         parser.error(str(exc))
     print(markdown(result))

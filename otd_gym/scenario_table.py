@@ -194,9 +194,15 @@ def _figure(sc: Scenario, series: dict[str, dict[str, np.ndarray]], path: Path) 
 
 
 def run_table(agents: Sequence[str], out: Path, command: str, only: Sequence[str] | None = None,
-              cycle_dirs: Sequence[str | Path] = (), progress: bool = True) -> dict[str, Any]:
-    """Run every scenario (or those named in ``only``) with every agent; write the outputs."""
+              cycle_dirs: Sequence[str | Path] = (), progress: bool = True,
+              env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run every scenario (or those named in ``only``) with every agent; write the outputs.
+    ``env_kwargs`` are added to every scenario's env (e.g. ``{"preview": True}``)."""
     scs = scenarios(cycle_dirs)
+    if env_kwargs:
+        from dataclasses import replace
+
+        scs = [replace(s, env_kwargs={**s.env_kwargs, **env_kwargs}) for s in scs]
     if only:
         known = {s.name for s in scs}
         bad = [n for n in only if n not in known]
