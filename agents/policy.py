@@ -29,11 +29,12 @@ class SB3Agent:
     deterministic) -> (action, state)``, with its normalisation and its residual."""
 
     def __init__(self, model: Any, norm: NormStats | None, residual: ResidualSpec, env: Any,
-                 name: str = "policy") -> None:
+                 name: str = "policy", n_obs: int | None = None) -> None:
         self.model = model
         self.norm = norm
         self.residual = residual
         self.name = name
+        self.n_obs = n_obs  # the policy reads the first n_obs entries (None: all)
         self._res = None
         if residual.active:
             from agents.residual import Residual
@@ -59,6 +60,8 @@ class SB3Agent:
 
     def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        if self.n_obs is not None:  # the base fields of a look-ahead observation
+            obs = np.asarray(obs)[..., :self.n_obs]
         if self._res is None:
             return self.model.predict(self.normalize_obs(obs), state=state, episode_start=episode_start,
                                       deterministic=deterministic)
@@ -86,17 +89,26 @@ def env_id_of(env: Any) -> str | None:
     return getattr(spec, "id", None)
 
 
+def policy_obs_size(cfg: RunConfig) -> int:
+    """Entries of the env observation the run was trained on (the look-ahead option adds some)."""
+    from otd_gym.envs import layout as L
+
+    return L.N_OBS_PREVIEW if cfg.env_kwargs.get("preview", False) else L.N_OBS
+
+
 def policy_spaces(cfg: RunConfig, env: Any) -> tuple[Any, Any]:
     """The observation and action spaces the policy was trained on (from the config)."""
-    if cfg.residual_spec.active:
-        from gymnasium import spaces
+    from gymnasium import spaces
 
+    from otd_gym.envs import spaces as S
+
+    n_obs = policy_obs_size(cfg)
+    if cfg.residual_spec.active:
         from agents.residual import action_size, residual_observation_space
 
-        n_obs = getattr(getattr(getattr(env, "unwrapped", env), "core", None), "n_obs", None)
         return (residual_observation_space(None, 1 if cfg.residual_distance_gain > 0 else 0, n_obs),
                 spaces.Box(-1.0, 1.0, shape=(action_size(str(cfg.residual_mode)),), dtype=np.float32))
-    return env.observation_space, env.action_space
+    return S.observation_space((n_obs,)), env.action_space
 
 
 def _custom_objects(model_zip: Path, cfg: RunConfig, env: Any) -> dict[str, Any]:
@@ -144,8 +156,9 @@ def load_policy(path: str | Path, env: Any, *, allow_env_mismatch: bool = False,
     normalisation statistics ``normalization.npz`` of a run with normalised observations)
     and :class:`EnvMismatchError` when ``env`` is not the env the run names, unless
     ``allow_env_mismatch`` (then it warns) or the run was trained on the task mixture
-    (:data:`GENERALIST_ENVS`: it is meant for every env), and when the env's look-ahead
-    option (``preview``) is not the run's.
+    (:data:`GENERALIST_ENVS`: it is meant for every env), and when the run observes the
+    look-ahead fields (``preview``) and the env has not; a run without them reads the base
+    fields of a look-ahead env.
     """
     import torch
 
@@ -167,10 +180,12 @@ def load_policy(path: str | Path, env: Any, *, allow_env_mismatch: bool = False,
     wants_preview = bool(cfg.env_kwargs.get("preview", False))
     core = getattr(getattr(env, "unwrapped", env), "core", None)
     has_preview = bool(getattr(getattr(core, "cfg", None), "preview", False))
-    if core is not None and wants_preview != has_preview:
-        raise EnvMismatchError(f"{path}: the policy observes {'with' if wants_preview else 'without'} the "
-                               f"look-ahead fields (preview={wants_preview} in config.json), the env "
-                               f"{'has' if has_preview else 'has not'}; make the env with preview={wants_preview}")
+    if core is not None and wants_preview and not has_preview:
+        raise EnvMismatchError(f"{path}: the policy observes the look-ahead fields (preview=True in "
+                               "config.json), the env has not; make the env with preview=True")
+    # a policy trained without the look-ahead reads the base fields of a look-ahead env
+    # (identical to the plain env's observation): every agent compared sees the same env
+    n_obs = policy_obs_size(cfg) if (core is not None and has_preview and not wants_preview) else None
     if got != cfg.env and cfg.env in GENERALIST_ENVS and str(got).startswith("otd_gym/"):
         pass  # trained on the task mixture: the one controller for every env
     elif got != cfg.env:
@@ -186,7 +201,7 @@ def load_policy(path: str | Path, env: Any, *, allow_env_mismatch: bool = False,
     if norm is not None and norm.mean.shape != want:
         raise RunFilesError(f"{run_dir / NORM}: statistics for {norm.mean.shape} observations, the policy "
                             f"sees {want}")
-    return SB3Agent(model, norm, cfg.residual_spec, env, name=f"{cfg.algo}:{run_dir.name}")
+    return SB3Agent(model, norm, cfg.residual_spec, env, name=f"{cfg.algo}:{run_dir.name}", n_obs=n_obs)
 
 
 __all__ = ["EnvMismatchError", "RunFilesError", "SB3Agent", "load_model", "load_policy"]

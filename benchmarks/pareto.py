@@ -60,9 +60,11 @@ def parse_extra(items: list[str]) -> list[tuple[str, str]]:
     return out
 
 
-def run_mu(mu: float, extra: list[tuple[str, str]]) -> list[dict]:
-    """One row per agent: label, kind (otd-w / other), w, and the metrics."""
-    kwargs = {"mu": mu}
+def run_mu(mu: float, extra: list[tuple[str, str]], preview: bool = False) -> list[dict]:
+    """One row per agent: label, kind (otd-w / other), w, and the metrics; ``preview``: the
+    env with the look-ahead observation for every agent (a policy without it reads the base
+    fields, which are the plain env's observation)."""
+    kwargs = {"mu": mu, "preview": True} if preview else {"mu": mu}
     env = make_env(ENV_ID, kwargs)
     rows = []
 
@@ -144,6 +146,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--agents", nargs="*", default=[], metavar="PATH_OR_LABEL=PATH",
                     help="extra trained agents (model .zip paths), optionally label=path")
     ap.add_argument("--out", default="docs/pareto")
+    ap.add_argument("--preview", action="store_true",
+                    help="the env with the look-ahead observation for every agent (a generalist needs it)")
     args = ap.parse_args(argv)
     for mu in args.mu:
         if not (0.0 < mu <= 1.2):
@@ -151,9 +155,9 @@ def main(argv: list[str] | None = None) -> int:
     extra = parse_extra(args.agents)
     cmd = "python benchmarks/pareto.py " + " ".join(
         ["--mu", *map(str, args.mu)] + (["--agents", *args.agents] if args.agents else [])
-        + ["--out", args.out])
+        + ["--out", args.out] + (["--preview"] if args.preview else []))
     print(cmd)
-    results = {mu: run_mu(mu, extra) for mu in args.mu}
+    results = {mu: run_mu(mu, extra, args.preview) for mu in args.mu}
     out = Path(args.out)
     md = ["# Energy vs yaw-rate tracking on the lane change", "",
           "Written by:", "", "```", shlex.join(shlex.split(cmd)), "```", "",

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from otd_gym.envs.layout import N_OBS, OBS_CLIP, OBS_FIELDS, WHEELS, obs_index, obs_scales
+from otd_gym.envs.layout import N_OBS, OBS_CLIP, OBS_FIELDS, OBS_FIELDS_PREVIEW, WHEELS, obs_index, obs_scales
 
 __all__ = ["OBS_CLIP", "OBS_FIELDS", "WHEELS", "action_space", "decode", "index", "markdown_table",
            "observation_space", "scales"]
@@ -32,9 +32,12 @@ def action_space(shape: tuple[int, ...] = (4,)) -> spaces.Box:
 
 
 def decode(obs: np.ndarray, obs_scales: np.ndarray) -> dict[str, np.ndarray]:
-    """Observation(s) (..., n_obs) back to SI quantities, keyed by field name."""
-    x = np.asarray(obs, dtype=float) * obs_scales
-    return {name: x[..., j] for j, (name, _, _, _) in enumerate(OBS_FIELDS)}
+    """Observation(s) (..., n_obs) back to SI quantities, keyed by field name (the base
+    fields, and the look-ahead ones when the observation has them)."""
+    obs = np.asarray(obs, dtype=float)
+    n = obs.shape[-1]
+    x = obs * np.asarray(obs_scales)[:n]
+    return {name: x[..., j] for j, (name, _, _, _) in enumerate(OBS_FIELDS_PREVIEW[:n])}
 
 
 def markdown_table() -> str:
