@@ -29,18 +29,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from otd_gym.metrics import J2951_KEYS
 from otd_gym.scenario_table import Scenario, run_one, scenarios
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_CYCLES = ROOT.parent / "shared" / "data" / "cycles"
 LANE_CHANGE = "lane_change_mu055"
 ROUTE_ROWS = ("route_urban", "route_rural", "route_motorway")
+TRACE_ROWS = ("nedc", "cycle_", "shared_", "route_")  # rows with a speed trace
 
 
 def rows(cycle_dir: Path = SHARED_CYCLES) -> list[Scenario]:
@@ -70,10 +71,10 @@ def floors(res: dict[str, dict[str, dict[str, Any]]], policy: str, trace_km: dic
         if otd.get("terminated"):
             continue
         keeps = not pol.get("terminated")
-        if "trace_valid" in otd and otd.get("trace_valid") is True and row.startswith(("nedc", "cycle_", "shared_",
-                                                                                        "route_")):
+        if otd.get("trace_valid") is True and row.startswith(TRACE_ROWS):
             keeps = keeps and pol.get("trace_valid") is True
-        add("1 control and trace", row, keeps, f"terminated {pol.get('terminated')}, trace_valid {pol.get('trace_valid')}")
+        add("1 control and trace", row, keeps,
+            f"terminated {pol.get('terminated')}, trace_valid {pol.get('trace_valid')}")
     if "nedc" in res:
         otd, pol = res["nedc"]["otd"], res["nedc"][policy]
         rel = _num(pol, "energy_kJ") / _num(otd, "energy_kJ") - 1.0
@@ -84,8 +85,8 @@ def floors(res: dict[str, dict[str, dict[str, Any]]], policy: str, trace_km: dic
         if row.startswith(("shared_", "route_")):
             otd, pol = runs["otd"], runs[policy]
             rel = _num(pol, "wh_per_km") / _num(otd, "wh_per_km") - 1.0
-            add("2 Wh/km below otd", row, rel < 0, f"Wh/km {_num(pol, 'wh_per_km'):.2f} vs {_num(otd, 'wh_per_km'):.2f} "
-                f"({100 * rel:+.2f} %)")
+            add("2 Wh/km below otd", row, rel < 0,
+                f"Wh/km {_num(pol, 'wh_per_km'):.2f} vs {_num(otd, 'wh_per_km'):.2f} ({100 * rel:+.2f} %)")
     if LANE_CHANGE in res:
         otd, pol = res[LANE_CHANGE]["otd"], res[LANE_CHANGE][policy]
         y = _num(pol, "yaw_rate_rmse") / _num(otd, "yaw_rate_rmse")
@@ -98,7 +99,8 @@ def floors(res: dict[str, dict[str, dict[str, Any]]], policy: str, trace_km: dic
     for row in ROUTE_ROWS:
         if row in res:
             otd, pol = res[row]["otd"], res[row][policy]
-            ok = _num(pol, "yaw_rate_rmse") < _num(otd, "yaw_rate_rmse") and _num(pol, "wh_per_km") < _num(otd, "wh_per_km")
+            ok = (_num(pol, "yaw_rate_rmse") < _num(otd, "yaw_rate_rmse")
+                  and _num(pol, "wh_per_km") < _num(otd, "wh_per_km"))
             add("3 route yaw and Wh/km", row, ok, f"yaw RMSE {_num(pol, 'yaw_rate_rmse'):.5f} vs "
                 f"{_num(otd, 'yaw_rate_rmse'):.5f}, Wh/km {_num(pol, 'wh_per_km'):.2f} vs {_num(otd, 'wh_per_km'):.2f}")
     return out
@@ -178,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
         cells = []
         for a in labels:
             m = runs[a]
-            tv = "" if not row.startswith(("nedc", "cycle_", "shared_", "route_")) else \
+            tv = "" if not row.startswith(TRACE_ROWS) else \
                 (" ✓" if m.get("trace_valid") else " ✗")
             cells.append(f"{_num(m, 'energy_kJ'):.2f} / {_num(m, 'wh_per_km'):.1f} / {_num(m, 'yaw_rate_rmse'):.4f}{tv}"
                          + (" †" if m.get("terminated") else ""))
@@ -189,8 +191,8 @@ def main(argv: list[str] | None = None) -> int:
     if "nedc" in res:
         for a in labels:
             m = res["nedc"][a]
-            md.append(f"| {a} | {_num(m, 'energy_kJ'):.2f} | " + " | ".join(
-                f"{_num(m, k):+.2f}" for k in ("er_pct", "dr_pct", "eer_pct", "ascr_pct", "iwr_pct", "rmsse_kmh")) + " |")
+            md.append(f"| {a} | {_num(m, 'energy_kJ'):.2f} | "
+                      + " | ".join(f"{_num(m, k):+.2f}" for k in J2951_KEYS) + " |")
     if args.with_dp:
         md += _dp_rows(res, list(policies))
     md.append("")
