@@ -35,8 +35,9 @@ def _id(d: Path) -> str:
     return f"{d.parent.name}/{d.name}"
 
 
-def test_thirteen_committed_runs():
-    assert len(RUNS) == 13, [_id(d) for d in RUNS]
+def test_thirteen_committed_specialist_runs_and_the_generalists():
+    assert len([d for d in RUNS if d.parent.name in HEADLINE]) == 13, [_id(d) for d in RUNS]
+    assert {d.parent.name for d in RUNS} <= {*HEADLINE, "generalist"}
 
 
 @pytest.mark.parametrize("run", [pytest.param(d, id=_id(d), marks=[pytest.mark.slow] if "Cycle" in d.parent.name
