@@ -178,6 +178,23 @@ def curves(task_dir: Path, task: str, runs: dict[str, list[Path]], otd: dict) ->
     return name
 
 
+def generalist_section(trained: Path) -> list[str]:
+    """The generalist's judgement (``python -m agents.judge`` writes ``generalist/JUDGE.md``:
+    every scenario row and shared cycle, the floors per seed, J2951 beside energy), its
+    headings one level down, and the lane-change Pareto figure where it has been drawn."""
+    judge = trained / "generalist" / "JUDGE.md"
+    if not judge.is_file():
+        return []
+    lines = [("#" + ln if ln.startswith("#") else ln) for ln in judge.read_text().splitlines()]
+    out = [lines[0].replace("## ", "## Generalist: ", 1) if lines else "## Generalist", *lines[1:], ""]
+    pareto = ROOT / "docs" / "pareto" / "pareto.png"
+    if pareto.is_file():
+        out += ["Energy against yaw-rate RMSE on the lane change, with OTD's w-front "
+                "(`docs/pareto/pareto.md` for its command and table):", "",
+                "![lane-change Pareto](../../docs/pareto/pareto.png)", ""]
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--trained", default=str(ROOT / "agents" / "trained"))
@@ -252,6 +269,7 @@ def main(argv: list[str] | None = None) -> int:
                 md.append(f"| {task}/{d.name} | {cfg.timesteps} | {cfg.train_minutes} | "
                           f"{policy_kind(cfg)} | `{cfg.command}` |")
         md.append("")
+    md += generalist_section(trained)
     (trained / "REPORT.md").write_text("\n".join(md) + "\n")
     (trained / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
     print("\n".join(md))
