@@ -396,6 +396,7 @@ _COLUMNS = (
     ("distance_km", "distance_km", "{:.4f}"), ("speed_rmse_kmh", "speed_rmse_kmh", "{:.4f}"),
     ("trace_valid", "trace_valid", None), ("yaw_rate_rmse", "yaw_rate_rmse", "{:.5f}"),
     ("max_abs_sideslip_rad", "max_abs_sideslip_rad", "{:.5f}"), ("path_rmse_m", "path_rmse_m", "{:.4f}"),
+    ("max_abs_lateral_accel_mps2", "max_abs_ay", "{:.3f}"),
 )
 # the SAE J2951 ratings: shown where the env has a speed trace (NaN, hence None, elsewhere)
 _J2951_COLUMNS = tuple((k, k, "{:.3f}") for k in J2951_KEYS)
