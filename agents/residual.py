@@ -29,7 +29,11 @@ ways to correct OTD (``mode``):
   outputs shifts the driver's target speed by ``scale * a_0`` [m/s] (as ``"speed"``, decided
   every step), the other four correct OTD's wheel actions by ``ACTION_SCALE * a_i`` (as
   ``"action"``): the policy chooses the speed inside the band and reshapes the torques
-  for yaw, OTD still allocates the driver's demand.
+  for yaw, OTD still allocates the driver's demand;
+* ``"speed+yaw"``: two outputs, the target-speed shift ``scale * a_0`` [m/s] and a shift of
+  the yaw-moment demand OTD allocates, ``YAW_SCALE * a_1`` [N m]: the torques stay OTD's
+  optimal allocation of the (driver's, corrected) demands, so the policy cannot spend
+  energy on wheel torques that fight each other.
 
 With ``scale = 0`` every mode is OTD exactly. The OTD is the baseline ``otd`` reading the
 same observation (nothing else).
@@ -44,14 +48,17 @@ from gymnasium import spaces
 
 from otd_gym.envs import spaces as S
 
-MODES = ("action", "axle", "demand", "speed", "speed+action")
+MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw")
 ACTION_SCALE = 0.25  # wheel-action correction per unit output in mode "speed+action"
+YAW_SCALE = 1000.0  # [N m] yaw-moment demand shift per unit output in mode "speed+yaw"
 _TD = S.index("driver_torque_demand")
+_MYAW = S.index("yaw_moment_demand")
+_MYAW_SCALE = float(S.OBS_FIELDS[_MYAW][1])  # [N m] per observation unit
 
 
 def action_size(mode: str) -> int:
     """Outputs of a residual policy in ``mode``."""
-    return {"demand": 1, "speed": 1, "speed+action": 5}.get(mode, 4)
+    return {"demand": 1, "speed": 1, "speed+action": 5, "speed+yaw": 2}.get(mode, 4)
 
 
 def residual_observation_space(n_envs: int | None = None, extra: int = 0, n_obs: int | None = None) -> spaces.Box:
@@ -96,7 +103,7 @@ class Residual:
         """Act on ``env`` (the "speed" modes write their target-speed shift into its core)."""
         core = getattr(getattr(env, "unwrapped", env), "core", None)
         self.n_obs = None if core is None else int(core.n_obs)
-        if self.mode in ("speed", "speed+action"):
+        if self.mode.startswith("speed"):
             self.core = core
 
     @property
@@ -146,6 +153,12 @@ class Residual:
                                                     self.core.v_offset.shape)
             a_otd = self.otd.predict(obs)[0]
             return np.clip(a_otd + ACTION_SCALE * corr[..., 1:], -1.0, 1.0).astype(np.float32)
+        if self.mode == "speed+yaw":
+            self.core.v_offset[:] = np.broadcast_to(self.scale * np.clip(corr[..., 0], -1.0, 1.0),
+                                                    self.core.v_offset.shape)
+            shifted = obs.copy()
+            shifted[..., _MYAW] = shifted[..., _MYAW] + YAW_SCALE / _MYAW_SCALE * np.clip(corr[..., 1], -1.0, 1.0)
+            return self.otd.predict(shifted)[0]
         if self.mode == "demand":
             shifted = obs.copy()
             # Td' = Td + scale a Td_scale, i.e. + scale a in the observation's own units

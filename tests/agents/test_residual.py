@@ -134,3 +134,30 @@ def test_speed_and_action_residual_is_otd_at_zero_and_does_both():
     a = r.act(obs, corr)
     assert env.unwrapped.core.v_offset[0] == pytest.approx(-0.5)
     assert np.allclose(a, np.clip(otd.predict(obs)[0] + ACTION_SCALE * corr[1:], -1, 1))
+
+
+def test_speed_and_yaw_residual_shifts_the_yaw_moment_otd_allocates():
+    import gymnasium as gym
+    import numpy as np
+
+    import otd_gym  # noqa: F401
+    from agents.residual import YAW_SCALE, Residual
+    from baselines.otd import OTD
+    from otd_gym.envs import spaces as S
+
+    env = gym.make("otd_gym/EVLaneChange-v0", preview=True)
+    r = Residual(env.unwrapped, 0.5, "speed+yaw")
+    assert r.action_space.shape == (2,)
+    obs, _ = env.reset(seed=0)
+    otd = OTD(env.unwrapped)
+    for _ in range(60):
+        obs, *_ = env.step(r.act(obs, np.zeros(2)))
+    assert np.array_equal(r.act(obs, np.zeros(2)), otd.predict(obs)[0])
+    a = r.act(obs, np.array([0.0, 1.0]))
+    shifted = obs.copy()
+    j = S.index("yaw_moment_demand")
+    shifted[j] += YAW_SCALE / S.OBS_FIELDS[j][1]
+    assert np.array_equal(a, otd.predict(shifted)[0])
+    # more yaw moment to the left: more torque on the right wheels than OTD gives
+    base = otd.predict(obs)[0]
+    assert (a[1] + a[3]) - (a[0] + a[2]) > (base[1] + base[3]) - (base[0] + base[2])
