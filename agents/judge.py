@@ -134,7 +134,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--agents", default="otd,even", help="baselines beside the policies (otd first)")
     p.add_argument("--only", default=None, help="comma-separated row names (default: all)")
     p.add_argument("--with-dp", action="store_true", help="add the dp oracle on NEDC and WLTC")
+    p.add_argument("--reuse", default=None, metavar="JSON",
+                   help="a judge.json of an earlier run: its cells (row, agent) are taken as they are and "
+                        "only the missing ones run (the runs are deterministic)")
     args = p.parse_args(argv)
+    old: dict[str, dict[str, Any]] = {}
+    if args.reuse:
+        old = json.loads(Path(args.reuse).read_text())["results"]
     runs_dir = Path(args.runs)
     policies = {d.name: str(d / "model.zip") for d in sorted(runs_dir.glob("*-seed*")) if (d / "model.zip").is_file()}
     if not policies:
@@ -153,6 +159,9 @@ def main(argv: list[str] | None = None) -> int:
     for sc in scs:
         res[sc.name] = {}
         for label, agent in [(b, b) for b in baselines] + list(policies.items()):
+            if label in old.get(sc.name, {}):
+                res[sc.name][label] = old[sc.name][label]
+                continue
             metrics, _ = run_one(sc, agent)
             res[sc.name][label] = metrics
         print(f"  {sc.name:28s} " + " ".join(f"{a}:{_num(m, 'energy_kJ'):.2f}kJ/{_num(m, 'yaw_rate_rmse'):.4f}"
