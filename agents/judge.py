@@ -106,7 +106,7 @@ def floors(res: dict[str, dict[str, dict[str, Any]]], policy: str, trace_km: dic
     return out
 
 
-def _dp_rows(res: dict[str, Any], agents: list[str]) -> list[str]:
+def _dp_rows(res: dict[str, Any], agents: list[str], old: dict[str, Any] | None = None) -> list[str]:
     """The oracle's NEDC and WLTC figures and the share of its saving each agent reaches."""
     from otd_gym.evaluate import evaluate
 
@@ -116,7 +116,7 @@ def _dp_rows(res: dict[str, Any], agents: list[str]) -> list[str]:
     for row, kw in (("nedc", {"cycle": "nedc"}), ("shared_wltc_3b", {"cycle": str(SHARED_CYCLES / "wltc_3b.csv")})):
         if row not in res:
             continue
-        dp = evaluate("dp", "otd_gym/EVCycle-v0", {**kw, "preview": True})["mean"]
+        dp = (old or {}).get(row, {}).get("dp") or evaluate("dp", "otd_gym/EVCycle-v0", {**kw, "preview": True})["mean"]
         res[row]["dp"] = {**dp, "oracle": True}
         e_otd = float(res[row]["otd"]["energy_kJ"])
         cells = []
@@ -203,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
             md.append(f"| {a} | {_num(m, 'energy_kJ'):.2f} | "
                       + " | ".join(f"{_num(m, k):+.2f}" for k in J2951_KEYS) + " |")
     if args.with_dp:
-        md += _dp_rows(res, list(policies))
+        md += _dp_rows(res, list(policies), old)
     md.append("")
     (runs_dir / "JUDGE.md").write_text("\n".join(md))
     from otd_gym.evaluate import to_jsonable
