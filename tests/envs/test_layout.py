@@ -101,12 +101,15 @@ def test_observation_size_comes_from_the_table():
     assert S.OBS_FIELDS is L.OBS_FIELDS
     # the kernel's write positions cover every field exactly once (per-wheel blocks: 4)
     blocks = {L.O_WHEEL_SPEED, L.O_SLIP_RATIO, L.O_SLIP_ANGLE, L.O_LOAD, L.O_MU, L.O_TMAX, L.O_TGEN}
+    # the look-ahead blocks (after the base fields): 3 times ahead, 4 distances ahead
+    ahead = {L.O_PV_SPEED: 3, L.O_PV_BAND_LO: 3, L.O_PV_BAND_HI: 3, L.O_PV_CURV: 4, L.O_PV_MU: 4, L.O_PV_GRADE: 4}
     positions = []
     for name in dir(L):
         if name.startswith("O_"):
             j = getattr(L, name)
-            positions += range(j, j + 4) if j in blocks else [j]
-    assert sorted(positions) == list(range(L.N_OBS))
+            positions += range(j, j + 4) if j in blocks else range(j, j + ahead[j]) if j in ahead else [j]
+    assert sorted(positions) == list(range(L.N_OBS_PREVIEW))
+    assert L.N_OBS_PREVIEW == L.N_OBS + len(L.PREVIEW_FIELDS) and min(ahead) == L.N_OBS
 
 
 def test_obs_scales_are_the_tables():
