@@ -204,6 +204,8 @@ def _add_scenarios(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--preview", action="store_true",
                    help="every env with the look-ahead observation (preview=True), for every agent: "
                         "what a policy trained with it (the generalist) needs")
+    p.add_argument("--allow-env-mismatch", action="store_true",
+                   help="run trained models on envs other than the one they were trained on (warns)")
     p.set_defaults(func=_cmd_scenarios, parser=p)
 
 
@@ -222,7 +224,8 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
         f"python -m otd_gym scenarios --agents {args.agents} --out {args.out}"
     try:
         result = run_table(agents, args.out, command, only=only, cycle_dirs=args.cycles_dir,
-                           env_kwargs={"preview": True} if args.preview else None)
+                           env_kwargs={"preview": True} if args.preview else None,
+                           allow_env_mismatch=args.allow_env_mismatch)
     except ValueError as exc:
         parser.error(str(exc))
     print(markdown(result))

@@ -127,14 +127,16 @@ def _label(agent: str) -> str:
     return agent
 
 
-def run_one(sc: Scenario, agent: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+def run_one(sc: Scenario, agent: str, allow_env_mismatch: bool = False) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """One deterministic episode (seed 0): its metrics and its time series (with the
     scenario's ``cones`` where it has them)."""
     env = gym.make(sc.env_id, **sc.env_kwargs)
     if sc.wrapper is not None:
         env = sc.wrapper(env)
     try:
-        pol = make_agent(agent, env)
+        is_model = Path(agent).suffix == ".zip" or Path(agent).is_dir()
+        pol = make_agent(agent, env, allow_env_mismatch=True) if (is_model and allow_env_mismatch) else \
+            make_agent(agent, env)
         keys = ("time_s", "yaw_rate", "yaw_rate_ref", "x_m", "y_m", "speed_mps")
         rows: dict[str, list[float]] = {k: [] for k in keys}
 
@@ -195,9 +197,10 @@ def _figure(sc: Scenario, series: dict[str, dict[str, np.ndarray]], path: Path) 
 
 def run_table(agents: Sequence[str], out: Path, command: str, only: Sequence[str] | None = None,
               cycle_dirs: Sequence[str | Path] = (), progress: bool = True,
-              env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+              env_kwargs: dict[str, Any] | None = None, allow_env_mismatch: bool = False) -> dict[str, Any]:
     """Run every scenario (or those named in ``only``) with every agent; write the outputs.
-    ``env_kwargs`` are added to every scenario's env (e.g. ``{"preview": True}``)."""
+    ``env_kwargs`` are added to every scenario's env (e.g. ``{"preview": True}``);
+    ``allow_env_mismatch``: trained models run on envs other than their own (with a warning)."""
     scs = scenarios(cycle_dirs)
     if env_kwargs:
         from dataclasses import replace
@@ -217,7 +220,7 @@ def run_table(agents: Sequence[str], out: Path, command: str, only: Sequence[str
         runs, series = {}, {}
         for agent in agents:
             t = time.time()
-            metrics, s = run_one(sc, agent)
+            metrics, s = run_one(sc, agent, allow_env_mismatch)
             metrics["wall_s"] = round(time.time() - t, 2)
             runs[_label(agent)] = metrics
             series[_label(agent)] = s
