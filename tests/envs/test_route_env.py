@@ -12,26 +12,12 @@ import numpy as np
 import pytest
 
 import otd_gym  # noqa: F401
+from benchmarks.route_physics import drive  # noqa: E402  (the figures the benchmark prints)
 from otd_gym.agent_registry import make_agent
 from otd_gym.params import G
 from otd_gym.physics import vehicle as V
 from otd_gym.rollout import rollout
 from otd_gym.scenarios.routes import BUILTIN_ROUTES, Route
-
-
-def drive(route, agent: str = "even", **kw):
-    """Run one episode; returns the env, the infos (reset first) and the state rows."""
-    env = gym.make("otd_gym/EVRoute-v0", route=route, **kw).unwrapped
-    ag = make_agent(agent, env)
-    obs, info = env.reset(seed=0)
-    infos, states = [info], [env.core.state[0].copy()]
-    while True:
-        a, _ = ag.predict(obs, deterministic=True)
-        obs, _, te, tr, info = env.step(a)
-        infos.append(info)
-        states.append(env.core.state[0].copy())
-        if te or tr:
-            return env, infos, np.array(states)
 
 
 def column(infos, key: str) -> np.ndarray:
