@@ -41,3 +41,16 @@ def test_every_row_runs_with_the_look_ahead():
     scs = rows()
     assert {"nedc", "lane_change_mu055", "route_urban", "route_rural", "route_motorway"} <= {s.name for s in scs}
     assert all(s.env_kwargs.get("preview") is True for s in scs)
+
+
+def test_report_rewrites_only_the_generalist_section(tmp_path):
+    from agents.report import main
+
+    (tmp_path / "generalist").mkdir()
+    (tmp_path / "REPORT.md").write_text("# Trained policies against OTD\n\n## EVCycle-v0\n\nrows\n")
+    (tmp_path / "generalist" / "JUDGE.md").write_text("# The generalist against OTD\n\n## Floors\n\n| a |\n")
+    for _ in range(2):  # idempotent: the section is replaced, not appended again
+        assert main(["--trained", str(tmp_path), "--generalist-only"]) == 0
+    text = (tmp_path / "REPORT.md").read_text()
+    assert text.startswith("# Trained policies against OTD\n\n## EVCycle-v0\n\nrows\n\n## Generalist: ")
+    assert text.count("## Generalist: ") == 1 and "### Floors" in text
