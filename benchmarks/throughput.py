@@ -82,24 +82,32 @@ def single_env_rate(env, n_steps, seed=0):
     return n_steps / best_of(loop)
 
 
-def nedc_wall_time(env, action_value=0.1):
-    """Wall time [s] of one whole episode with a constant action; returns (time, steps)."""
-    a = np.full(4, action_value, np.float32)
+def _warm_up(env, a):
     env.reset(seed=0)
     for _ in range(50):
         env.step(a)
+
+
+def _episode(env, a):
+    """One whole episode from reset with the constant action ``a``: (steps, terminated)."""
+    env.reset(seed=0)
+    step = env.step
+    n = 0
+    while True:
+        _, _, te, tr, _ = step(a)
+        n += 1
+        if te or tr:
+            return n, te
+
+
+def nedc_wall_time(env, action_value=0.1):
+    """Wall time [s] of one whole episode with a constant action; returns (time, steps)."""
+    a = np.full(4, action_value, np.float32)
+    _warm_up(env, a)
     counter = {}
 
     def episode():
-        env.reset(seed=0)
-        step = env.step
-        n = 0
-        while True:
-            _, _, te, tr, _ = step(a)
-            n += 1
-            if te or tr:
-                break
-        counter["n"] = n
+        counter["n"] = _episode(env, a)[0]
 
     return best_of(episode), counter["n"]
 
@@ -113,22 +121,12 @@ def episode_sim_rates(envs, action_value=0.1, repeats=REPEATS):
     best = {name: float("inf") for name in envs}
     steps, ended = {}, {}
     for env in envs.values():  # warm-up (numba, caches)
-        env.reset(seed=0)
-        for _ in range(50):
-            env.step(a)
+        _warm_up(env, a)
     for _ in range(repeats):
         for name, env in envs.items():
             t0 = time.perf_counter()
-            env.reset(seed=0)
-            step = env.step
-            n = 0
-            while True:
-                _, _, te, tr, _ = step(a)
-                n += 1
-                if te or tr:
-                    break
+            steps[name], ended[name] = _episode(env, a)
             best[name] = min(best[name], time.perf_counter() - t0)
-            steps[name], ended[name] = n, te
     return {name: (steps[name] * env.unwrapped.core.cfg.control_dt / best[name], best[name], steps[name],
                    ended[name]) for name, env in envs.items()}
 

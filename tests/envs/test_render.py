@@ -124,8 +124,8 @@ def test_cones_are_drawn_as_orange_triangles():
     assert not np.array_equal(plain, with_cones)
 
 
-def test_render_time(capsys):
-    env = gym.make(LC, render_mode="rgb_array")
+def _print_frame_times(env, label, capsys):
+    """Time 20 frames after 100 steps and print the median and the worst (a figure, not a bound)."""
     _frames(env, 100)
     ts = []
     for _ in range(20):
@@ -133,8 +133,12 @@ def test_render_time(capsys):
         env.render()
         ts.append(time.perf_counter() - t0)
     with capsys.disabled():
-        print(f"\n[EVEnv.render rgb_array 480x640] median {1e3 * np.median(ts):.2f} ms, "
+        print(f"\n[EVEnv.render rgb_array 480x640{label}] median {1e3 * np.median(ts):.2f} ms, "
               f"max {1e3 * max(ts):.2f} ms per frame")
+
+
+def test_render_time(capsys):
+    _print_frame_times(gym.make(LC, render_mode="rgb_array"), "", capsys)
 
 
 def test_record_video_writes_a_file(tmp_path):
@@ -239,13 +243,4 @@ def test_route_wet_stretch_is_tinted_only_when_the_road_sets_mu():
 
 
 def test_route_render_time(capsys):
-    env = gym.make(ROUTE, route="urban", render_mode="rgb_array")
-    _frames(env, 100)
-    ts = []
-    for _ in range(20):
-        t0 = time.perf_counter()
-        env.render()
-        ts.append(time.perf_counter() - t0)
-    with capsys.disabled():
-        print(f"\n[EVEnv.render rgb_array 480x640, route urban] median {1e3 * np.median(ts):.2f} ms, "
-              f"max {1e3 * max(ts):.2f} ms per frame")
+    _print_frame_times(gym.make(ROUTE, route="urban", render_mode="rgb_array"), ", route urban", capsys)
