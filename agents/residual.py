@@ -148,14 +148,13 @@ class Residual:
             decide = self.core.kidx % self.hold == 0
             self.core.v_offset[decide] = np.broadcast_to(new, self.core.v_offset.shape)[decide]
             return self.otd.predict(obs)[0]
-        if self.mode == "speed+action":
+        if self.mode in ("speed+action", "speed+yaw"):  # output 0: the target-speed shift, every step
             self.core.v_offset[:] = np.broadcast_to(self.scale * np.clip(corr[..., 0], -1.0, 1.0),
                                                     self.core.v_offset.shape)
+        if self.mode == "speed+action":
             a_otd = self.otd.predict(obs)[0]
             return np.clip(a_otd + ACTION_SCALE * corr[..., 1:], -1.0, 1.0).astype(np.float32)
         if self.mode == "speed+yaw":
-            self.core.v_offset[:] = np.broadcast_to(self.scale * np.clip(corr[..., 0], -1.0, 1.0),
-                                                    self.core.v_offset.shape)
             shifted = obs.copy()
             shifted[..., _MYAW] = shifted[..., _MYAW] + YAW_SCALE / _MYAW_SCALE * np.clip(corr[..., 1], -1.0, 1.0)
             return self.otd.predict(shifted)[0]

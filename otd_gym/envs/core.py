@@ -161,6 +161,15 @@ def road_inputs(st: np.ndarray, p: np.ndarray, sm: np.ndarray, path: np.ndarray,
 
 
 @njit(cache=True)
+def _segment(road: np.ndarray, n: int, x: float) -> int:
+    """The friction table's segment (``road[0, j]`` its start x [m]) that holds ``x``."""
+    j = 0
+    while j + 1 < n and road[0, j + 1] <= x:
+        j += 1
+    return j
+
+
+@njit(cache=True)
 def road_mu(st: np.ndarray, p: np.ndarray, sm: np.ndarray, road: np.ndarray, mu: np.ndarray) -> None:
     """Each wheel's mu from the road table: ``road[0, j]`` the start x [m] of segment j,
     ``road[1, j]`` / ``road[2, j]`` its mu on the left (FL, RL) / right (FR, RR) side."""
@@ -168,10 +177,7 @@ def road_mu(st: np.ndarray, p: np.ndarray, sm: np.ndarray, road: np.ndarray, mu:
     c = math.cos(st[V.S_PSI])
     for i in range(4):
         xw = st[V.S_X] + (p[V.P_A] if i < 2 else -p[V.P_B]) * c
-        j = 0
-        while j + 1 < n and road[0, j + 1] <= xw:
-            j += 1
-        mu[i] = road[1 + (i % 2), j]
+        mu[i] = road[1 + (i % 2), _segment(road, n, xw)]
 
 
 # ---- the parts of a step, in the order post_step calls them -------------------------------
@@ -417,9 +423,7 @@ def observe_ahead(si: np.ndarray, cp: np.ndarray, st: np.ndarray, vref: np.ndarr
                 kappa = (yp - 2.0 * y0 + ym) / (h * h) / (1.0 + d1 * d1) ** 1.5
             nr = int(sm[L.SM_ROAD_N])
             if nr > 0:
-                i = 0
-                while i + 1 < nr and road[0, i + 1] <= xd:
-                    i += 1
+                i = _segment(road, nr, xd)
                 mu_d = 0.5 * (road[1, i] + road[2, i])
         si[L.O_PV_CURV + j] = kappa
         si[L.O_PV_MU + j] = mu_d
