@@ -24,6 +24,7 @@ from otd_gym.params import SimParams
 from otd_gym.scenarios import manoeuvres as MN
 from otd_gym.scenarios.cycles import DriveCycle
 from otd_gym.scenarios.manoeuvres import LaneChange
+from otd_gym.scenarios.routes import BUILTIN_ROUTES
 
 _PHYS_DT = SimParams().physics_dt
 
@@ -287,10 +288,10 @@ def make_route(
                                 ("preview_s", preview_s, 0.05, 3.0), ("preview_min", preview_min, 0.5, 50.0)):
         if not (isinstance(value, (int, float)) and not isinstance(value, bool) and lo <= value <= hi):
             raise ValueError(f"{name} = {value!r}; allowed: a number in [{lo:g}, {hi:g}]")
-    if isinstance(route, (str, Path)) and str(route) not in ("random", "urban", "rural", "motorway") \
-            and not Path(route).is_file():
-        raise ValueError(f"route = {route!r}; allowed: 'urban', 'rural', 'motorway', 'random', or the path "
-                         "of an existing CSV (distance_m,curvature_1pm[,mu][,grade_pct][,speed_limit_kmh])")
+    names = (*BUILTIN_ROUTES, "random")
+    if isinstance(route, (str, Path)) and str(route) not in names and not Path(route).is_file():
+        raise ValueError(f"route = {route!r}; allowed: {', '.join(map(repr, names))}, or the path of an existing "
+                         "CSV (distance_m,curvature_1pm[,mu][,grade_pct][,speed_limit_kmh])")
     w = _weights(w_energy, w_speed, w_yaw, w_sideslip, w_termination, w_trace, w_progress)
     cfg, mu_arr = build_config(mu=0.8 if mu is None else mu, regen=regen, control_dt=control_dt,
                                physics_dt=physics_dt, vehicle=vehicle, tyre=tyre, motor=motor, weights=w,
