@@ -104,9 +104,10 @@ def policy_spaces(cfg: RunConfig, env: Any) -> tuple[Any, Any]:
 
     n_obs = policy_obs_size(cfg)
     if cfg.residual_spec.active:
-        from agents.residual import action_size, residual_observation_space
+        from agents.residual import action_size, extra_entries, residual_observation_space
 
-        return (residual_observation_space(None, 1 if cfg.residual_distance_gain > 0 else 0, n_obs),
+        extra = extra_entries(str(cfg.residual_mode), cfg.residual_distance_gain)
+        return (residual_observation_space(None, extra, n_obs),
                 spaces.Box(-1.0, 1.0, shape=(action_size(str(cfg.residual_mode)),), dtype=np.float32))
     return S.observation_space((n_obs,)), env.action_space
 

@@ -33,7 +33,15 @@ ways to correct OTD (``mode``):
 * ``"speed+yaw"``: two outputs, the target-speed shift ``scale * a_0`` [m/s] and a shift of
   the yaw-moment demand OTD allocates, ``YAW_SCALE * a_1`` [N m]: the torques stay OTD's
   optimal allocation of the (driver's, corrected) demands, so the policy cannot spend
-  energy on wheel torques that fight each other.
+  energy on wheel torques that fight each other;
+* ``"plan+yaw"``: ``"speed+yaw"`` on top of the eco speed planner distilled from the dp
+  oracle (:mod:`agents.planner`, read from ``agents/trained/generalist/planner``; it needs
+  the look-ahead observation, ``preview=True``): the driver's target shift is
+  ``guard(p + scale * a_0 - g e)`` with ``p`` the planner's offset [m/s], ``g`` its distance
+  keeper (:data:`agents.planner.DISTANCE_GAIN`, ``e`` as above) and the guard the band part
+  the look-ahead shows (:meth:`agents.planner.Planner.guard`, documented clipping); output 1
+  shifts the yaw-moment demand as in ``"speed+yaw"``. The policy sees ``p`` as an extra
+  (last) entry. With both outputs 0 this is OTD driving the planner's speed profile.
 
 With ``scale = 0`` every mode is OTD exactly. The OTD is the baseline ``otd`` reading the
 same observation (nothing else).
@@ -48,7 +56,7 @@ from gymnasium import spaces
 
 from otd_gym.envs import spaces as S
 
-MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw")
+MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw")
 ACTION_SCALE = 0.25  # wheel-action correction per unit output in mode "speed+action"
 YAW_SCALE = 1000.0  # [N m] yaw-moment demand shift per unit output in mode "speed+yaw"
 _TD = S.index("driver_torque_demand")
@@ -58,7 +66,13 @@ _MYAW_SCALE = float(S.OBS_FIELDS[_MYAW][1])  # [N m] per observation unit
 
 def action_size(mode: str) -> int:
     """Outputs of a residual policy in ``mode``."""
-    return {"demand": 1, "speed": 1, "speed+action": 5, "speed+yaw": 2}.get(mode, 4)
+    return {"demand": 1, "speed": 1, "speed+action": 5, "speed+yaw": 2, "plan+yaw": 2}.get(mode, 4)
+
+
+def extra_entries(mode: str, distance_gain: float = 0.0) -> int:
+    """Entries a residual in ``mode`` appends after the OTD action (the distance error with a
+    distance keeper in mode "speed", the planner's offset in mode "plan+yaw")."""
+    return 1 if (distance_gain > 0 or mode == "plan+yaw") else 0
 
 
 def residual_observation_space(n_envs: int | None = None, extra: int = 0, n_obs: int | None = None) -> spaces.Box:
@@ -97,14 +111,25 @@ class Residual:
         self.hold = hold
         self.distance_gain = float(distance_gain)
         self.core = None
+        self.planner = None
+        if mode == "plan+yaw":
+            from agents.planner import Planner
+
+            self.planner = Planner.load()
         self.bind(env)
 
     def bind(self, env: Any) -> None:
         """Act on ``env`` (the "speed" modes write their target-speed shift into its core)."""
         core = getattr(getattr(env, "unwrapped", env), "core", None)
         self.n_obs = None if core is None else int(core.n_obs)
-        if self.mode.startswith("speed"):
+        if self.mode.startswith("speed") or self.mode == "plan+yaw":
             self.core = core
+        if self.planner is not None and self.n_obs is not None:
+            from otd_gym.envs import layout as L
+
+            if self.n_obs != L.N_OBS_PREVIEW:
+                raise ValueError(f"residual mode 'plan+yaw': the env observation has {self.n_obs} entries; "
+                                 f"allowed: {L.N_OBS_PREVIEW} (make the env with preview=True)")
 
     @property
     def action_space(self) -> spaces.Box:
@@ -112,7 +137,7 @@ class Residual:
 
     @property
     def extra_obs(self) -> int:
-        return 1 if self.distance_gain > 0 else 0
+        return extra_entries(self.mode, self.distance_gain)
 
     def observation_space(self, n_envs: int | None = None) -> spaces.Box:
         return residual_observation_space(n_envs, self.extra_obs, self.n_obs)
@@ -130,6 +155,9 @@ class Residual:
         distance error / 10 m with a distance keeper; ``e`` [m] overrides it, for a last
         observation whose car has been reset already)."""
         x = augment(obs, self.otd.predict(obs)[0])
+        if self.planner is not None:
+            p = np.asarray(self.planner.offset(obs), np.float32)
+            return np.concatenate([x, p[..., None]], axis=-1).astype(np.float32)
         if self.distance_gain > 0:
             e = (self.distance_error() if e is None else np.asarray(e, float)) / 10.0
             e = e.reshape(-1)[0] if x.ndim == 1 else e
@@ -151,10 +179,16 @@ class Residual:
         if self.mode in ("speed+action", "speed+yaw"):  # output 0: the target-speed shift, every step
             self.core.v_offset[:] = np.broadcast_to(self.scale * np.clip(corr[..., 0], -1.0, 1.0),
                                                     self.core.v_offset.shape)
+        if self.mode == "plan+yaw":
+            from agents.planner import DISTANCE_GAIN
+
+            shift = self.planner.offset(obs) + self.scale * np.clip(corr[..., 0], -1.0, 1.0)
+            shift = self.planner.guard(obs, shift - DISTANCE_GAIN * self.distance_error().reshape(np.shape(shift)))
+            self.core.v_offset[:] = np.broadcast_to(shift, self.core.v_offset.shape)
         if self.mode == "speed+action":
             a_otd = self.otd.predict(obs)[0]
             return np.clip(a_otd + ACTION_SCALE * corr[..., 1:], -1.0, 1.0).astype(np.float32)
-        if self.mode == "speed+yaw":
+        if self.mode in ("speed+yaw", "plan+yaw"):
             shifted = obs.copy()
             shifted[..., _MYAW] = shifted[..., _MYAW] + YAW_SCALE / _MYAW_SCALE * np.clip(corr[..., 1], -1.0, 1.0)
             return self.otd.predict(shifted)[0]

@@ -1,0 +1,281 @@
+"""An eco speed planner distilled from the ``dp (oracle)``: the speed profile a car can plan
+from its electronic horizon.
+
+The ``dp`` reference knows the whole trace and finds the least-energy speed profile inside
+the tolerance band. A car knows only what its look-ahead shows (``preview=True``: the
+reference speed 0, 0.5, 1, 2, 5, 10 and 20 s ahead and the band's limits 5, 10 and 20 s
+ahead). The planner is a small network fitted, by regression, to the dp's offset from the
+trace, ``d(t) = v_dp(t + dt) - v_ref(t + dt)``, as a function of those 13 look-ahead
+entries alone: it reads the trace, never the car, so a planner's error does not feed back
+into what it sees (no drift from states it was not fitted on).
+
+Training data (never the cycles of ``shared/data`` nor the built-in roads): 120 s windows
+of NEDC and synthetic 200 s cycles (:func:`otd_gym.scenarios.cycles.random_cycle`), drawn
+from seeded resets of ``otd_gym/EVCycle-v0``; each trace's dp solution uses a band shrunk
+by :data:`DP_MARGIN_KMH` so that a follower with a small lag stays inside the real band.
+
+At run time (:class:`Planner`):
+
+* ``offset(obs)`` [m/s]: the network's offset, ``SHIFT_MAX * tanh(net(x))``;
+* ``guard(obs, shift)``: the target shift limited to the part of the band the look-ahead
+  shows, ``min(v_ref(t .. t+1 s)) - w <= v_ref(t) + shift <= max(v_ref(t .. t+1 s)) + w``
+  with ``w = 2 km/h - GUARD_MARGIN_KMH`` (from the reference now, 0.5 s and 1 s ahead; the
+  band is +-2 km/h around the trace within +-1 s, so this is inside it). Documented
+  clipping, applied by the residual mode ``"plan+yaw"`` (:mod:`agents.residual`) to the
+  sum of the planner's offset, the learned correction and the distance keeper.
+
+Build the planner (about 10 minutes here; it is committed with its report)::
+
+    python -m agents.planner --out agents/trained/generalist/planner
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from otd_gym.envs import layout as L
+
+FEATURES = ("speed_ref", "speed_ref_0.5s", "speed_ref_1s", "speed_ref_2s",
+            *[f"{kind}_{t:g}s" for kind in ("speed_ref", "band_lo", "band_hi") for t in L.PREVIEW_TIMES_S])
+FEATURE_INDEX = np.array([L.obs_index(name) for name in FEATURES])
+_NOW = [L.obs_index(n) for n in ("speed_ref", "speed_ref_0.5s", "speed_ref_1s")]
+_SCALE_NOW = np.array([float(L.OBS_FIELDS_PREVIEW[j][1]) for j in _NOW])
+SHIFT_MAX = 1.5  # [m/s] largest offset the network gives
+DP_MARGIN_KMH = 0.7  # the dp's band shrink for the training profiles
+GUARD_MARGIN_KMH = 0.7  # the run-time guard's distance to the band's edge
+DISTANCE_GAIN = 0.02  # [1/s] distance keeper of the residual mode "plan+yaw"
+HIDDEN = (64, 64)
+DEFAULT_DIR = Path(__file__).resolve().parent / "trained" / "generalist" / "planner"
+FILE = "planner.npz"
+
+
+def guard_bounds(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest and highest target shift [m/s] the guard allows, per observation."""
+    v = np.asarray(obs, float)[..., _NOW] * _SCALE_NOW
+    w = (2.0 - GUARD_MARGIN_KMH) / 3.6
+    return v.min(axis=-1) - w - v[..., 0], v.max(axis=-1) + w - v[..., 0]
+
+
+class Planner:
+    """The distilled planner (module docstring): a tanh MLP on :data:`FEATURES`."""
+
+    def __init__(self, weights: list[np.ndarray], mean: np.ndarray, std: np.ndarray,
+                 meta: dict[str, Any] | None = None) -> None:
+        if len(weights) % 2 or len(weights) < 2:
+            raise ValueError(f"planner weights: {len(weights)} arrays; allowed: W, b pairs")
+        if weights[0].shape[1] != len(FEATURES) or mean.shape != (len(FEATURES),):
+            raise ValueError(f"planner input width {weights[0].shape[1]}; allowed: {len(FEATURES)} "
+                             f"({', '.join(FEATURES)})")
+        self.weights = [np.asarray(w, np.float64) for w in weights]
+        self.mean = np.asarray(mean, np.float64)
+        self.std = np.asarray(std, np.float64)
+        self.meta = dict(meta or {})
+
+    @classmethod
+    def load(cls, path: str | Path = DEFAULT_DIR) -> Planner:
+        p = Path(path)
+        p = p / FILE if p.is_dir() or p.suffix != ".npz" else p
+        if not p.is_file():
+            raise FileNotFoundError(f"planner file {str(p)!r} not found; build it with "
+                                    f"`python -m agents.planner --out {p.parent}`")
+        with np.load(p, allow_pickle=False) as z:
+            n = int(z["n_layers"])
+            weights = [z[f"{kind}{i}"] for i in range(n) for kind in ("W", "b")]
+            meta = json.loads(str(z["meta"])) if "meta" in z else {}
+            return cls(weights, z["mean"], z["std"], meta)
+
+    def save(self, path: str | Path) -> Path:
+        p = Path(path)
+        p.mkdir(parents=True, exist_ok=True)
+        arrays = {f"{'W' if j % 2 == 0 else 'b'}{j // 2}": w for j, w in enumerate(self.weights)}
+        tmp = p / f".{FILE}.tmp.npz"
+        np.savez(tmp, n_layers=len(self.weights) // 2, mean=self.mean, std=self.std,
+                 meta=json.dumps(self.meta), **arrays)
+        tmp.replace(p / FILE)
+        return p / FILE
+
+    def features(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs)
+        if obs.shape[-1] != L.N_OBS_PREVIEW:
+            raise ValueError(f"planner: observation of {obs.shape[-1]} entries; allowed: "
+                             f"{L.N_OBS_PREVIEW} (an env made with preview=True)")
+        return obs[..., FEATURE_INDEX]
+
+    def offset(self, obs: np.ndarray) -> np.ndarray:
+        """The planned offset from the trace [m/s], per observation."""
+        x = (self.features(obs).astype(np.float64) - self.mean) / self.std
+        n = len(self.weights) // 2
+        for i in range(n):
+            x = x @ self.weights[2 * i].T + self.weights[2 * i + 1]
+            if i < n - 1:
+                x = np.tanh(x)
+        return SHIFT_MAX * np.tanh(x[..., 0])
+
+    @staticmethod
+    def guard(obs: np.ndarray, shift: np.ndarray) -> np.ndarray:
+        lo, hi = guard_bounds(obs)
+        return np.clip(shift, lo, hi)
+
+
+class PlannerAgent:
+    """The agent ``planner``: OTD driving the planner's guarded speed profile, nothing learned
+    by RL on top (the residual mode ``"plan+yaw"`` with both outputs 0). It reads the env's
+    observation only and needs the look-ahead (``preview=True``).
+
+        python -m otd_gym evaluate --agent planner --env otd_gym/EVCycle-v0 --env-kwargs preview=true
+    """
+
+    name = "planner"
+
+    def __init__(self, env: Any, path: str | Path = DEFAULT_DIR) -> None:
+        from agents.residual import Residual
+
+        self.path = Path(path)
+        self._res = Residual(env, 0.5, "plan+yaw")
+        if self.path != DEFAULT_DIR:
+            self._res.planner = Planner.load(self.path)
+
+    def bind(self, env: Any) -> None:
+        self._res.bind(env)
+
+    def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        obs = np.asarray(obs, np.float32)
+        return self._res.act(obs, np.zeros(obs.shape[:-1] + (2,))), state
+
+
+def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH,
+            log: Any = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """Look-ahead features and dp offsets of the traces of ``seeds`` (``kind``: "nedc" for
+    120 s NEDC windows, "random" for synthetic 200 s cycles); the env steps with OTD (the
+    features depend on the trace only). Returns X, y and the number of traces skipped (no
+    feasible dp profile inside the shrunk band)."""
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401  (registers the envs)
+    from baselines.dp import DP
+    from baselines.otd import OTD
+    from otd_gym.envs import core as C
+
+    if kind not in ("nedc", "random"):
+        raise ValueError(f"kind = {kind!r}; allowed: nedc, random")
+    kw = {"cycle": "nedc", "window_s": 120.0} if kind == "nedc" else {"cycle": "random", "window_s": 200.0}
+    env = gym.make("otd_gym/EVCycle-v0", preview=True, **kw)
+    dp = DP(env, margin_kmh=margin_kmh, cache=False)
+    otd = OTD(env)
+    xs, ys, skipped = [], [], 0
+    for seed in seeds:
+        obs, _ = env.reset(seed=int(seed))
+        dp.bind(env)
+        core = env.unwrapped.core
+        try:
+            sol = dp.solution(0)
+        except ValueError:
+            skipped += 1
+            continue
+        n = int(core.length[0])
+        dt = float(core.cp[C.CP_DT])
+        vref = core.vref[0, : n + 1].copy()
+        k1 = np.minimum(np.arange(n) + 1, n)
+        target = np.where(vref[k1] > 0.0, sol.speed_at(k1 * dt) - vref[k1], 0.0)
+        feats = [obs[FEATURE_INDEX]]
+        done = False
+        while not done and len(feats) < n:
+            obs, _, term, trunc, _ = env.step(otd.predict(obs)[0])
+            done = term or trunc
+            feats.append(obs[FEATURE_INDEX])
+        xs.append(np.array(feats, np.float32))
+        ys.append(target[: len(feats)].astype(np.float32))
+        if log is not None:
+            print(f"{kind} seed {seed}: {len(feats)} steps", file=log, flush=True)
+    env.close()
+    return np.concatenate(xs), np.concatenate(ys), skipped
+
+
+def fit(x: np.ndarray, y: np.ndarray, epochs: int = 15, seed: int = 0, log: Any = None
+        ) -> tuple[Planner, dict[str, float]]:
+    """Least-squares fit of the planner to (features, offsets); a tenth held out."""
+    import torch
+    from torch import nn
+
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    mean, std = x.mean(0).astype(np.float64), x.std(0).astype(np.float64) + 1e-3
+    xn = torch.tensor((x - mean) / std, dtype=torch.float32)
+    yt = torch.tensor(np.clip(y, -SHIFT_MAX, SHIFT_MAX) / SHIFT_MAX, dtype=torch.float32)
+    layers: list[nn.Module] = []
+    width = x.shape[1]
+    for h in HIDDEN:
+        layers += [nn.Linear(width, h), nn.Tanh()]
+        width = h
+    net = nn.Sequential(*layers, nn.Linear(width, 1))
+    opt = torch.optim.Adam(net.parameters(), 1e-3)
+    idx = rng.permutation(len(xn))
+    n_val = len(idx) // 10
+    val, train = idx[:n_val], idx[n_val:]
+    for ep in range(epochs):
+        order = rng.permutation(train)
+        for i in range(0, len(order), 1024):
+            b = order[i:i + 1024]
+            loss = ((torch.tanh(net(xn[b])[:, 0]) - yt[b]) ** 2).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            rmse = float(SHIFT_MAX * ((torch.tanh(net(xn[val])[:, 0]) - yt[val]) ** 2).mean().sqrt())
+        if log is not None:
+            print(f"epoch {ep}: held-out RMSE {rmse:.4f} m/s", file=log, flush=True)
+    weights = [p.detach().numpy().astype(np.float64) for p in net.parameters()]
+    stats = {"val_rmse_mps": rmse, "target_rms_mps": float(np.sqrt(np.mean(y[val] ** 2))),
+             "samples": int(len(xn)), "epochs": int(epochs)}
+    return Planner(weights, mean, std), stats
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m agents.planner", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(DEFAULT_DIR), help="folder for planner.npz and report.json")
+    ap.add_argument("--nedc-windows", type=int, default=120, help="NEDC 120 s windows (seeds 0..N-1)")
+    ap.add_argument("--random-cycles", type=int, default=200, help="synthetic 200 s cycles (seeds 0..N-1)")
+    ap.add_argument("--epochs", type=int, default=15)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    for name in ("nedc_windows", "random_cycles", "epochs"):
+        if getattr(args, name) < (1 if name == "epochs" else 0):
+            ap.error(f"--{name.replace('_', '-')} = {getattr(args, name)}; allowed: an integer >= "
+                     f"{1 if name == 'epochs' else 0}")
+    if args.nedc_windows + args.random_cycles == 0:
+        ap.error("--nedc-windows and --random-cycles are both 0; allowed: at least one trace")
+    import torch
+
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    parts, skipped = [], {}
+    for kind, n in (("nedc", args.nedc_windows), ("random", args.random_cycles)):
+        if n:
+            x, y, s = collect(kind, range(n), log=sys.stdout)
+            parts.append((x, y))
+            skipped[kind] = s
+    x = np.concatenate([p[0] for p in parts])
+    y = np.concatenate([p[1] for p in parts])
+    planner, stats = fit(x, y, args.epochs, args.seed, log=sys.stdout)
+    minutes = (time.perf_counter() - t0) / 60.0
+    cmd = "python -m agents.planner " + " ".join(argv if argv is not None else sys.argv[1:])
+    planner.meta = {"command": cmd.strip(), "nedc_windows": args.nedc_windows,
+                    "random_cycles": args.random_cycles, "skipped": skipped, "dp_margin_kmh": DP_MARGIN_KMH,
+                    "features": list(FEATURES), "hidden": list(HIDDEN), "minutes": round(minutes, 2), **stats}
+    path = planner.save(args.out)
+    (Path(args.out) / "report.json").write_text(json.dumps(planner.meta, indent=1) + "\n")
+    print(f"wrote {path} ({minutes:.1f} min): held-out RMSE {stats['val_rmse_mps']:.3f} m/s "
+          f"(the offsets' RMS {stats['target_rms_mps']:.3f} m/s), {stats['samples']} samples")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

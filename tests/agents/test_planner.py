@@ -1,0 +1,112 @@
+"""The eco speed planner distilled from the dp oracle, and the residual mode on top of it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+def _planner(width: int = 8, seed: int = 0):
+    from agents.planner import FEATURES, Planner
+
+    rng = np.random.default_rng(seed)
+    n = len(FEATURES)
+    w = [rng.normal(0, 0.5, (width, n)), rng.normal(0, 0.1, width), rng.normal(0, 0.5, (1, width)), np.zeros(1)]
+    return Planner(w, rng.normal(0, 0.1, n), np.ones(n))
+
+
+def test_planner_reads_the_look_ahead_of_the_trace_only():
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents.planner import FEATURE_INDEX
+    from otd_gym.envs import layout as L
+
+    names = [L.OBS_FIELDS_PREVIEW[j][0] for j in FEATURE_INDEX]
+    assert all(n.startswith(("speed_ref", "band_")) for n in names) and len(set(names)) == 13
+    p = _planner()
+    env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=30.0)
+    obs, _ = env.reset(seed=0)
+    other = obs.copy()
+    other[[j for j in range(obs.size) if j not in set(FEATURE_INDEX)]] = 0.7  # the car's state changed
+    assert p.offset(obs) == p.offset(other)
+    with pytest.raises(ValueError, match="preview=True"):
+        p.offset(obs[:L.N_OBS])
+
+
+def test_guard_keeps_the_target_inside_the_band_the_look_ahead_shows():
+    from agents.planner import GUARD_MARGIN_KMH, Planner
+    from otd_gym.envs import layout as L
+
+    obs = np.zeros(L.N_OBS_PREVIEW, np.float32)
+    for name, v in (("speed_ref", 10.0), ("speed_ref_0.5s", 10.5), ("speed_ref_1s", 11.0)):
+        obs[L.obs_index(name)] = v / float(L.OBS_FIELDS_PREVIEW[L.obs_index(name)][1])
+    w = (2.0 - GUARD_MARGIN_KMH) / 3.6
+    shifts = np.array([-5.0, -w + 0.01, 0.0, 1.0 + w - 0.01, 5.0])
+    g = Planner.guard(np.tile(obs, (5, 1)), shifts)
+    assert g[0] == pytest.approx(-w) and g[-1] == pytest.approx(1.0 + w)
+    assert np.allclose(g[1:4], shifts[1:4])  # inside: unchanged
+    # the band (+-2 km/h around the trace within +-1 s) holds every guarded target
+    assert np.all(10.0 + g >= 10.0 - 2 / 3.6) and np.all(10.0 + g <= 11.0 + 2 / 3.6)
+
+
+def test_planner_file_round_trip(tmp_path):
+    from agents.planner import Planner
+
+    p = _planner()
+    p.meta = {"command": "test"}
+    p.save(tmp_path)
+    q = Planner.load(tmp_path)
+    x = np.random.default_rng(1).normal(0, 1, (7, 69)).astype(np.float32)
+    assert np.array_equal(p.offset(x), q.offset(x)) and q.meta == {"command": "test"}
+    with pytest.raises(FileNotFoundError, match="python -m agents.planner"):
+        Planner.load(tmp_path / "none")
+
+
+def test_fit_recovers_a_function_of_the_features():
+    from agents.planner import FEATURES, fit
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(10.0, 3.0, (20000, len(FEATURES))).astype(np.float32)
+    y = (0.3 * np.tanh((x[:, 4] - x[:, 0]) / 3.0)).astype(np.float32)
+    planner, stats = fit(x, y, epochs=40)
+    assert stats["val_rmse_mps"] < 0.1 * float(np.std(y))
+
+
+def test_collect_labels_are_the_dp_profile_minus_the_trace():
+    from agents.planner import collect
+
+    x, y, skipped = collect("nedc", range(1))
+    assert skipped == 0 and x.shape == (6000, 13) and y.shape == (6000,)
+    # the profile stays inside the band shrunk by the dp's margin: |offset| within the band's
+    # reach (2 km/h plus the trace's change over 1 s, at most a few m/s on NEDC)
+    assert np.abs(y).max() < 2.0 and np.abs(y).mean() > 0.05
+
+
+def test_plan_and_yaw_residual_drives_the_guarded_planner_profile():
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents.planner import DISTANCE_GAIN, Planner
+    from agents.residual import Residual
+    from baselines.otd import OTD
+
+    env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=60.0)
+    try:
+        r = Residual(env.unwrapped, 0.5, "plan+yaw")
+    except FileNotFoundError as exc:
+        pytest.fail(f"the committed planner is missing: {exc}")
+    assert r.action_space.shape == (2,) and r.observation_space().shape == (69 + 4 + 1,)
+    otd = OTD(env.unwrapped)
+    obs, _ = env.reset(seed=0)
+    for _ in range(400):
+        a = r.act(obs, np.zeros(2))
+        assert np.array_equal(a, otd.predict(obs)[0])  # zero outputs: OTD's allocation
+        e = float(r.distance_error()[0])
+        want = Planner.guard(obs, r.planner.offset(obs) - DISTANCE_GAIN * e)
+        assert env.unwrapped.core.v_offset[0] == pytest.approx(float(want))
+        x = r.observe(obs)
+        assert x[-1] == pytest.approx(float(r.planner.offset(obs)))
+        obs, *_ = env.step(a)
+    with pytest.raises(ValueError, match="preview=True"):
+        Residual(gym.make("otd_gym/EVCycle-v0").unwrapped, 0.5, "plan+yaw")
