@@ -131,7 +131,9 @@ def _dp_rows(res: dict[str, Any], agents: list[str], old: dict[str, Any] | None 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--runs", default=str(ROOT / "agents" / "trained" / "generalist"))
-    p.add_argument("--agents", default="otd,even", help="baselines beside the policies (otd first)")
+    p.add_argument("--agents", default="otd,even,planner",
+                   help="baselines beside the policies (otd first; planner: OTD on the speed profile "
+                        "distilled from dp, agents.planner)")
     p.add_argument("--only", default=None, help="comma-separated row names (default: all)")
     p.add_argument("--with-dp", action="store_true", help="add the dp oracle on NEDC and WLTC")
     p.add_argument("--reuse", default=None, metavar="JSON",
@@ -175,7 +177,17 @@ def main(argv: list[str] | None = None) -> int:
           "(seed 0), the same env and the look-ahead observation (`preview=True`) for every agent; a "
           "terminated run (loss of control) is marked †. Each cell is the one `python -m otd_gym evaluate "
           "--agent AGENT --env ENV --env-kwargs ... preview=true` prints.", "",
-          "## Floors", "", "| policy | floor | rows passed | failed rows |", "|---|---|---|---|"]
+          "## Policies", "", "| policy | algo | acts as | steps | training [min] |", "|---|---|---|---|---|"]
+    for name, zip_path in policies.items():
+        cfg = json.loads((Path(zip_path).parent / "config.json").read_text())
+        mode = f"residual on OTD, mode `{cfg.get('residual_mode')}`" if cfg.get("residual", 0) else "raw torques"
+        md.append(f"| {name} | {cfg['algo']} | {mode} | {cfg.get('timesteps', 0):,} | "
+                  f"{float(cfg.get('train_minutes', 0.0)):.1f} |")
+    if "planner" in baselines:
+        md += ["", "`planner` is no RL policy: OTD driving the speed profile of `agents.planner` (a network "
+               "fitted to the dp oracle's profiles on NEDC windows and synthetic cycles, reading the look-ahead "
+               "only); mode `plan+yaw` learns on top of it."]
+    md += ["", "## Floors", "", "| policy | floor | rows passed | failed rows |", "|---|---|---|---|"]
     for name, v in verdicts.items():
         for floor in dict.fromkeys(x["floor"] for x in v):
             items = [x for x in v if x["floor"] == floor]

@@ -110,3 +110,18 @@ def test_plan_and_yaw_residual_drives_the_guarded_planner_profile():
         obs, *_ = env.step(a)
     with pytest.raises(ValueError, match="preview=True"):
         Residual(gym.make("otd_gym/EVCycle-v0").unwrapped, 0.5, "plan+yaw")
+
+
+def test_planner_agent_is_registered_and_needs_the_look_ahead():
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from otd_gym.agent_registry import make_agent
+
+    env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=20.0)
+    obs, _ = env.reset(seed=0)
+    agent = make_agent("planner", env)
+    a, state = agent.predict(obs)
+    assert a.shape == (4,) and a.dtype == np.float32 and state is None and env.action_space.contains(a)
+    with pytest.raises(ValueError, match="preview=True"):
+        make_agent("planner", gym.make("otd_gym/EVCycle-v0", window_s=20.0))

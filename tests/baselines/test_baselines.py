@@ -94,7 +94,8 @@ def test_predict_interface_single_and_batched():
     env = gym.make("otd_gym/EVCycle-v0", window_s=10)
     obs, _ = env.reset(seed=1)
     for name in registered_agents():
-        if name in ("otd-exact", "mpc", "dp"):  # slow; one car's state each (tested in their own files)
+        # slow and one car each, or (planner) the look-ahead env only: tested in their own files
+        if name in ("otd-exact", "mpc", "dp", "planner"):
             continue
         agent = make_agent(name, env)
         a, state = agent.predict(obs, state=None, episode_start=None, deterministic=True)
