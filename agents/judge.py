@@ -215,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
             md.append(f"| {a} | {_num(m, 'energy_kJ'):.2f} | "
                       + " | ".join(f"{_num(m, k):+.2f}" for k in J2951_KEYS) + " |")
     if args.with_dp:
-        md += _dp_rows(res, list(policies), old)
+        md += _dp_rows(res, [b for b in baselines if b == "planner"] + list(policies), old)
     md.append("")
     (runs_dir / "JUDGE.md").write_text("\n".join(md))
     from otd_gym.evaluate import to_jsonable
