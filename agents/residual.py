@@ -41,7 +41,11 @@ ways to correct OTD (``mode``):
   keeper (:data:`agents.planner.DISTANCE_GAIN`, ``e`` as above) and the guard the band part
   the look-ahead shows (:meth:`agents.planner.Planner.guard`, documented clipping); output 1
   shifts the yaw-moment demand as in ``"speed+yaw"``. The policy sees ``p`` as an extra
-  (last) entry. With both outputs 0 this is OTD driving the planner's speed profile.
+  (last) entry. With both outputs 0 this is OTD driving the planner's speed profile;
+* ``"plan+yaw-gated"``: ``"plan+yaw"`` with the yaw-moment shift scaled by
+  ``min(1, |r_ref| / YAW_GATE)`` (``r_ref`` the desired yaw rate of the observation,
+  :data:`YAW_GATE` [rad/s]): on a straight road the policy cannot yaw the car (a shift there
+  makes the driver steer against it, which costs energy), in a manoeuvre it acts in full.
 
 With ``scale = 0`` every mode is OTD exactly. The OTD is the baseline ``otd`` reading the
 same observation (nothing else).
@@ -56,23 +60,27 @@ from gymnasium import spaces
 
 from otd_gym.envs import spaces as S
 
-MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw")
+MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw", "plan+yaw-gated")
 ACTION_SCALE = 0.25  # wheel-action correction per unit output in mode "speed+action"
 YAW_SCALE = 1000.0  # [N m] yaw-moment demand shift per unit output in mode "speed+yaw"
+YAW_GATE = 0.05  # [rad/s] desired yaw rate at which the gated yaw shift acts in full
 _TD = S.index("driver_torque_demand")
 _MYAW = S.index("yaw_moment_demand")
 _MYAW_SCALE = float(S.OBS_FIELDS[_MYAW][1])  # [N m] per observation unit
+_RREF = S.index("yaw_rate_ref")
+_RREF_SCALE = float(S.OBS_FIELDS[_RREF][1])  # [rad/s] per observation unit
+PLAN_MODES = ("plan+yaw", "plan+yaw-gated")
 
 
 def action_size(mode: str) -> int:
     """Outputs of a residual policy in ``mode``."""
-    return {"demand": 1, "speed": 1, "speed+action": 5, "speed+yaw": 2, "plan+yaw": 2}.get(mode, 4)
+    return {"demand": 1, "speed": 1, "speed+action": 5, "speed+yaw": 2, "plan+yaw": 2, "plan+yaw-gated": 2}.get(mode, 4)
 
 
 def extra_entries(mode: str, distance_gain: float = 0.0) -> int:
     """Entries a residual in ``mode`` appends after the OTD action (the distance error with a
     distance keeper in mode "speed", the planner's offset in mode "plan+yaw")."""
-    return 1 if (distance_gain > 0 or mode == "plan+yaw") else 0
+    return 1 if (distance_gain > 0 or mode in PLAN_MODES) else 0
 
 
 def residual_observation_space(n_envs: int | None = None, extra: int = 0, n_obs: int | None = None) -> spaces.Box:
@@ -112,7 +120,7 @@ class Residual:
         self.distance_gain = float(distance_gain)
         self.core = None
         self.planner = None
-        if mode == "plan+yaw":
+        if mode in PLAN_MODES:
             from agents.planner import Planner
 
             self.planner = Planner.load()
@@ -122,13 +130,13 @@ class Residual:
         """Act on ``env`` (the "speed" modes write their target-speed shift into its core)."""
         core = getattr(getattr(env, "unwrapped", env), "core", None)
         self.n_obs = None if core is None else int(core.n_obs)
-        if self.mode.startswith("speed") or self.mode == "plan+yaw":
+        if self.mode.startswith("speed") or self.mode in PLAN_MODES:
             self.core = core
         if self.planner is not None and self.n_obs is not None:
             from otd_gym.envs import layout as L
 
             if self.n_obs != L.N_OBS_PREVIEW:
-                raise ValueError(f"residual mode 'plan+yaw': the env observation has {self.n_obs} entries; "
+                raise ValueError(f"residual mode {self.mode!r}: the env observation has {self.n_obs} entries; "
                                  f"allowed: {L.N_OBS_PREVIEW} (make the env with preview=True)")
 
     @property
@@ -179,7 +187,7 @@ class Residual:
         if self.mode in ("speed+action", "speed+yaw"):  # output 0: the target-speed shift, every step
             self.core.v_offset[:] = np.broadcast_to(self.scale * np.clip(corr[..., 0], -1.0, 1.0),
                                                     self.core.v_offset.shape)
-        if self.mode == "plan+yaw":
+        if self.mode in PLAN_MODES:
             from agents.planner import DISTANCE_GAIN
 
             shift = self.planner.offset(obs) + self.scale * np.clip(corr[..., 0], -1.0, 1.0)
@@ -188,9 +196,12 @@ class Residual:
         if self.mode == "speed+action":
             a_otd = self.otd.predict(obs)[0]
             return np.clip(a_otd + ACTION_SCALE * corr[..., 1:], -1.0, 1.0).astype(np.float32)
-        if self.mode in ("speed+yaw", "plan+yaw"):
+        if self.mode in ("speed+yaw", *PLAN_MODES):
             shifted = obs.copy()
-            shifted[..., _MYAW] = shifted[..., _MYAW] + YAW_SCALE / _MYAW_SCALE * np.clip(corr[..., 1], -1.0, 1.0)
+            yaw = np.clip(corr[..., 1], -1.0, 1.0)
+            if self.mode == "plan+yaw-gated":
+                yaw = yaw * np.minimum(1.0, np.abs(obs[..., _RREF]) * _RREF_SCALE / YAW_GATE)
+            shifted[..., _MYAW] = shifted[..., _MYAW] + YAW_SCALE / _MYAW_SCALE * yaw
             return self.otd.predict(shifted)[0]
         if self.mode == "demand":
             shifted = obs.copy()

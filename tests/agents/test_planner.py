@@ -125,3 +125,28 @@ def test_planner_agent_is_registered_and_needs_the_look_ahead():
     assert a.shape == (4,) and a.dtype == np.float32 and state is None and env.action_space.contains(a)
     with pytest.raises(ValueError, match="preview=True"):
         make_agent("planner", gym.make("otd_gym/EVCycle-v0", window_s=20.0))
+
+
+def test_gated_yaw_shift_is_off_on_a_straight_road_and_on_in_a_manoeuvre():
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents.residual import Residual
+    from otd_gym.envs import spaces as S
+
+    j = S.index("yaw_rate_ref")
+    env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=60.0)
+    r = Residual(env.unwrapped, 0.5, "plan+yaw-gated")
+    obs, _ = env.reset(seed=0)
+    for _ in range(100):
+        obs, *_ = env.step(r.act(obs, np.zeros(2)))
+    assert obs[j] == 0.0  # a drive cycle: straight, no yaw wanted
+    assert np.array_equal(r.act(obs, np.array([0.0, 1.0])), r.act(obs, np.zeros(2)))
+    env = gym.make("otd_gym/EVLaneChange-v0", preview=True)
+    r = Residual(env.unwrapped, 0.5, "plan+yaw-gated")
+    ungated = Residual(env.unwrapped, 0.5, "plan+yaw")
+    obs, _ = env.reset(seed=0)
+    while abs(obs[j] * S.OBS_FIELDS[j][1]) < 0.06:  # into the manoeuvre: |r_ref| above the gate
+        obs, *_ = env.step(r.act(obs, np.zeros(2)))
+    assert np.array_equal(r.act(obs, np.array([0.0, 1.0])), ungated.act(obs, np.array([0.0, 1.0])))
+    assert not np.array_equal(r.act(obs, np.array([0.0, 1.0])), r.act(obs, np.zeros(2)))

@@ -1,0 +1,82 @@
+"""Where a residual policy's energy goes: the same run with one of its outputs held at 0.
+
+Run from the repository root::
+
+    python benchmarks/residual_ablation.py RUN_DIR [RUN_DIR ...] [--env ID] [--env-kwargs K=V ...]
+
+For each run (a residual on OTD, e.g. mode ``plan+yaw`` or ``speed+yaw``) one deterministic
+episode (seed 0) on the env (default: whole NEDC with the look-ahead), with the policy as
+trained and with each output forced to 0 in turn (output 0: the target-speed correction,
+output 1: the yaw-moment shift in the yaw modes). A forced output is no longer the policy
+that was trained: these are diagnostics, not results. Prints energy, Wh/km, speed RMSE,
+yaw-rate RMSE and trace validity per variant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+class _Forced:
+    """A loaded SB3 agent whose model's output ``j`` is replaced by 0."""
+
+    def __init__(self, agent, j: int) -> None:
+        self.agent, self.j = agent, j
+        model = agent.model
+        orig = model.predict
+
+        def predict(obs, state=None, episode_start=None, deterministic=True):
+            a, s = orig(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+            a = np.array(a, copy=True)
+            a[..., j] = 0.0
+            return a, s
+
+        model.predict = predict
+
+    def __getattr__(self, name):
+        return getattr(self.agent, name)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents.policy import load_policy
+    from otd_gym.evaluate import parse_env_kwargs, run_episode
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("runs", nargs="+", help="run directories (with model.zip)")
+    p.add_argument("--env", default="otd_gym/EVCycle-v0")
+    p.add_argument("--env-kwargs", nargs="*", default=["cycle=nedc"])
+    args = p.parse_args(argv)
+    kw = {**parse_env_kwargs(args.env_kwargs), "preview": True}
+    print(f"env {args.env} {kw}, seed 0, deterministic")
+    print(f"{'run':24s} {'variant':22s} {'energy_kJ':>10s} {'wh_per_km':>9s} {'speed_rmse':>10s} "
+          f"{'yaw_rmse':>9s} {'valid':>5s}")
+    for run in args.runs:
+        n_out = None
+        for variant in ("as trained", "output 0 forced to 0", "output 1 forced to 0"):
+            env = gym.make(args.env, **kw)
+            agent = load_policy(run, env)
+            if n_out is None:
+                n_out = int(agent.model.action_space.shape[0])
+            if variant != "as trained":
+                j = int(variant.split()[1])
+                if j >= n_out:
+                    continue
+                agent = _Forced(agent, j)
+            m, _ = run_episode(agent, env, 0)
+            print(f"{Path(run).name:24s} {variant:22s} {m['energy_kJ']:10.2f} {m['wh_per_km']:9.2f} "
+                  f"{m['speed_rmse_kmh']:10.3f} {m['yaw_rate_rmse']:9.5f} {str(bool(m['trace_valid'])):>5s}",
+                  flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
