@@ -24,7 +24,7 @@ At run time (:class:`Planner`):
   clipping, applied by the residual mode ``"plan+yaw"`` (:mod:`agents.residual`) to the
   sum of the planner's offset, the learned correction and the distance keeper.
 
-Build the planner (about 10 minutes here; it is committed with its report)::
+Build the planner (4 minutes here; it is committed with its report)::
 
     python -m agents.planner --out agents/trained/generalist/planner
 """
@@ -138,9 +138,7 @@ class PlannerAgent:
         from agents.residual import Residual
 
         self.path = Path(path)
-        self._res = Residual(env, 0.5, "plan+yaw")
-        if self.path != DEFAULT_DIR:
-            self._res.planner = Planner.load(self.path)
+        self._res = Residual(env, 0.5, "plan+yaw", planner=Planner.load(self.path))
 
     def bind(self, env: Any) -> None:
         self._res.bind(env)
@@ -161,20 +159,17 @@ def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH,
 
     import otd_gym  # noqa: F401  (registers the envs)
     from baselines.dp import DP
-    from baselines.otd import OTD
     from otd_gym.envs import core as C
 
     if kind not in ("nedc", "random"):
         raise ValueError(f"kind = {kind!r}; allowed: nedc, random")
     kw = {"cycle": "nedc", "window_s": 120.0} if kind == "nedc" else {"cycle": "random", "window_s": 200.0}
     env = gym.make("otd_gym/EVCycle-v0", preview=True, **kw)
-    dp = DP(env, margin_kmh=margin_kmh, cache=False)
-    otd = OTD(env)
+    dp = DP(env, margin_kmh=margin_kmh, cache=False)  # the env's core is kept across resets
+    core = env.unwrapped.core
     xs, ys, skipped = [], [], 0
     for seed in seeds:
         obs, _ = env.reset(seed=int(seed))
-        dp.bind(env)
-        core = env.unwrapped.core
         try:
             sol = dp.solution(0)
         except ValueError:
@@ -188,7 +183,7 @@ def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH,
         feats = [obs[FEATURE_INDEX]]
         done = False
         while not done and len(feats) < n:
-            obs, _, term, trunc, _ = env.step(otd.predict(obs)[0])
+            obs, _, term, trunc, _ = env.step(dp.otd.predict(obs)[0])
             done = term or trunc
             feats.append(obs[FEATURE_INDEX])
         xs.append(np.array(feats, np.float32))
@@ -246,10 +241,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--epochs", type=int, default=15)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    for name in ("nedc_windows", "random_cycles", "epochs"):
-        if getattr(args, name) < (1 if name == "epochs" else 0):
-            ap.error(f"--{name.replace('_', '-')} = {getattr(args, name)}; allowed: an integer >= "
-                     f"{1 if name == 'epochs' else 0}")
+    for name, least in (("nedc_windows", 0), ("random_cycles", 0), ("epochs", 1)):
+        if getattr(args, name) < least:
+            ap.error(f"--{name.replace('_', '-')} = {getattr(args, name)}; allowed: an integer >= {least}")
     if args.nedc_windows + args.random_cycles == 0:
         ap.error("--nedc-windows and --random-cycles are both 0; allowed: at least one trace")
     import torch

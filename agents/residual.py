@@ -58,6 +58,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from agents.planner import DISTANCE_GAIN, Planner
 from otd_gym.envs import spaces as S
 
 MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw", "plan+yaw-gated")
@@ -100,7 +101,8 @@ class Residual:
     """OTD plus a learned correction (see the module docstring)."""
 
     def __init__(self, env: Any, scale: float, mode: str = "action", hold: int = 1,
-                 distance_gain: float = 0.0) -> None:
+                 distance_gain: float = 0.0, planner: Planner | None = None) -> None:
+        """``planner``: the planner of the plan modes (default: the committed one, :meth:`Planner.load`)."""
         from baselines.otd import OTD
 
         if mode not in MODES:
@@ -121,9 +123,7 @@ class Residual:
         self.core = None
         self.planner = None
         if mode in PLAN_MODES:
-            from agents.planner import Planner
-
-            self.planner = Planner.load()
+            self.planner = Planner.load() if planner is None else planner
         self.bind(env)
 
     def bind(self, env: Any) -> None:
@@ -188,8 +188,6 @@ class Residual:
             self.core.v_offset[:] = np.broadcast_to(self.scale * np.clip(corr[..., 0], -1.0, 1.0),
                                                     self.core.v_offset.shape)
         if self.mode in PLAN_MODES:
-            from agents.planner import DISTANCE_GAIN
-
             shift = self.planner.offset(obs) + self.scale * np.clip(corr[..., 0], -1.0, 1.0)
             shift = self.planner.guard(obs, shift - DISTANCE_GAIN * self.distance_error().reshape(np.shape(shift)))
             self.core.v_offset[:] = np.broadcast_to(shift, self.core.v_offset.shape)

@@ -23,24 +23,17 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-class _Forced:
-    """A loaded SB3 agent whose model's output ``j`` is replaced by 0."""
+def force_output(agent, j: int) -> None:
+    """Make the loaded agent's model give 0 as its output ``j`` (the model is changed in place)."""
+    orig = agent.model.predict
 
-    def __init__(self, agent, j: int) -> None:
-        self.agent, self.j = agent, j
-        model = agent.model
-        orig = model.predict
+    def predict(obs, state=None, episode_start=None, deterministic=True):
+        a, s = orig(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+        a = np.array(a, copy=True)
+        a[..., j] = 0.0
+        return a, s
 
-        def predict(obs, state=None, episode_start=None, deterministic=True):
-            a, s = orig(obs, state=state, episode_start=episode_start, deterministic=deterministic)
-            a = np.array(a, copy=True)
-            a[..., j] = 0.0
-            return a, s
-
-        model.predict = predict
-
-    def __getattr__(self, name):
-        return getattr(self.agent, name)
+    agent.model.predict = predict
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -60,17 +53,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'run':24s} {'variant':22s} {'energy_kJ':>10s} {'wh_per_km':>9s} {'speed_rmse':>10s} "
           f"{'yaw_rmse':>9s} {'valid':>5s}")
     for run in args.runs:
-        n_out = None
-        for variant in ("as trained", "output 0 forced to 0", "output 1 forced to 0"):
+        for j in (None, 0, 1):
             env = gym.make(args.env, **kw)
-            agent = load_policy(run, env)
-            if n_out is None:
-                n_out = int(agent.model.action_space.shape[0])
-            if variant != "as trained":
-                j = int(variant.split()[1])
-                if j >= n_out:
+            agent = load_policy(run, env)  # loaded afresh: a forced output changes the model
+            if j is not None:
+                if j >= agent.model.action_space.shape[0]:
                     continue
-                agent = _Forced(agent, j)
+                force_output(agent, j)
+            variant = "as trained" if j is None else f"output {j} forced to 0"
             m, _ = run_episode(agent, env, 0)
             print(f"{Path(run).name:24s} {variant:22s} {m['energy_kJ']:10.2f} {m['wh_per_km']:9.2f} "
                   f"{m['speed_rmse_kmh']:10.3f} {m['yaw_rate_rmse']:9.5f} {str(bool(m['trace_valid'])):>5s}",
