@@ -38,7 +38,8 @@ ways to correct OTD (``mode``):
   oracle (:mod:`agents.planner`, read from ``agents/trained/generalist/planner``; it needs
   the look-ahead observation, ``preview=True``): the driver's target shift is
   ``guard(p + scale * a_0 - g e)`` with ``p`` the planner's offset [m/s], ``g`` its distance
-  keeper (:data:`agents.planner.DISTANCE_GAIN`, ``e`` as above) and the guard the band part
+  keeper (``distance_gain`` when it is set, else :data:`agents.planner.DISTANCE_GAIN`, the
+  gain of the runs recorded without one; ``e`` as above) and the guard the band part
   the look-ahead shows (:meth:`agents.planner.Planner.guard`, documented clipping); output 1
   shifts the yaw-moment demand as in ``"speed+yaw"``. The policy sees ``p`` as an extra
   (last) entry. With both outputs 0 this is OTD driving the planner's speed profile;
@@ -112,14 +113,16 @@ class Residual:
         if not (isinstance(hold, int) and hold >= 1) or (hold > 1 and mode != "speed"):
             raise ValueError(f"residual hold = {hold!r}; allowed: 1, or an integer >= 1 with mode 'speed'")
         if not (isinstance(distance_gain, (int, float)) and 0.0 <= distance_gain <= 1.0) or \
-                (distance_gain > 0 and mode != "speed"):
+                (distance_gain > 0 and mode not in ("speed", *PLAN_MODES)):
             raise ValueError(f"residual distance_gain = {distance_gain!r}; allowed: 0, or in (0, 1] 1/s "
-                             "with mode 'speed'")
+                             f"with mode 'speed' or {' or '.join(repr(m) for m in PLAN_MODES)}")
         self.otd = OTD(env)
         self.scale = float(scale)
         self.mode = mode
         self.hold = hold
         self.distance_gain = float(distance_gain)
+        # the plan modes' distance keeper [1/s]: the run's gain, else the one of the runs recorded without
+        self.plan_gain = self.distance_gain if self.distance_gain > 0 else DISTANCE_GAIN
         self.core = None
         self.planner = None
         if mode in PLAN_MODES:
@@ -189,7 +192,7 @@ class Residual:
                                                     self.core.v_offset.shape)
         if self.mode in PLAN_MODES:
             shift = self.planner.offset(obs) + self.scale * np.clip(corr[..., 0], -1.0, 1.0)
-            shift = self.planner.guard(obs, shift - DISTANCE_GAIN * self.distance_error().reshape(np.shape(shift)))
+            shift = self.planner.guard(obs, shift - self.plan_gain * self.distance_error().reshape(np.shape(shift)))
             self.core.v_offset[:] = np.broadcast_to(shift, self.core.v_offset.shape)
         if self.mode == "speed+action":
             a_otd = self.otd.predict(obs)[0]

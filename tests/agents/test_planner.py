@@ -150,3 +150,35 @@ def test_gated_yaw_shift_is_off_on_a_straight_road_and_on_in_a_manoeuvre():
         obs, *_ = env.step(r.act(obs, np.zeros(2)))
     assert np.array_equal(r.act(obs, np.array([0.0, 1.0])), ungated.act(obs, np.array([0.0, 1.0])))
     assert not np.array_equal(r.act(obs, np.array([0.0, 1.0])), r.act(obs, np.zeros(2)))
+
+
+def test_plan_mode_distance_keeper_takes_the_runs_gain_and_the_agent_its_own():
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents.planner import AGENT_DISTANCE_GAIN, DISTANCE_GAIN, Planner, PlannerAgent
+    from agents.residual import Residual
+
+    env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=120.0)
+    planner = Planner.load()
+    legacy = Residual(env.unwrapped, 0.5, "plan+yaw-gated", planner=planner)
+    weak = Residual(env.unwrapped, 0.5, "plan+yaw-gated", distance_gain=0.005, planner=planner)
+    assert legacy.plan_gain == DISTANCE_GAIN and weak.plan_gain == 0.005
+    assert weak.observation_space().shape == legacy.observation_space().shape  # no extra entry
+    obs, _ = env.reset(seed=0)
+    for _ in range(3500):  # into the 32 km/h cruise of NEDC, the car off the trace's distance
+        obs, *_ = env.step(legacy.act(obs, np.zeros(2)))
+    e = float(legacy.distance_error()[0])
+    assert abs(e) > 0.05
+    wants = [float(Planner.guard(obs, planner.offset(obs) - g * e)) for g in (DISTANCE_GAIN, 0.005)]
+    assert wants[0] != pytest.approx(wants[1])  # the two gains ask for different targets here
+    for r, g in ((legacy, DISTANCE_GAIN), (weak, 0.005)):
+        r.act(obs, np.zeros(2))
+        want = Planner.guard(obs, planner.offset(obs) - g * e)
+        assert env.unwrapped.core.v_offset[0] == pytest.approx(float(want))
+    agent = PlannerAgent(env.unwrapped)
+    assert agent._res.plan_gain == AGENT_DISTANCE_GAIN
+    with pytest.raises(ValueError, match="distance_gain"):
+        PlannerAgent(env.unwrapped, distance_gain=0.0)
+    with pytest.raises(ValueError, match="distance_gain"):
+        Residual(env.unwrapped, 0.5, "speed+yaw", distance_gain=0.005)
