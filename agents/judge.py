@@ -1,6 +1,7 @@
 """Judge the generalist: one learned controller against OTD on every env the project has.
 
     python -m agents.judge [--runs agents/trained/generalist] [--agents otd,even] [--with-dp]
+        [--reuse JSON [--rerun AGENTS]]
 
 Every run folder ``<algo>-seed<k>`` under ``--runs`` (a policy trained on
 ``otd_gym/EVMixture-v0``) and the baselines drive, one deterministic episode each (seed
@@ -139,10 +140,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reuse", default=None, metavar="JSON",
                    help="a judge.json of an earlier run: its cells (row, agent) are taken as they are and "
                         "only the missing ones run (the runs are deterministic)")
+    p.add_argument("--rerun", default="", metavar="AGENTS",
+                   help="comma-separated agents or policies whose cells run again despite --reuse "
+                        "(one whose code or defaults changed)")
     args = p.parse_args(argv)
     old: dict[str, dict[str, Any]] = {}
     if args.reuse:
         old = json.loads(Path(args.reuse).read_text())["results"]
+        again = {a for a in args.rerun.split(",") if a}
+        old = {row: {a: m for a, m in cells.items() if a not in again} for row, cells in old.items()}
     runs_dir = Path(args.runs)
     policies = {d.name: str(d / "model.zip") for d in sorted(runs_dir.glob("*-seed*")) if (d / "model.zip").is_file()}
     if not policies:

@@ -20,9 +20,14 @@ At run time (:class:`Planner`):
 * ``guard(obs, shift)``: the target shift limited to the part of the band the look-ahead
   shows, ``min(v_ref(t .. t+1 s)) - w <= v_ref(t) + shift <= max(v_ref(t .. t+1 s)) + w``
   with ``w = 2 km/h - GUARD_MARGIN_KMH`` (from the reference now, 0.5 s and 1 s ahead; the
-  band is +-2 km/h around the trace within +-1 s, so this is inside it). Documented
-  clipping, applied by the residual mode ``"plan+yaw"`` (:mod:`agents.residual`) to the
-  sum of the planner's offset, the learned correction and the distance keeper.
+  band is +-2 km/h around the trace within +-1 s, so this is inside it). Where the car's
+  speed ``u`` is already outside that range (``u > v_ref(t) + hi`` or ``u < v_ref(t) + lo``),
+  both limits move inside by the excess: the driver then aims that far beyond the range's
+  edge on the other side, which doubles its proportional pull-back. Without it the driver's
+  overshoot at the end of a hard acceleration (0.8-1.5 m/s^2 on UDDS, WLTC, ARTEMIS urban)
+  left the band by 0.02-0.04 km/h. Documented clipping, applied by the plan modes
+  (:mod:`agents.residual`) to the sum of the planner's offset, the learned correction and
+  the distance keeper.
 
 Build the planner (4 minutes here; it is committed with its report)::
 
@@ -47,11 +52,13 @@ FEATURES = ("speed_ref", "speed_ref_0.5s", "speed_ref_1s", "speed_ref_2s",
 FEATURE_INDEX = np.array([L.obs_index(name) for name in FEATURES])
 _NOW = [L.obs_index(n) for n in ("speed_ref", "speed_ref_0.5s", "speed_ref_1s")]
 _SCALE_NOW = np.array([float(L.OBS_FIELDS_PREVIEW[j][1]) for j in _NOW])
+_U = L.obs_index("speed")
+_SCALE_U = float(L.OBS_FIELDS_PREVIEW[_U][1])
 SHIFT_MAX = 1.5  # [m/s] largest offset the network gives
 DP_MARGIN_KMH = 0.7  # the dp's band shrink for the training profiles
 GUARD_MARGIN_KMH = 0.7  # the run-time guard's distance to the band's edge
 DISTANCE_GAIN = 0.02  # [1/s] distance keeper of the plan modes in runs that record no gain
-AGENT_DISTANCE_GAIN = 0.005  # [1/s] the agent ``planner``'s distance keeper
+AGENT_DISTANCE_GAIN = DISTANCE_GAIN  # [1/s] the agent ``planner``'s distance keeper
 HIDDEN = (64, 64)
 DEFAULT_DIR = Path(__file__).resolve().parent / "trained" / "generalist" / "planner"
 FILE = "planner.npz"
@@ -121,8 +128,12 @@ class Planner:
 
     @staticmethod
     def guard(obs: np.ndarray, shift: np.ndarray) -> np.ndarray:
+        """``shift`` [m/s] limited to the guard (module docstring), per observation."""
         lo, hi = guard_bounds(obs)
-        return np.clip(shift, lo, hi)
+        obs = np.asarray(obs, float)
+        excess = obs[..., _U] * _SCALE_U - obs[..., _NOW[0]] * _SCALE_NOW[0]  # u - v_ref(t)
+        back = np.minimum(0.0, excess - lo) + np.maximum(0.0, excess - hi)  # < 0 below, > 0 above
+        return np.clip(shift, lo - back, hi - back)
 
 
 class PlannerAgent:
@@ -132,10 +143,13 @@ class PlannerAgent:
 
         python -m otd_gym evaluate --agent planner --env otd_gym/EVCycle-v0 --env-kwargs preview=true
 
-    ``distance_gain`` [1/s]: the distance keeper's gain (:data:`AGENT_DISTANCE_GAIN`). On whole
-    NEDC 0.005 drives 4059.48 kJ at -0.09 % distance, 0.02 (the gain of the plan+yaw runs)
-    4072.66 kJ at -0.09 %; 0.002, 0.01 and a 20-40 m dead band around 0.02 all stay within
-    102.30-102.47 Wh/km: the keeper moves the distance more than the energy per km.
+    ``distance_gain`` [1/s]: the distance keeper's gain (:data:`AGENT_DISTANCE_GAIN`, the one
+    of the plan-mode runs). A weaker keeper saves energy on NEDC but loses the trace on more
+    cycles: with 0.005 whole NEDC took 4059.48 kJ (-1.67 % vs otd, -0.09 % distance) against
+    4072.66 kJ with 0.02, but the trace was lost on route_urban and ARTEMIS motorway 130 and
+    150 as well as ARTEMIS rural, where 0.02 loses only ARTEMIS rural (``python -m otd_gym
+    evaluate --agent planner --agent-kwargs distance_gain=0.005 --env otd_gym/EVCycle-v0
+    --env-kwargs cycle=../shared/data/cycles/artemis_motorway_130.csv preview=true``).
     """
 
     name = "planner"

@@ -38,16 +38,24 @@ def test_guard_keeps_the_target_inside_the_band_the_look_ahead_shows():
     from agents.planner import GUARD_MARGIN_KMH, Planner
     from otd_gym.envs import layout as L
 
-    obs = np.zeros(L.N_OBS_PREVIEW, np.float32)
-    for name, v in (("speed_ref", 10.0), ("speed_ref_0.5s", 10.5), ("speed_ref_1s", 11.0)):
-        obs[L.obs_index(name)] = v / float(L.OBS_FIELDS_PREVIEW[L.obs_index(name)][1])
+    def at(u: float) -> np.ndarray:
+        obs = np.zeros(L.N_OBS_PREVIEW, np.float32)
+        for name, v in (("speed", u), ("speed_ref", 10.0), ("speed_ref_0.5s", 10.5), ("speed_ref_1s", 11.0)):
+            obs[L.obs_index(name)] = v / float(L.OBS_FIELDS_PREVIEW[L.obs_index(name)][1])
+        return obs
+
     w = (2.0 - GUARD_MARGIN_KMH) / 3.6
     shifts = np.array([-5.0, -w + 0.01, 0.0, 1.0 + w - 0.01, 5.0])
-    g = Planner.guard(np.tile(obs, (5, 1)), shifts)
+    g = Planner.guard(np.tile(at(10.2), (5, 1)), shifts)  # the car inside the guarded range
     assert g[0] == pytest.approx(-w) and g[-1] == pytest.approx(1.0 + w)
     assert np.allclose(g[1:4], shifts[1:4])  # inside: unchanged
     # the band (+-2 km/h around the trace within +-1 s) holds every guarded target
     assert np.all(10.0 + g >= 10.0 - 2 / 3.6) and np.all(10.0 + g <= 11.0 + 2 / 3.6)
+    # a car past the range's top by 0.1 m/s: both limits move 0.1 m/s down (and up below it)
+    above = Planner.guard(np.tile(at(11.0 + w + 0.1), (5, 1)), shifts)
+    assert above[0] == pytest.approx(-w - 0.1) and above[-1] == pytest.approx(1.0 + w - 0.1)
+    below = Planner.guard(np.tile(at(10.0 - w - 0.1), (5, 1)), shifts)
+    assert below[0] == pytest.approx(-w + 0.1) and below[-1] == pytest.approx(1.0 + w + 0.1)
 
 
 def test_planner_file_round_trip(tmp_path):
@@ -178,6 +186,7 @@ def test_plan_mode_distance_keeper_takes_the_runs_gain_and_the_agent_its_own():
         assert env.unwrapped.core.v_offset[0] == pytest.approx(float(want))
     agent = PlannerAgent(env.unwrapped)
     assert agent._res.plan_gain == AGENT_DISTANCE_GAIN
+    assert PlannerAgent(env.unwrapped, distance_gain=0.005)._res.plan_gain == 0.005
     with pytest.raises(ValueError, match="distance_gain"):
         PlannerAgent(env.unwrapped, distance_gain=0.0)
     with pytest.raises(ValueError, match="distance_gain"):
