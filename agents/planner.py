@@ -29,6 +29,15 @@ At run time (:class:`Planner`):
   (:mod:`agents.residual`) to the sum of the planner's offset, the learned correction and
   the distance keeper.
 
+``--distance-input`` fits a 14th input, the distance lead on the trace (the dp profile's when
+fitting, the car's when driving). It fitted better (held-out RMSE 0.333 m/s against the
+offsets' RMS 0.631, 200 synthetic cycles) but drifts in closed loop, like the first try on the
+full observation: on whole NEDC it drove 4087.17 kJ with the trace valid at a 0.02 1/s keeper,
+4074.10 kJ with the trace lost at 0.005 and 4263.27 kJ (+2.0 % distance) with none, all worse
+than the committed 13-input planner (``python -m agents.planner --distance-input --out
+runs/planner-v2``, then the agent with ``--agent-kwargs path=runs/planner-v2 distance_gain=G``). It is kept
+as an option, not committed as a planner.
+
 Build the planner (4 minutes here; it is committed with its report)::
 
     python -m agents.planner --out agents/trained/generalist/planner
@@ -72,15 +81,18 @@ def guard_bounds(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class Planner:
-    """The distilled planner (module docstring): a tanh MLP on :data:`FEATURES`."""
+    """The distilled planner (module docstring): a tanh MLP on :data:`FEATURES` and, for a
+    planner built with ``--distance-input``, the car's distance lead on the trace [m] as a
+    14th input (:attr:`uses_distance`)."""
 
     def __init__(self, weights: list[np.ndarray], mean: np.ndarray, std: np.ndarray,
                  meta: dict[str, Any] | None = None) -> None:
         if len(weights) % 2 or len(weights) < 2:
             raise ValueError(f"planner weights: {len(weights)} arrays; allowed: W, b pairs")
-        if weights[0].shape[1] != len(FEATURES) or mean.shape != (len(FEATURES),):
-            raise ValueError(f"planner input width {weights[0].shape[1]}; allowed: {len(FEATURES)} "
-                             f"({', '.join(FEATURES)})")
+        width = weights[0].shape[1]
+        if width not in (len(FEATURES), len(FEATURES) + 1) or mean.shape != (width,):
+            raise ValueError(f"planner input width {width}; allowed: {len(FEATURES)} "
+                             f"({', '.join(FEATURES)}) or {len(FEATURES) + 1} (those and the distance lead)")
         self.weights = [np.asarray(w, np.float64) for w in weights]
         self.mean = np.asarray(mean, np.float64)
         self.std = np.asarray(std, np.float64)
@@ -116,9 +128,22 @@ class Planner:
                              f"{L.N_OBS_PREVIEW} (an env made with preview=True)")
         return obs[..., FEATURE_INDEX]
 
-    def offset(self, obs: np.ndarray) -> np.ndarray:
-        """The planned offset from the trace [m/s], per observation."""
-        x = (self.features(obs).astype(np.float64) - self.mean) / self.std
+    @property
+    def uses_distance(self) -> bool:
+        """Whether the planner reads the distance lead (built with ``--distance-input``)."""
+        return self.weights[0].shape[1] == len(FEATURES) + 1
+
+    def offset(self, obs: np.ndarray, lead: np.ndarray | float | None = None) -> np.ndarray:
+        """The planned offset from the trace [m/s], per observation; ``lead`` [m] is the
+        distance driven minus the trace's so far, per observation (needed, and only read,
+        when :attr:`uses_distance`)."""
+        x = self.features(obs).astype(np.float64)
+        if self.uses_distance:
+            if lead is None:
+                raise ValueError("planner: this planner reads the distance lead; allowed: offset(obs, lead)")
+            lead = np.broadcast_to(np.asarray(lead, np.float64).reshape(np.shape(x)[:-1]), np.shape(x)[:-1])
+            x = np.concatenate([x, lead[..., None]], axis=-1)
+        x = (x - self.mean) / self.std
         n = len(self.weights) // 2
         for i in range(n):
             x = x @ self.weights[2 * i].T + self.weights[2 * i + 1]
@@ -158,11 +183,11 @@ class PlannerAgent:
                  distance_gain: float = AGENT_DISTANCE_GAIN) -> None:
         from agents.residual import Residual
 
-        if not (isinstance(distance_gain, (int, float)) and 0.0 < distance_gain <= 1.0):
-            raise ValueError(f"planner distance_gain = {distance_gain!r}; allowed: (0, 1] 1/s")
+        if not (isinstance(distance_gain, (int, float)) and 0.0 <= distance_gain <= 1.0):
+            raise ValueError(f"planner distance_gain = {distance_gain!r}; allowed: [0, 1] 1/s (0: no keeper)")
         self.path = Path(path)
-        self._res = Residual(env, 0.5, "plan+yaw", distance_gain=float(distance_gain),
-                             planner=Planner.load(self.path))
+        self._res = Residual(env, 0.5, "plan+yaw", planner=Planner.load(self.path))
+        self._res.plan_gain = float(distance_gain)
 
     def bind(self, env: Any) -> None:
         self._res.bind(env)
@@ -174,11 +199,13 @@ class PlannerAgent:
 
 
 def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH,
-            log: Any = None) -> tuple[np.ndarray, np.ndarray, int]:
+            log: Any = None, distance: bool = False) -> tuple[np.ndarray, np.ndarray, int]:
     """Look-ahead features and dp offsets of the traces of ``seeds`` (``kind``: "nedc" for
     120 s NEDC windows, "random" for synthetic 200 s cycles); the env steps with OTD (the
-    features depend on the trace only). Returns X, y and the number of traces skipped (no
-    feasible dp profile inside the shrunk band)."""
+    features depend on the trace only). With ``distance`` a last column holds the dp
+    profile's distance lead on the trace so far [m] (the env's distance-error convention:
+    the sum of ``(v - v_ref) dt`` over the steps taken). Returns X, y and the number of
+    traces skipped (no feasible dp profile inside the shrunk band)."""
     import gymnasium as gym
 
     import otd_gym  # noqa: F401  (registers the envs)
@@ -204,13 +231,18 @@ def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH,
         vref = core.vref[0, : n + 1].copy()
         k1 = np.minimum(np.arange(n) + 1, n)
         target = np.where(vref[k1] > 0.0, sol.speed_at(k1 * dt) - vref[k1], 0.0)
+        steps = np.arange(1, n + 1)
+        lead = np.concatenate([[0.0], np.cumsum((sol.speed_at(steps * dt) - vref[steps]) * dt)])
         feats = [obs[FEATURE_INDEX]]
         done = False
         while not done and len(feats) < n:
             obs, _, term, trunc, _ = env.step(dp.otd.predict(obs)[0])
             done = term or trunc
             feats.append(obs[FEATURE_INDEX])
-        xs.append(np.array(feats, np.float32))
+        x = np.array(feats, np.float32)
+        if distance:
+            x = np.concatenate([x, lead[: len(x), None].astype(np.float32)], axis=1)
+        xs.append(x)
         ys.append(target[: len(feats)].astype(np.float32))
         if log is not None:
             print(f"{kind} seed {seed}: {len(feats)} steps", file=log, flush=True)
@@ -264,6 +296,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--random-cycles", type=int, default=200, help="synthetic 200 s cycles (seeds 0..N-1)")
     ap.add_argument("--epochs", type=int, default=15)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--distance-input", action="store_true",
+                    help="a 14th input: the distance lead on the trace (the dp profile's when fitting, the car's when driving)")
     args = ap.parse_args(argv)
     for name, least in (("nedc_windows", 0), ("random_cycles", 0), ("epochs", 1)):
         if getattr(args, name) < least:
@@ -277,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
     parts, skipped = [], {}
     for kind, n in (("nedc", args.nedc_windows), ("random", args.random_cycles)):
         if n:
-            x, y, s = collect(kind, range(n), log=sys.stdout)
+            x, y, s = collect(kind, range(n), log=sys.stdout, distance=args.distance_input)
             parts.append((x, y))
             skipped[kind] = s
     x = np.concatenate([p[0] for p in parts])
@@ -287,7 +321,8 @@ def main(argv: list[str] | None = None) -> int:
     cmd = "python -m agents.planner " + " ".join(argv if argv is not None else sys.argv[1:])
     planner.meta = {"command": cmd.strip(), "nedc_windows": args.nedc_windows,
                     "random_cycles": args.random_cycles, "skipped": skipped, "dp_margin_kmh": DP_MARGIN_KMH,
-                    "features": list(FEATURES), "hidden": list(HIDDEN), "minutes": round(minutes, 2), **stats}
+                    "features": list(FEATURES) + (["distance_lead_m"] if args.distance_input else []),
+                    "hidden": list(HIDDEN), "minutes": round(minutes, 2), **stats}
     path = planner.save(args.out)
     (Path(args.out) / "report.json").write_text(json.dumps(planner.meta, indent=1) + "\n")
     print(f"wrote {path} ({minutes:.1f} min): held-out RMSE {stats['val_rmse_mps']:.3f} m/s "

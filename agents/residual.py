@@ -161,13 +161,20 @@ class Residual:
         acc = self.core.state[:, C.C_ACC:C.C_ACC + M.N_ACC]
         return acc[:, M.A_DIST] - acc[:, M.A_DIST_REF]
 
+    def plan_offset(self, obs: np.ndarray, e: Any = None) -> np.ndarray:
+        """The planner's offset [m/s] for observation(s) (a planner that reads the distance
+        lead gets the cars' distance error, or ``e`` [m])."""
+        if not self.planner.uses_distance:
+            return self.planner.offset(obs)
+        return self.planner.offset(obs, self.distance_error() if e is None else np.asarray(e, float))
+
     def observe(self, obs: np.ndarray, e: Any = None) -> np.ndarray:
         """The policy's observation(s): the env's with the OTD action appended (and the
         distance error / 10 m with a distance keeper; ``e`` [m] overrides it, for a last
         observation whose car has been reset already)."""
         x = augment(obs, self.otd.predict(obs)[0])
         if self.planner is not None:
-            p = np.asarray(self.planner.offset(obs), np.float32)
+            p = np.asarray(self.plan_offset(obs, e), np.float32)
             return np.concatenate([x, p[..., None]], axis=-1).astype(np.float32)
         if self.distance_gain > 0:
             e = (self.distance_error() if e is None else np.asarray(e, float)) / 10.0
@@ -191,7 +198,7 @@ class Residual:
             self.core.v_offset[:] = np.broadcast_to(self.scale * np.clip(corr[..., 0], -1.0, 1.0),
                                                     self.core.v_offset.shape)
         if self.mode in PLAN_MODES:
-            shift = self.planner.offset(obs) + self.scale * np.clip(corr[..., 0], -1.0, 1.0)
+            shift = self.plan_offset(obs) + self.scale * np.clip(corr[..., 0], -1.0, 1.0)
             shift = self.planner.guard(obs, shift - self.plan_gain * self.distance_error().reshape(np.shape(shift)))
             self.core.v_offset[:] = np.broadcast_to(shift, self.core.v_offset.shape)
         if self.mode == "speed+action":
