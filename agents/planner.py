@@ -297,7 +297,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--epochs", type=int, default=15)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--distance-input", action="store_true",
-                    help="a 14th input: the distance lead on the trace (the dp profile's when fitting, the car's when driving)")
+                    help="a 14th input: the distance lead on the trace (the dp profile's when fitting, "
+                         "the car's when driving)")
     args = ap.parse_args(argv)
     for name, least in (("nedc_windows", 0), ("random_cycles", 0), ("epochs", 1)):
         if getattr(args, name) < least:
