@@ -169,12 +169,14 @@ class PlannerAgent:
         python -m otd_gym evaluate --agent planner --env otd_gym/EVCycle-v0 --env-kwargs preview=true
 
     ``distance_gain`` [1/s]: the distance keeper's gain (:data:`AGENT_DISTANCE_GAIN`, the one
-    of the plan-mode runs). A weaker keeper saves energy on NEDC but loses the trace on more
-    cycles: with 0.005 whole NEDC took 4059.48 kJ (-1.67 % vs otd, -0.09 % distance) against
-    4072.66 kJ with 0.02, but the trace was lost on route_urban and ARTEMIS motorway 130 and
-    150 as well as ARTEMIS rural, where 0.02 loses only ARTEMIS rural (``python -m otd_gym
-    evaluate --agent planner --agent-kwargs distance_gain=0.005 --env otd_gym/EVCycle-v0
-    --env-kwargs cycle=../shared/data/cycles/artemis_motorway_130.csv preview=true``).
+    of the plan-mode runs). A weaker keeper saves energy on NEDC: with 0.005 whole NEDC takes
+    4059.83 kJ (-1.66 % vs otd, -0.09 % distance) against 4072.86 kJ with 0.02. Before the
+    guard pulled an overshooting car back, 0.005 lost the trace on route_urban and ARTEMIS
+    motorway 130 and 150 as well as ARTEMIS rural; with the pull-back it keeps ARTEMIS
+    motorway 130 (``python -m otd_gym evaluate --agent planner --agent-kwargs
+    distance_gain=0.005 --env otd_gym/EVCycle-v0 --env-kwargs
+    cycle=../shared/data/cycles/artemis_motorway_130.csv preview=true``), not yet judged on
+    every row, so 0.02 stays the default.
     """
 
     name = "planner"
