@@ -141,7 +141,7 @@ class Planner:
         if self.uses_distance:
             if lead is None:
                 raise ValueError("planner: this planner reads the distance lead; allowed: offset(obs, lead)")
-            lead = np.broadcast_to(np.asarray(lead, np.float64).reshape(np.shape(x)[:-1]), np.shape(x)[:-1])
+            lead = np.asarray(lead, np.float64).reshape(np.shape(x)[:-1])
             x = np.concatenate([x, lead[..., None]], axis=-1)
         x = (x - self.mean) / self.std
         n = len(self.weights) // 2
@@ -233,8 +233,6 @@ def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH,
         vref = core.vref[0, : n + 1].copy()
         k1 = np.minimum(np.arange(n) + 1, n)
         target = np.where(vref[k1] > 0.0, sol.speed_at(k1 * dt) - vref[k1], 0.0)
-        steps = np.arange(1, n + 1)
-        lead = np.concatenate([[0.0], np.cumsum((sol.speed_at(steps * dt) - vref[steps]) * dt)])
         feats = [obs[FEATURE_INDEX]]
         done = False
         while not done and len(feats) < n:
@@ -243,6 +241,8 @@ def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH,
             feats.append(obs[FEATURE_INDEX])
         x = np.array(feats, np.float32)
         if distance:
+            steps = np.arange(1, n + 1)
+            lead = np.concatenate([[0.0], np.cumsum((sol.speed_at(steps * dt) - vref[steps]) * dt)])
             x = np.concatenate([x, lead[: len(x), None].astype(np.float32)], axis=1)
         xs.append(x)
         ys.append(target[: len(feats)].astype(np.float32))

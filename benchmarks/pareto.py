@@ -98,23 +98,23 @@ def table(rows: list[dict]) -> str:
 
 
 def plot(results: dict[float, list[dict]], path: Path) -> None:
+    import matplotlib
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(6.5 * len(results), 9.0), layout="constrained")
     FigureCanvasAgg(fig)
     axs = np.array(fig.subplots(2, len(results))).reshape(2, -1)
-    import matplotlib
-
     markers = {"otd": ("*", "C1"), "mpc": ("D", "C3"), "even": ("s", "C2"), "fwd": ("^", "C4")}
     # extra agents: a marker per group (the label's part before "/") and a colour each
     extra = list(dict.fromkeys(r["label"] for rows in results.values() for r in rows
                                if r["kind"] not in ("otd-w", "mpc-front") and r["label"].split()[0] not in markers))
     shapes = ["P", "o", "v", "X", "h", "<", ">"]
-    groups = list(dict.fromkeys(lab.split("/")[0] if "/" in lab else "" for lab in extra))
+    group = [lab.split("/")[0] if "/" in lab else "" for lab in extra]
+    order = list(dict.fromkeys(group))
     cmap = matplotlib.colormaps["tab20"]
     for i, lab in enumerate(extra):
-        markers[lab] = (shapes[groups.index(lab.split("/")[0] if "/" in lab else "") % len(shapes)], cmap(i % 20))
+        markers[lab] = (shapes[order.index(group[i]) % len(shapes)], cmap(i % 20))
     for col, (mu, rows) in enumerate(results.items()):
         for row in range(2):
             ax = axs[row, col]
@@ -132,7 +132,7 @@ def plot(results: dict[float, list[dict]], path: Path) -> None:
                 if r["kind"] in ("otd-w", "mpc-front"):
                     continue
                 key = r["label"].split()[0]
-                mk, colr = markers.get(key, markers.get(r["label"], ("P", "C5")))
+                mk, colr = markers[key] if key in markers else markers[r["label"]]
                 ax.plot(r["yaw_rate_rmse"], r["energy_kJ"], mk, color=colr, ms=9, ls="none",
                         label=r["label"] + (" (defaults)" if key == "mpc" else ""))
             if row == 1:  # zoom on OTD, the MPC and whoever lies near them (yaw <= 1.5x, energy <= 1.25x OTD's)

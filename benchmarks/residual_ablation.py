@@ -37,11 +37,8 @@ def force_output(agent, j: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import gymnasium as gym
-
-    import otd_gym  # noqa: F401
     from agents.policy import load_policy
-    from otd_gym.evaluate import parse_env_kwargs, run_episode
+    from otd_gym.evaluate import make_env, parse_env_kwargs, run_episode
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("runs", nargs="+", help="run directories (with model.zip)")
@@ -54,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{'yaw_rmse':>9s} {'valid':>5s}")
     for run in args.runs:
         for j in (None, 0, 1):
-            env = gym.make(args.env, **kw)
+            env = make_env(args.env, kw)
             agent = load_policy(run, env)  # loaded afresh: a forced output changes the model
             if j is not None:
                 if j >= agent.model.action_space.shape[0]:
