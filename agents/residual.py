@@ -93,6 +93,10 @@ def residual_observation_space(n_envs: int | None = None, extra: int = 0, n_obs:
     return spaces.Box(-S.OBS_CLIP, S.OBS_CLIP, shape=shape, dtype=np.float32)
 
 
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and bool(np.array_equal(a, b))
+
+
 def augment(obs: np.ndarray, a_otd: np.ndarray) -> np.ndarray:
     """Observation(s) with the OTD action appended."""
     return np.concatenate([obs, a_otd], axis=-1).astype(np.float32)
@@ -125,6 +129,8 @@ class Residual:
         self.plan_gain = self.distance_gain if self.distance_gain > 0 else DISTANCE_GAIN
         self.core = None
         self.planner = None
+        self._memo_otd: tuple[np.ndarray, np.ndarray] | None = None
+        self._memo_plan: tuple[np.ndarray, np.ndarray] | None = None
         if mode in PLAN_MODES:
             self.planner = Planner.load() if planner is None else planner
         self.bind(env)
@@ -161,18 +167,35 @@ class Residual:
         acc = self.core.state[:, C.C_ACC:C.C_ACC + M.N_ACC]
         return acc[:, M.A_DIST] - acc[:, M.A_DIST_REF]
 
+    def otd_action(self, obs: np.ndarray) -> np.ndarray:
+        """OTD's action(s) for observation(s). The last one is kept: ``act`` is called with
+        the observation ``observe`` was, and in the yaw modes OTD then sees that observation
+        again wherever the yaw shift is 0 (the gate shut on a straight road)."""
+        obs = np.asarray(obs, np.float32)
+        if self._memo_otd is not None and _same(self._memo_otd[0], obs):
+            return self._memo_otd[1].copy()
+        a = self.otd.predict(obs)[0]
+        self._memo_otd = (obs.copy(), a.copy())
+        return a
+
     def plan_offset(self, obs: np.ndarray, e: Any = None) -> np.ndarray:
         """The planner's offset [m/s] for observation(s) (a planner that reads the distance
-        lead gets the cars' distance error, or ``e`` [m])."""
-        if not self.planner.uses_distance:
-            return self.planner.offset(obs)
-        return self.planner.offset(obs, self.distance_error() if e is None else np.asarray(e, float))
+        lead gets the cars' distance error, or ``e`` [m]). The 13-input planner's last offset
+        is kept, as OTD's action is (:meth:`otd_action`)."""
+        if self.planner.uses_distance:
+            return self.planner.offset(obs, self.distance_error() if e is None else np.asarray(e, float))
+        obs = np.asarray(obs, np.float32)
+        if self._memo_plan is not None and _same(self._memo_plan[0], obs):
+            return self._memo_plan[1].copy()
+        p = np.asarray(self.planner.offset(obs))
+        self._memo_plan = (obs.copy(), p.copy())
+        return p
 
     def observe(self, obs: np.ndarray, e: Any = None) -> np.ndarray:
         """The policy's observation(s): the env's with the OTD action appended (and the
         distance error / 10 m with a distance keeper; ``e`` [m] overrides it, for a last
         observation whose car has been reset already)."""
-        x = augment(obs, self.otd.predict(obs)[0])
+        x = augment(obs, self.otd_action(obs))
         if self.planner is not None:
             p = np.asarray(self.plan_offset(obs, e), np.float32)
             return np.concatenate([x, p[..., None]], axis=-1).astype(np.float32)
@@ -193,7 +216,7 @@ class Residual:
                 new = np.clip(new - self.distance_gain * self.distance_error(), -self.scale, self.scale)
             decide = self.core.kidx % self.hold == 0
             self.core.v_offset[decide] = np.broadcast_to(new, self.core.v_offset.shape)[decide]
-            return self.otd.predict(obs)[0]
+            return self.otd_action(obs)
         if self.mode in ("speed+action", "speed+yaw"):  # output 0: the target-speed shift, every step
             self.core.v_offset[:] = np.broadcast_to(self.scale * np.clip(corr[..., 0], -1.0, 1.0),
                                                     self.core.v_offset.shape)
@@ -202,7 +225,7 @@ class Residual:
             shift = self.planner.guard(obs, shift - self.plan_gain * self.distance_error().reshape(np.shape(shift)))
             self.core.v_offset[:] = np.broadcast_to(shift, self.core.v_offset.shape)
         if self.mode == "speed+action":
-            a_otd = self.otd.predict(obs)[0]
+            a_otd = self.otd_action(obs)
             return np.clip(a_otd + ACTION_SCALE * corr[..., 1:], -1.0, 1.0).astype(np.float32)
         if self.mode in ("speed+yaw", *PLAN_MODES):
             shifted = obs.copy()
@@ -210,13 +233,13 @@ class Residual:
             if self.mode == "plan+yaw-gated":
                 yaw = yaw * np.minimum(1.0, np.abs(obs[..., _RREF]) * _RREF_SCALE / YAW_GATE)
             shifted[..., _MYAW] = shifted[..., _MYAW] + YAW_SCALE / _MYAW_SCALE * yaw
-            return self.otd.predict(shifted)[0]
+            return self.otd_action(shifted)
         if self.mode == "demand":
             shifted = obs.copy()
             # Td' = Td + scale a Td_scale, i.e. + scale a in the observation's own units
             shifted[..., _TD] = shifted[..., _TD] + self.scale * corr[..., 0]
-            return self.otd.predict(shifted)[0]
-        a_otd = self.otd.predict(obs)[0]
+            return self.otd_action(shifted)
+        a_otd = self.otd_action(obs)
         if self.mode == "axle":
             corr = corr.copy()
             front = 0.5 * (corr[..., 0] + corr[..., 1])

@@ -161,3 +161,30 @@ def test_speed_and_yaw_residual_shifts_the_yaw_moment_otd_allocates():
     # more yaw moment to the left: more torque on the right wheels than OTD gives
     base = otd.predict(obs)[0]
     assert (a[1] + a[3]) - (a[0] + a[2]) > (base[1] + base[3]) - (base[0] + base[2])
+
+
+def test_residual_reuses_otd_only_for_the_same_observation():
+    import gymnasium as gym
+    import numpy as np
+
+    import otd_gym  # noqa: F401
+    from agents import residual as R
+    from agents.residual import Residual
+    from baselines.otd import OTD
+
+    env = gym.make("otd_gym/EVLaneChange-v0", mu=0.8)
+    r = Residual(env.unwrapped, 0.5, "speed+yaw")
+    fresh = OTD(env.unwrapped)
+    obs, _ = env.reset(seed=0)
+    for _ in range(60):  # into the manoeuvre: the yaw shift changes OTD's input every step
+        x = r.observe(obs)
+        a_obs = fresh.predict(obs)[0]
+        np.testing.assert_array_equal(x[-4:], a_obs)  # observe: OTD's action for obs
+        x[-4:] = 9.0  # the caller's copy, not the kept one
+        a = r.act(obs, np.array([0.0, 0.7]))
+        shifted = obs.copy()
+        shifted[R._MYAW] += 0.7 * R.YAW_SCALE / R._MYAW_SCALE
+        np.testing.assert_allclose(a, fresh.predict(shifted)[0], rtol=1e-5, atol=1e-7)  # OTD on the shifted obs
+        assert np.abs(a - a_obs).max() > 1e-4
+        np.testing.assert_array_equal(r.act(obs, np.array([0.0, 0.0])), a_obs)  # the kept one, not 9
+        obs, *_ = env.step(a)
