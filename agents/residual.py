@@ -46,7 +46,12 @@ ways to correct OTD (``mode``):
 * ``"plan+yaw-gated"``: ``"plan+yaw"`` with the yaw-moment shift scaled by
   ``min(1, |r_ref| / YAW_GATE)`` (``r_ref`` the desired yaw rate of the observation,
   :data:`YAW_GATE` [rad/s]): on a straight road the policy cannot yaw the car (a shift there
-  makes the driver steer against it, which costs energy), in a manoeuvre it acts in full.
+  makes the driver steer against it, which costs energy), in a manoeuvre it acts in full;
+* ``"plan+yaw-errgated"``: ``"plan+yaw-gated"`` with the yaw-moment shift further scaled by
+  ``min(1, |r - r_ref| / YAW_ERROR_GATE)`` (``r`` the yaw rate): where OTD already tracks
+  the desired yaw rate (a steady curve of a road, errors of 0.0004-0.0012 rad/s) the shift
+  shrinks with the error, so the output acts as a gain on it; in a manoeuvre's transients
+  (errors of 0.01-0.03 rad/s) it acts in full.
 
 With ``scale = 0`` every mode is OTD exactly. The OTD is the baseline ``otd`` reading the
 same observation (nothing else).
@@ -62,21 +67,26 @@ from gymnasium import spaces
 from agents.planner import DISTANCE_GAIN, Planner
 from otd_gym.envs import spaces as S
 
-MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw", "plan+yaw-gated")
+MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw", "plan+yaw-gated",
+         "plan+yaw-errgated")
 ACTION_SCALE = 0.25  # wheel-action correction per unit output in mode "speed+action"
 YAW_SCALE = 1000.0  # [N m] yaw-moment demand shift per unit output in mode "speed+yaw"
 YAW_GATE = 0.05  # [rad/s] desired yaw rate at which the gated yaw shift acts in full
+YAW_ERROR_GATE = 0.02  # [rad/s] yaw-rate error at which the "errgated" yaw shift acts in full
 _TD = S.index("driver_torque_demand")
 _MYAW = S.index("yaw_moment_demand")
 _MYAW_SCALE = float(S.OBS_FIELDS[_MYAW][1])  # [N m] per observation unit
 _RREF = S.index("yaw_rate_ref")
 _RREF_SCALE = float(S.OBS_FIELDS[_RREF][1])  # [rad/s] per observation unit
-PLAN_MODES = ("plan+yaw", "plan+yaw-gated")
+_R = S.index("yaw_rate")
+_R_SCALE = float(S.OBS_FIELDS[_R][1])  # [rad/s] per observation unit
+PLAN_MODES = ("plan+yaw", "plan+yaw-gated", "plan+yaw-errgated")
 
 
 def action_size(mode: str) -> int:
     """Outputs of a residual policy in ``mode``."""
-    return {"demand": 1, "speed": 1, "speed+action": 5, "speed+yaw": 2, "plan+yaw": 2, "plan+yaw-gated": 2}.get(mode, 4)
+    return {"demand": 1, "speed": 1, "speed+action": 5, "speed+yaw": 2, "plan+yaw": 2, "plan+yaw-gated": 2,
+            "plan+yaw-errgated": 2}.get(mode, 4)
 
 
 def extra_entries(mode: str, distance_gain: float = 0.0) -> int:
@@ -230,8 +240,11 @@ class Residual:
         if self.mode in ("speed+yaw", *PLAN_MODES):
             shifted = obs.copy()
             yaw = np.clip(corr[..., 1], -1.0, 1.0)
-            if self.mode == "plan+yaw-gated":
+            if self.mode in ("plan+yaw-gated", "plan+yaw-errgated"):
                 yaw = yaw * np.minimum(1.0, np.abs(obs[..., _RREF]) * _RREF_SCALE / YAW_GATE)
+            if self.mode == "plan+yaw-errgated":
+                err = np.abs(obs[..., _R] * _R_SCALE - obs[..., _RREF] * _RREF_SCALE)
+                yaw = yaw * np.minimum(1.0, err / YAW_ERROR_GATE)
             shifted[..., _MYAW] = shifted[..., _MYAW] + YAW_SCALE / _MYAW_SCALE * yaw
             return self.otd_action(shifted)
         if self.mode == "demand":

@@ -219,3 +219,33 @@ def test_distance_input_planner_reads_the_cars_distance_lead():
     assert r.observe(obs, e=e + 30.0)[-1] == pytest.approx(float(p.offset(obs, e + 30.0)), abs=1e-6)
     with pytest.raises(ValueError, match="input width"):
         Planner([np.zeros((4, 15)), np.zeros(4), np.zeros((1, 4)), np.zeros(1)], np.zeros(15), np.ones(15))
+
+
+def test_errgated_yaw_shift_scales_with_the_yaw_rate_error():
+    import gymnasium as gym
+    import numpy as np
+
+    import otd_gym  # noqa: F401
+    from agents import residual as R
+    from agents.residual import Residual
+
+    env = gym.make("otd_gym/EVLaneChange-v0", preview=True)
+    errg = Residual(env.unwrapped, 0.5, "plan+yaw-errgated")
+    gated = Residual(env.unwrapped, 0.5, "plan+yaw-gated")
+    obs, _ = env.reset(seed=0)
+    seen = set()
+    for _ in range(200):  # through the manoeuvre: |r_ref| above the yaw gate, errors small and large
+        r_ref = obs[R._RREF] * R._RREF_SCALE
+        err = abs(obs[R._R] * R._R_SCALE - r_ref)
+        if abs(r_ref) >= R.YAW_GATE:
+            a_full = gated.act(obs, np.array([0.0, 1.0]))
+            a_err = errg.act(obs, np.array([0.0, 1.0]))
+            if err >= R.YAW_ERROR_GATE:  # a large error: the shift acts in full
+                np.testing.assert_array_equal(a_err, a_full)
+                seen.add("full")
+            else:  # a small one: as the gated mode with the output scaled by err / YAW_ERROR_GATE
+                np.testing.assert_allclose(a_err, gated.act(obs, np.array([0.0, err / R.YAW_ERROR_GATE])),
+                                           rtol=1e-5, atol=1e-6)
+                seen.add("scaled")
+        obs, *_ = env.step(gated.act(obs, np.zeros(2)))
+    assert seen == {"full", "scaled"}
