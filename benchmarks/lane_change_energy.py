@@ -11,8 +11,8 @@ car that ends slower than it began has drawn on its kinetic energy, which costs 
 later to restore. Printed per agent:
 
 * ``energy_kJ``: battery energy, as the env reports it (what floor 3 of the generalist compares);
-* ``dKE_kJ``: the kinetic energy at the end minus at the start (body ``m u^2 / 2``, the four
-  wheels' ``J_w omega^2 / 2`` and yaw ``I_z r^2 / 2``);
+* ``dKE_kJ``: the kinetic energy at the end minus at the start (body translation and yaw, the
+  four wheels), the ``kinetic_change`` of the env's energy audit;
 * ``energy-dKE_kJ``: the battery energy with the kinetic energy the car gave up added back
   at 100 % efficiency (a lower bound on the battery energy that ends at the start's kinetic
   energy);
@@ -33,14 +33,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 TURNING = 0.02  # [rad/s] |desired yaw rate| above which the car counts as turning
 
 
-def kinetic_energy(trace: dict, k: int, vehicle) -> float:
-    """The car's kinetic energy [J] at trace step ``k``: body, wheels and yaw."""
-    u = float(trace["speed_mps"][k])
-    omega = np.asarray(trace["wheel_speed_radps"][k], float)
-    r = float(trace["yaw_rate"][k])
-    return 0.5 * (vehicle.mass * u * u + vehicle.wheel_inertia * float(omega @ omega) + vehicle.yaw_inertia * r * r)
-
-
 def main(argv: list[str] | None = None) -> int:
     from otd_gym.evaluate import _make_agent, make_env, parse_env_kwargs, run_episode
 
@@ -56,8 +48,7 @@ def main(argv: list[str] | None = None) -> int:
         env = make_env("otd_gym/EVLaneChange-v0", kw)
         agent = _make_agent(name, env, {})
         m, tr = run_episode(agent, env, 0, record=True)
-        vehicle = env.unwrapped.core.cfg.vehicle
-        dke = (kinetic_energy(tr, -1, vehicle) - kinetic_energy(tr, 0, vehicle)) / 1000.0
+        dke = env.unwrapped.energy_audit()["kinetic_change"] / 1000.0  # the episode's end state
         turning = np.abs(np.asarray(tr["yaw_rate_ref"])) > TURNING
         ax = float(np.mean(np.asarray(tr["longitudinal_accel"])[turning])) if turning.any() else float("nan")
         print(f"{str(name)[-48:]:48s} {m['energy_kJ']:9.2f} {dke:7.2f} {m['energy_kJ'] - dke:13.2f} "
