@@ -85,8 +85,9 @@ PLAN_MODES = ("plan+yaw", "plan+yaw-gated", "plan+yaw-errgated")
 
 def action_size(mode: str) -> int:
     """Outputs of a residual policy in ``mode``."""
-    return {"demand": 1, "speed": 1, "speed+action": 5, "speed+yaw": 2, "plan+yaw": 2, "plan+yaw-gated": 2,
-            "plan+yaw-errgated": 2}.get(mode, 4)
+    if mode in PLAN_MODES:
+        return 2
+    return {"demand": 1, "speed": 1, "speed+action": 5, "speed+yaw": 2}.get(mode, 4)
 
 
 def extra_entries(mode: str, distance_gain: float = 0.0) -> int:
