@@ -103,3 +103,10 @@ def test_a_bad_value_in_config_json_names_the_field(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps(data))
     with pytest.raises(RunFilesError, match=r"unknown keys \['extra'\]"):
         RunConfig.load(tmp_path)
+
+
+def test_run_config_knows_every_residual_mode():
+    from agents.residual import MODES
+    from agents.run_config import RESIDUAL_MODES
+
+    assert RESIDUAL_MODES == MODES  # run_config keeps its own copy to stay free of gymnasium and the planner
