@@ -97,6 +97,18 @@ def parse_kwargs_string(text: str, what: str = "policy_kwargs") -> dict[str, Any
     return value
 
 
+def _without_sde_echo(hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """``hyperparams`` without ``policy_kwargs.use_sde`` where it only repeats ``use_sde``.
+
+    Runs written before the model was built from a copy recorded the ``use_sde`` that SB3's
+    off-policy algorithms add to ``policy_kwargs``; it says nothing the top-level key does not.
+    """
+    pk = hyperparams.get("policy_kwargs")
+    if not isinstance(pk, dict) or pk.get("use_sde") != hyperparams.get("use_sde", False):
+        return hyperparams
+    return {**hyperparams, "policy_kwargs": {k: v for k, v in pk.items() if k != "use_sde"}}
+
+
 def _jsonable(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}
@@ -290,8 +302,12 @@ class RunConfig:
 
     def recipe_differences(self, other: RunConfig) -> list[str]:
         """The recipe fields in which ``other`` differs (``'name: a -> b'``)."""
+        def recipe(cfg: RunConfig, k: str) -> Any:
+            value = _jsonable(getattr(cfg, k))
+            return _without_sde_echo(value) if k == "hyperparams" else value
+
         return [f"{k}: {getattr(self, k)!r} -> {getattr(other, k)!r}" for k in self.RECIPE_FIELDS
-                if _jsonable(getattr(self, k)) != _jsonable(getattr(other, k))]
+                if recipe(self, k) != recipe(other, k)]
 
     # -- the file ----------------------------------------------------------------------
     def to_json(self) -> dict[str, Any]:

@@ -10,6 +10,7 @@ kept) or, when it is finished and its target reached, leaves it alone.
 
 from __future__ import annotations
 
+import copy
 import datetime as _dt
 import json
 import math
@@ -210,8 +211,10 @@ class ExperimentManager:
             self.model = cls.load(str(self.checkpoint[1]), env=self.venv, device="cpu", tensorboard_log=tb)
             self.log(f"resuming from {self.checkpoint[1].name} at {self.model.num_timesteps} steps")
         else:
+            # a deep copy: SB3's off-policy algorithms write use_sde into the policy_kwargs they are
+            # given, which would otherwise change the recipe that config.json records
             self.model = cls(c.policy, self.venv, seed=c.seed, device="cpu", verbose=0, tensorboard_log=tb,
-                             **c.hyperparams)
+                             **copy.deepcopy(c.hyperparams))
         return self.model
 
     def create_callbacks(self) -> list[Any]:

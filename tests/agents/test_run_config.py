@@ -110,3 +110,29 @@ def test_run_config_knows_every_residual_mode():
     from agents.run_config import RESIDUAL_MODES
 
     assert RESIDUAL_MODES == MODES  # run_config keeps its own copy to stay free of gymnasium and the planner
+
+
+def test_building_an_off_policy_model_leaves_the_recorded_recipe_as_it_was(tmp_path):
+    # SB3's SAC writes use_sde into the policy_kwargs it is given; the run's recipe must not change
+    from agents.training.exp_manager import ExperimentManager
+
+    cfg = RunConfig.from_recipe("sac", "otd_gym/EVLaneChange-v0", recipe("sac", "otd_gym/EVLaneChange-v0"),
+                                seed=0, command="python train.py")
+    cfg.n_envs = 1
+    before = json.loads(json.dumps(cfg.to_json()["hyperparams"]))
+    em = ExperimentManager(cfg, tmp_path)
+    em.create_env()
+    model = em.create_model()
+    assert model.policy_kwargs.get("use_sde") is False  # what SB3 added, on its own copy
+    assert cfg.to_json()["hyperparams"] == before
+    em.venv.close()
+
+
+def test_a_recorded_use_sde_echo_is_no_recipe_difference():
+    base = RunConfig.from_recipe("sac", "otd_gym/EVCycle-v0", recipe("sac", "otd_gym/EVCycle-v0"))
+    echoed = RunConfig.from_json({**base.to_json(), "hyperparams": {
+        **base.hyperparams, "policy_kwargs": {**base.hyperparams["policy_kwargs"], "use_sde": False}}})
+    assert base.recipe_differences(echoed) == [] and echoed.recipe_differences(base) == []
+    sde = RunConfig.from_json({**base.to_json(), "hyperparams": {
+        **base.hyperparams, "policy_kwargs": {**base.hyperparams["policy_kwargs"], "use_sde": True}}})
+    assert [d.split(":")[0] for d in base.recipe_differences(sde)] == ["hyperparams"]
