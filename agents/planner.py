@@ -29,6 +29,26 @@ At run time (:class:`Planner`):
   (:mod:`agents.residual`) to the sum of the planner's offset, the learned correction and
   the distance keeper.
 
+``--coast`` fits a second head, a classifier of the dp's coast arcs (all four motors idle,
+no battery power) on the same 13 inputs; it is saved in the same file and
+:meth:`Planner.coasting` reads it. Coasting is part of the dp's saving: on whole NEDC the
+``dp`` takes 3926.24 kJ, and 3952.25 kJ when its profile may not coast (``python -m otd_gym
+evaluate --agent dp --agent-kwargs coast_s=0 --env otd_gym/EVCycle-v0 --env-kwargs
+preview=true``); OTD's allocation of a small demand energises a motor pair where a coast
+leaves all four idle. The committed coast planner (``python -m agents.planner --out
+agents/trained/generalist/planner-coast --nedc-windows 120 --random-cycles 120 --coast``,
+7.5 min here; its offset head is the committed ``planner``'s, the same fit) drives whole
+NEDC at 4056.34 kJ, against 4072.86 kJ for ``planner``, the trace valid
+(``python -m otd_gym evaluate --agent planner-coast --env otd_gym/EVCycle-v0 --env-kwargs
+preview=true``). A car
+coasts (:meth:`Planner.coast`) where the head says so and the coast guard holds: the car at
+least :data:`COAST_MARGIN` above the guard's lower limit and below its upper one, the trace
+moving now and 1 s ahead, a straight road (``|r_ref|`` and ``|r - r_ref|`` below
+:data:`COAST_YAW_RATE`, where no yaw moment is asked of the wheels) and, in the plan modes,
+a target shift not above the car's speed by more than :data:`COAST_MARGIN` (the speed plan
+does not ask for more speed). A coasting car's target is its own speed, so that the
+driver's integral does not wind up over the coast.
+
 ``--distance-input`` fits a 14th input, the distance lead on the trace (the dp profile's when
 fitting, the car's when driving). It fitted better (held-out RMSE 0.333 m/s against the
 offsets' RMS 0.631, 200 synthetic cycles) but drifts in closed loop, like the first try on the
@@ -63,6 +83,8 @@ _NOW = [L.obs_index(n) for n in ("speed_ref", "speed_ref_0.5s", "speed_ref_1s")]
 _SCALE_NOW = np.array([float(L.OBS_FIELDS_PREVIEW[j][1]) for j in _NOW])
 _U = L.obs_index("speed")
 _SCALE_U = float(L.OBS_FIELDS_PREVIEW[_U][1])
+_R, _RREF = L.obs_index("yaw_rate"), L.obs_index("yaw_rate_ref")
+_SCALE_R, _SCALE_RREF = (float(L.OBS_FIELDS_PREVIEW[j][1]) for j in (_R, _RREF))
 SHIFT_MAX = 1.5  # [m/s] largest offset the network gives
 DP_MARGIN_KMH = 0.7  # the dp's band shrink for the training profiles
 GUARD_MARGIN_KMH = 0.7  # the run-time guard's distance to the band's edge
@@ -70,7 +92,20 @@ DISTANCE_GAIN = 0.02  # [1/s] distance keeper of the plan modes in runs that rec
 AGENT_DISTANCE_GAIN = DISTANCE_GAIN  # [1/s] the agent ``planner``'s distance keeper
 HIDDEN = (64, 64)
 DEFAULT_DIR = Path(__file__).resolve().parent / "trained" / "generalist" / "planner"
+COAST_DIR = DEFAULT_DIR.parent / "planner-coast"  # the planner with a coast head (``--coast``)
+COAST_MARGIN = 0.1  # [m/s] a coast starts only this far above the guard's lower limit
+COAST_YAW_RATE = 0.01  # [rad/s] and only on a straight road: |r_ref| and |r - r_ref| below this
 FILE = "planner.npz"
+
+
+def _mlp(weights: list[np.ndarray], x: np.ndarray) -> np.ndarray:
+    """A tanh MLP's single output for (normalised) inputs ``x``."""
+    n = len(weights) // 2
+    for i in range(n):
+        x = x @ weights[2 * i].T + weights[2 * i + 1]
+        if i < n - 1:
+            x = np.tanh(x)
+    return x[..., 0]
 
 
 def guard_bounds(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -86,9 +121,15 @@ class Planner:
     14th input (:attr:`uses_distance`)."""
 
     def __init__(self, weights: list[np.ndarray], mean: np.ndarray, std: np.ndarray,
-                 meta: dict[str, Any] | None = None) -> None:
+                 meta: dict[str, Any] | None = None, coast_weights: list[np.ndarray] | None = None) -> None:
         if len(weights) % 2 or len(weights) < 2:
             raise ValueError(f"planner weights: {len(weights)} arrays; allowed: W, b pairs")
+        cw = list(coast_weights or [])
+        if len(cw) % 2 or (cw and (cw[0].shape[1] != len(FEATURES) or cw[-1].shape != (1,))):
+            raise ValueError(f"planner coast head: {len(cw)} arrays, input width "
+                             f"{cw[0].shape[1] if cw else '-'}; allowed: W, b pairs on the {len(FEATURES)} "
+                             "look-ahead inputs with one output")
+        self.coast_weights = [np.asarray(w, np.float64) for w in cw]
         width = weights[0].shape[1]
         if width not in (len(FEATURES), len(FEATURES) + 1) or mean.shape != (width,):
             raise ValueError(f"planner input width {width}; allowed: {len(FEATURES)} "
@@ -109,12 +150,17 @@ class Planner:
             n = int(z["n_layers"])
             weights = [z[f"{kind}{i}"] for i in range(n) for kind in ("W", "b")]
             meta = json.loads(str(z["meta"])) if "meta" in z else {}
-            return cls(weights, z["mean"], z["std"], meta)
+            nc = int(z["n_coast_layers"]) if "n_coast_layers" in z else 0
+            coast = [z[f"{kind}{i}"] for i in range(nc) for kind in ("CW", "Cb")]
+            return cls(weights, z["mean"], z["std"], meta, coast)
 
     def save(self, path: str | Path) -> Path:
         p = Path(path)
         p.mkdir(parents=True, exist_ok=True)
         arrays = {f"{'W' if j % 2 == 0 else 'b'}{j // 2}": w for j, w in enumerate(self.weights)}
+        arrays.update({f"{'CW' if j % 2 == 0 else 'Cb'}{j // 2}": w for j, w in enumerate(self.coast_weights)})
+        if self.coast_weights:
+            arrays["n_coast_layers"] = np.array(len(self.coast_weights) // 2)
         tmp = p / f".{FILE}.tmp.npz"
         np.savez(tmp, n_layers=len(self.weights) // 2, mean=self.mean, std=self.std,
                  meta=json.dumps(self.meta), **arrays)
@@ -143,13 +189,37 @@ class Planner:
                 raise ValueError("planner: this planner reads the distance lead; allowed: offset(obs, lead)")
             lead = np.asarray(lead, np.float64).reshape(np.shape(x)[:-1])
             x = np.concatenate([x, lead[..., None]], axis=-1)
-        x = (x - self.mean) / self.std
-        n = len(self.weights) // 2
-        for i in range(n):
-            x = x @ self.weights[2 * i].T + self.weights[2 * i + 1]
-            if i < n - 1:
-                x = np.tanh(x)
-        return SHIFT_MAX * np.tanh(x[..., 0])
+        return SHIFT_MAX * np.tanh(_mlp(self.weights, (x - self.mean) / self.std))
+
+    @property
+    def has_coast(self) -> bool:
+        """Whether the planner has a coast head (built with ``--coast``)."""
+        return bool(self.coast_weights)
+
+    def coasting(self, obs: np.ndarray) -> np.ndarray:
+        """The coast head's verdict per observation: the dp would coast here (False
+        everywhere for a planner without the head)."""
+        x = self.features(obs).astype(np.float64)
+        if not self.has_coast:
+            return np.zeros(np.shape(x)[:-1], np.bool_)
+        return _mlp(self.coast_weights, (x[..., :len(FEATURES)] - self.mean[:len(FEATURES)])
+                    / self.std[:len(FEATURES)]) > 0.0
+
+    def coast(self, obs: np.ndarray, target: np.ndarray | None = None) -> np.ndarray:
+        """Whether the car coasts (all motors idle) this step, per observation: the head's
+        verdict where the coast guard holds (module docstring). ``target`` [m/s]: the target
+        shift the car would drive to otherwise; it coasts only where that is not more than
+        :data:`COAST_MARGIN` above its own speed (a coast that the speed plan agrees with)."""
+        obs = np.asarray(obs, float)
+        lo, hi = guard_bounds(obs)
+        excess = obs[..., _U] * _SCALE_U - obs[..., _NOW[0]] * _SCALE_NOW[0]
+        moving = (obs[..., _NOW[0]] > 0.0) & (obs[..., _NOW[2]] > 0.0)
+        straight = ((np.abs(obs[..., _RREF]) * _SCALE_RREF < COAST_YAW_RATE)
+                    & (np.abs(obs[..., _R] * _SCALE_R - obs[..., _RREF] * _SCALE_RREF) < COAST_YAW_RATE))
+        ok = self.coasting(obs) & moving & straight & (excess > lo + COAST_MARGIN) & (excess < hi)
+        if target is not None:
+            ok &= np.asarray(target, float) <= excess + COAST_MARGIN
+        return ok
 
     @staticmethod
     def guard(obs: np.ndarray, shift: np.ndarray) -> np.ndarray:
@@ -200,14 +270,34 @@ class PlannerAgent:
         return self._res.act(obs, np.zeros(obs.shape[:-1] + (2,))), state
 
 
-def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH,
-            log: Any = None, distance: bool = False) -> tuple[np.ndarray, np.ndarray, int]:
+class CoastPlannerAgent(PlannerAgent):
+    """The agent ``planner-coast``: :class:`PlannerAgent` on the planner with a coast head
+    (:data:`COAST_DIR`): OTD on the distilled speed profile, all motors idle where the head
+    and the coast guard say coast (module docstring). Nothing learned by RL.
+
+        python -m otd_gym evaluate --agent planner-coast --env otd_gym/EVCycle-v0 --env-kwargs preview=true
+    """
+
+    name = "planner-coast"
+
+    def __init__(self, env: Any, path: str | Path = COAST_DIR,
+                 distance_gain: float = AGENT_DISTANCE_GAIN) -> None:
+        super().__init__(env, path, distance_gain)
+        if not self._res.planner.has_coast:
+            raise ValueError(f"planner-coast: the planner in {str(self.path)!r} has no coast head; allowed: "
+                             "one built with `python -m agents.planner --coast`")
+
+
+def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH, log: Any = None,
+            distance: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Look-ahead features and dp offsets of the traces of ``seeds`` (``kind``: "nedc" for
     120 s NEDC windows, "random" for synthetic 200 s cycles); the env steps with OTD (the
     features depend on the trace only). With ``distance`` a last column holds the dp
     profile's distance lead on the trace so far [m] (the env's distance-error convention:
-    the sum of ``(v - v_ref) dt`` over the steps taken). Returns X, y and the number of
-    traces skipped (no feasible dp profile inside the shrunk band)."""
+    the sum of ``(v - v_ref) dt`` over the steps taken). Returns X, y, the coast labels (the
+    coming control step lies in one of the dp profile's coast arcs, as
+    :meth:`baselines.dp.DP.coasting` reads them) and the number of traces skipped (no
+    feasible dp profile inside the shrunk band)."""
     import gymnasium as gym
 
     import otd_gym  # noqa: F401  (registers the envs)
@@ -220,7 +310,7 @@ def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH,
     env = gym.make("otd_gym/EVCycle-v0", preview=True, **kw)
     dp = DP(env, margin_kmh=margin_kmh, cache=False)  # the env's core is kept across resets
     core = env.unwrapped.core
-    xs, ys, skipped = [], [], 0
+    xs, ys, cs, skipped = [], [], [], 0
     for seed in seeds:
         obs, _ = env.reset(seed=int(seed))
         try:
@@ -233,6 +323,9 @@ def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH,
         vref = core.vref[0, : n + 1].copy()
         k1 = np.minimum(np.arange(n) + 1, n)
         target = np.where(vref[k1] > 0.0, sol.speed_at(k1 * dt) - vref[k1], 0.0)
+        step = np.searchsorted(sol.t, np.arange(n) * dt + 1e-9, side="right") - 1
+        coast = (step >= 0) & (step < sol.coast.size) & sol.coast[np.clip(step, 0, sol.coast.size - 1)]
+        coast &= vref[:n] > 0.0  # at a standstill the driver holds the car, whatever the profile
         feats = [obs[FEATURE_INDEX]]
         done = False
         while not done and len(feats) < n:
@@ -246,10 +339,11 @@ def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH,
             x = np.concatenate([x, lead[: len(x), None].astype(np.float32)], axis=1)
         xs.append(x)
         ys.append(target[: len(feats)].astype(np.float32))
+        cs.append(coast[: len(feats)])
         if log is not None:
             print(f"{kind} seed {seed}: {len(feats)} steps", file=log, flush=True)
     env.close()
-    return np.concatenate(xs), np.concatenate(ys), skipped
+    return np.concatenate(xs), np.concatenate(ys), np.concatenate(cs), skipped
 
 
 def fit(x: np.ndarray, y: np.ndarray, epochs: int = 15, seed: int = 0, log: Any = None
@@ -291,6 +385,50 @@ def fit(x: np.ndarray, y: np.ndarray, epochs: int = 15, seed: int = 0, log: Any 
     return Planner(weights, mean, std), stats
 
 
+def fit_coast(x: np.ndarray, c: np.ndarray, mean: np.ndarray, std: np.ndarray, epochs: int = 15,
+              seed: int = 0, log: Any = None) -> tuple[list[np.ndarray], dict[str, float]]:
+    """Logistic fit of the coast head to (features, coast labels), the inputs normalised as
+    the offset head's (``mean``, ``std``); a tenth held out. Returns its weights and the
+    held-out accuracy, precision and recall."""
+    import torch
+    from torch import nn
+
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed + 1)
+    xn = torch.tensor((x[:, :len(FEATURES)] - mean[:len(FEATURES)]) / std[:len(FEATURES)], dtype=torch.float32)
+    ct = torch.tensor(np.asarray(c, np.float32))
+    layers: list[nn.Module] = []
+    width = len(FEATURES)
+    for h in HIDDEN:
+        layers += [nn.Linear(width, h), nn.Tanh()]
+        width = h
+    net = nn.Sequential(*layers, nn.Linear(width, 1))
+    opt = torch.optim.Adam(net.parameters(), 1e-3)
+    bce = nn.BCEWithLogitsLoss()
+    idx = rng.permutation(len(xn))
+    n_val = len(idx) // 10
+    val, train = idx[:n_val], idx[n_val:]
+    for ep in range(epochs):
+        order = rng.permutation(train)
+        for i in range(0, len(order), 1024):
+            b = order[i:i + 1024]
+            loss = bce(net(xn[b])[:, 0], ct[b])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            said = (net(xn[val])[:, 0] > 0).numpy()
+        truth = np.asarray(c)[val].astype(bool)
+        stats = {"coast_accuracy": float(np.mean(said == truth)),
+                 "coast_precision": float(np.sum(said & truth) / max(1, np.sum(said))),
+                 "coast_recall": float(np.sum(said & truth) / max(1, np.sum(truth))),
+                 "coast_share": float(np.mean(truth))}
+        if log is not None:
+            print(f"coast epoch {ep}: held-out accuracy {stats['coast_accuracy']:.4f}, precision "
+                  f"{stats['coast_precision']:.3f}, recall {stats['coast_recall']:.3f}", file=log, flush=True)
+    return [p.detach().numpy().astype(np.float64) for p in net.parameters()], stats
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m agents.planner", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(DEFAULT_DIR), help="folder for planner.npz and report.json")
@@ -301,6 +439,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--distance-input", action="store_true",
                     help="a 14th input: the distance lead on the trace (the dp profile's when fitting, "
                          "the car's when driving)")
+    ap.add_argument("--coast", action="store_true",
+                    help="a second head: where the dp coasts (all motors idle); see the module docstring")
     args = ap.parse_args(argv)
     for name, least in (("nedc_windows", 0), ("random_cycles", 0), ("epochs", 1)):
         if getattr(args, name) < least:
@@ -314,18 +454,21 @@ def main(argv: list[str] | None = None) -> int:
     parts, skipped = [], {}
     for kind, n in (("nedc", args.nedc_windows), ("random", args.random_cycles)):
         if n:
-            x, y, s = collect(kind, range(n), log=sys.stdout, distance=args.distance_input)
-            parts.append((x, y))
+            x, y, c, s = collect(kind, range(n), log=sys.stdout, distance=args.distance_input)
+            parts.append((x, y, c))
             skipped[kind] = s
-    x = np.concatenate([p[0] for p in parts])
-    y = np.concatenate([p[1] for p in parts])
+    x, y, c = (np.concatenate([p[j] for p in parts]) for j in range(3))
     planner, stats = fit(x, y, args.epochs, args.seed, log=sys.stdout)
+    if args.coast:
+        planner.coast_weights, coast_stats = fit_coast(x, c, planner.mean, planner.std, args.epochs, args.seed,
+                                                       log=sys.stdout)
+        stats.update(coast_stats)
     minutes = (time.perf_counter() - t0) / 60.0
     cmd = "python -m agents.planner " + " ".join(argv if argv is not None else sys.argv[1:])
     planner.meta = {"command": cmd.strip(), "nedc_windows": args.nedc_windows,
                     "random_cycles": args.random_cycles, "skipped": skipped, "dp_margin_kmh": DP_MARGIN_KMH,
                     "features": list(FEATURES) + (["distance_lead_m"] if args.distance_input else []),
-                    "hidden": list(HIDDEN), "minutes": round(minutes, 2), **stats}
+                    "hidden": list(HIDDEN), "coast_head": bool(args.coast), "minutes": round(minutes, 2), **stats}
     path = planner.save(args.out)
     (Path(args.out) / "report.json").write_text(json.dumps(planner.meta, indent=1) + "\n")
     print(f"wrote {path} ({minutes:.1f} min): held-out RMSE {stats['val_rmse_mps']:.3f} m/s "

@@ -51,7 +51,16 @@ ways to correct OTD (``mode``):
   ``min(1, |r - r_ref| / YAW_ERROR_GATE)`` (``r`` the yaw rate): where OTD already tracks
   the desired yaw rate (a steady curve of a road, errors of 0.0004-0.0012 rad/s) the shift
   shrinks with the error, so the output acts as a gain on it; in a manoeuvre's transients
-  (errors of 0.01-0.03 rad/s) it acts in full.
+  (errors of 0.01-0.03 rad/s) it acts in full;
+* ``"plan+yaw-coast"``: ``"plan+yaw-errgated"`` on the planner with a coast head
+  (``agents/trained/generalist/planner-coast``, :data:`agents.planner.COAST_DIR`): where the
+  head and its guard say coast (:meth:`agents.planner.Planner.coast`: a straight road, the
+  car inside the guarded band) the wheels get the zero action, all four motors idle, as the
+  ``dp``'s coast arcs do; the target shift is still written, so the driver's next demand
+  aims at it.
+
+In every plan mode a planner with a coast head coasts so (the committed ``planner`` has
+none; :class:`agents.planner.PlannerAgent` with ``path=`` the coast planner drives it alone).
 
 With ``scale = 0`` every mode is OTD exactly. The OTD is the baseline ``otd`` reading the
 same observation (nothing else).
@@ -64,11 +73,11 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from agents.planner import DISTANCE_GAIN, Planner
+from agents.planner import COAST_DIR, DISTANCE_GAIN, Planner
 from otd_gym.envs import spaces as S
 
 MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw", "plan+yaw-gated",
-         "plan+yaw-errgated")
+         "plan+yaw-errgated", "plan+yaw-coast")
 ACTION_SCALE = 0.25  # wheel-action correction per unit output in mode "speed+action"
 YAW_SCALE = 1000.0  # [N m] yaw-moment demand shift per unit output in mode "speed+yaw"
 YAW_GATE = 0.05  # [rad/s] desired yaw rate at which the gated yaw shift acts in full
@@ -80,7 +89,10 @@ _RREF = S.index("yaw_rate_ref")
 _RREF_SCALE = float(S.OBS_FIELDS[_RREF][1])  # [rad/s] per observation unit
 _R = S.index("yaw_rate")
 _R_SCALE = float(S.OBS_FIELDS[_R][1])  # [rad/s] per observation unit
-PLAN_MODES = ("plan+yaw", "plan+yaw-gated", "plan+yaw-errgated")
+_U, _VREF = S.index("speed"), S.index("speed_ref")
+_U_SCALE, _VREF_SCALE = float(S.OBS_FIELDS[_U][1]), float(S.OBS_FIELDS[_VREF][1])  # [m/s] per unit
+PLAN_MODES = ("plan+yaw", "plan+yaw-gated", "plan+yaw-errgated", "plan+yaw-coast")
+ERRGATED_MODES = ("plan+yaw-errgated", "plan+yaw-coast")
 
 
 def action_size(mode: str) -> int:
@@ -143,7 +155,11 @@ class Residual:
         self._memo_otd: tuple[np.ndarray, np.ndarray] | None = None
         self._memo_plan: tuple[np.ndarray, np.ndarray] | None = None
         if mode in PLAN_MODES:
-            self.planner = Planner.load() if planner is None else planner
+            self.planner = planner if planner is not None else (
+                Planner.load(COAST_DIR) if mode == "plan+yaw-coast" else Planner.load())
+            if mode == "plan+yaw-coast" and not self.planner.has_coast:
+                raise ValueError("residual mode 'plan+yaw-coast': the planner has no coast head; allowed: one "
+                                 f"built with `python -m agents.planner --coast` (default {COAST_DIR})")
         self.bind(env)
 
     def bind(self, env: Any) -> None:
@@ -221,6 +237,7 @@ class Residual:
         """The action(s) the car receives for env observation(s) and policy output(s)."""
         obs = np.asarray(obs, np.float32)
         corr = np.asarray(a_policy, float)
+        coast = None
         if self.mode == "speed":
             new = self.scale * np.clip(np.atleast_1d(corr[..., 0]), -1.0, 1.0)
             if self.distance_gain > 0:
@@ -234,6 +251,11 @@ class Residual:
         if self.mode in PLAN_MODES:
             shift = self.plan_offset(obs) + self.scale * np.clip(corr[..., 0], -1.0, 1.0)
             shift = self.planner.guard(obs, shift - self.plan_gain * self.distance_error().reshape(np.shape(shift)))
+            coast = self.planner.coast(obs, shift) if self.planner.has_coast else None
+            if coast is not None and np.any(coast):
+                # a coasting car's target is its own speed: the driver's error and integral stay
+                # at 0 (no wind-up for the demand after the coast)
+                shift = np.where(coast, obs[..., _U] * _U_SCALE - obs[..., _VREF] * _VREF_SCALE, shift)
             self.core.v_offset[:] = np.broadcast_to(shift, self.core.v_offset.shape)
         if self.mode == "speed+action":
             a_otd = self.otd_action(obs)
@@ -241,13 +263,16 @@ class Residual:
         if self.mode in ("speed+yaw", *PLAN_MODES):
             shifted = obs.copy()
             yaw = np.clip(corr[..., 1], -1.0, 1.0)
-            if self.mode in ("plan+yaw-gated", "plan+yaw-errgated"):
+            if self.mode in ("plan+yaw-gated", *ERRGATED_MODES):
                 yaw = yaw * np.minimum(1.0, np.abs(obs[..., _RREF]) * _RREF_SCALE / YAW_GATE)
-            if self.mode == "plan+yaw-errgated":
+            if self.mode in ERRGATED_MODES:
                 err = np.abs(obs[..., _R] * _R_SCALE - obs[..., _RREF] * _RREF_SCALE)
                 yaw = yaw * np.minimum(1.0, err / YAW_ERROR_GATE)
             shifted[..., _MYAW] = shifted[..., _MYAW] + YAW_SCALE / _MYAW_SCALE * yaw
-            return self.otd_action(shifted)
+            action = self.otd_action(shifted)
+            if self.mode in PLAN_MODES and coast is not None and np.any(coast):
+                action = np.where(np.asarray(coast)[..., None], 0.0, action).astype(action.dtype)
+            return action
         if self.mode == "demand":
             shifted = obs.copy()
             # Td' = Td + scale a Td_scale, i.e. + scale a in the observation's own units

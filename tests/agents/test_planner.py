@@ -84,8 +84,10 @@ def test_fit_recovers_a_function_of_the_features():
 def test_collect_labels_are_the_dp_profile_minus_the_trace():
     from agents.planner import collect
 
-    x, y, skipped = collect("nedc", range(1))
-    assert skipped == 0 and x.shape == (6000, 13) and y.shape == (6000,)
+    x, y, coast, skipped = collect("nedc", range(1))
+    assert skipped == 0 and x.shape == (6000, 13) and y.shape == (6000,) and coast.shape == (6000,)
+    # the dp coasts on part of a 120 s NEDC window (23 % of window 0), only where the trace moves
+    assert 0.05 < coast.mean() < 0.6 and not coast[x[:, 0] == 0.0].any()
     # the profile stays inside the band shrunk by the dp's margin: |offset| within the band's
     # reach (2 km/h plus the trace's change over 1 s, at most a few m/s on NEDC)
     assert np.abs(y).max() < 2.0 and np.abs(y).mean() > 0.05
@@ -249,3 +251,92 @@ def test_errgated_yaw_shift_scales_with_the_yaw_rate_error():
                 seen.add("scaled")
         obs, *_ = env.step(gated.act(obs, np.zeros(2)))
     assert seen == {"full", "scaled"}
+
+
+def _coast_planner(verdict: float = 1.0):
+    """A planner whose coast head says ``verdict`` (> 0: coast) everywhere."""
+    from agents.planner import FEATURES, Planner
+
+    p = _planner()
+    n = len(FEATURES)
+    return Planner(p.weights, p.mean, p.std, coast_weights=[np.zeros((3, n)), np.zeros(3), np.zeros((1, 3)),
+                                                            np.array([verdict])])
+
+
+def test_coast_guard_lets_the_car_coast_only_inside_the_band_on_a_straight_moving_road():
+    from agents.planner import COAST_MARGIN, COAST_YAW_RATE, GUARD_MARGIN_KMH
+    from otd_gym.envs import layout as L
+
+    def at(u: float, ref: float = 10.0, r_ref: float = 0.0, r: float = 0.0) -> np.ndarray:
+        obs = np.zeros(L.N_OBS_PREVIEW, np.float32)
+        for name, v in (("speed", u), ("speed_ref", ref), ("speed_ref_0.5s", ref), ("speed_ref_1s", ref),
+                        ("yaw_rate_ref", r_ref), ("yaw_rate", r)):
+            obs[L.obs_index(name)] = v / float(L.OBS_FIELDS_PREVIEW[L.obs_index(name)][1])
+        return obs
+
+    w = (2.0 - GUARD_MARGIN_KMH) / 3.6
+    p = _coast_planner()
+    assert p.has_coast and not _planner().has_coast
+    assert bool(p.coast(at(10.0))) and bool(p.coast(at(10.0 - w + COAST_MARGIN + 0.01)))
+    assert not p.coast(at(10.0 - w + COAST_MARGIN - 0.01))  # too close to the band's foot
+    assert not p.coast(at(10.0 + w + 0.01))  # above the guarded band: the driver pulls back
+    assert not p.coast(at(0.0, ref=0.0))  # a standstill: the driver holds the car
+    assert not p.coast(at(10.0, r_ref=2 * COAST_YAW_RATE, r=2 * COAST_YAW_RATE))  # a curve
+    assert not p.coast(at(10.0, r=2 * COAST_YAW_RATE))  # a yaw-rate error to correct
+    assert not _coast_planner(-1.0).coast(at(10.0)) and not _planner().coast(at(10.0))
+    batch = np.stack([at(10.0), at(0.0, ref=0.0)])
+    assert p.coast(batch).tolist() == [True, False]
+
+
+def test_coast_head_round_trips_and_the_coast_mode_idles_the_motors(tmp_path):
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents.planner import CoastPlannerAgent, Planner
+    from agents.residual import Residual
+    from otd_gym.envs import layout as L
+
+    p = _coast_planner()
+    p.save(tmp_path)
+    q = Planner.load(tmp_path)
+    x = np.random.default_rng(2).normal(0, 1, (5, 69)).astype(np.float32)
+    assert q.has_coast and np.array_equal(q.coasting(x), p.coasting(x)) and np.array_equal(q.offset(x), p.offset(x))
+    env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=60.0)
+    coast = Residual(env.unwrapped, 0.5, "plan+yaw-coast", planner=p)
+    errg = Residual(env.unwrapped, 0.5, "plan+yaw-errgated", planner=_planner())
+    obs, _ = env.reset(seed=0)
+    seen = set()
+    for _ in range(1500):
+        a = coast.act(obs, np.zeros(2))
+        said = bool(p.coast(obs))
+        seen.add(said)
+        if said:  # all motors idle, and the driver's target is the car's own speed (no wind-up)
+            assert np.array_equal(a, np.zeros(4, np.float32))
+            u, ref = (float(obs[L.obs_index(n)]) * float(L.OBS_FIELDS_PREVIEW[L.obs_index(n)][1])
+                      for n in ("speed", "speed_ref"))
+            assert env.unwrapped.core.v_offset[0] == pytest.approx(u - ref, abs=1e-5)
+        else:
+            assert np.array_equal(a, errg.act(obs, np.zeros(2)))  # OTD's allocation, as without the head
+        obs, *_ = env.step(a)
+    assert seen == {True, False}
+    with pytest.raises(ValueError, match="no coast head"):
+        Residual(env.unwrapped, 0.5, "plan+yaw-coast", planner=_planner())
+    _planner().save(tmp_path / "plain")
+    with pytest.raises(ValueError, match="no coast head"):
+        CoastPlannerAgent(env.unwrapped, path=tmp_path / "plain")
+
+
+def test_the_committed_coast_planner_is_the_planner_with_a_head():
+    from agents.planner import COAST_DIR, CoastPlannerAgent, Planner
+    from otd_gym.agent_registry import make_agent
+
+    plain, coast = Planner.load(), Planner.load(COAST_DIR)
+    assert coast.has_coast and not plain.has_coast
+    assert all(np.array_equal(a, b) for a, b in zip(plain.weights, coast.weights))
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+
+    env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=20.0)
+    env.reset(seed=0)
+    assert isinstance(make_agent("planner-coast", env), CoastPlannerAgent)
