@@ -95,7 +95,7 @@ def test_predict_interface_single_and_batched():
     obs, _ = env.reset(seed=1)
     for name in registered_agents():
         # slow and one car each, or (planner) the look-ahead env only: tested in their own files
-        if name in ("otd-exact", "mpc", "dp", "planner"):
+        if name in ("otd-exact", "mpc", "dp", "planner", "planner-coast"):
             continue
         agent = make_agent(name, env)
         a, state = agent.predict(obs, state=None, episode_start=None, deterministic=True)
