@@ -55,9 +55,10 @@ ways to correct OTD (``mode``):
 * ``"plan+yaw-coast"``: ``"plan+yaw-errgated"`` on the planner with a coast head
   (``agents/trained/generalist/planner-coast``, :data:`agents.planner.COAST_DIR`): where the
   head and its guard say coast (:meth:`agents.planner.Planner.coast`: a straight road, the
-  car inside the guarded band) the wheels get the zero action, all four motors idle, as the
-  ``dp``'s coast arcs do; the target shift is still written, so the driver's next demand
-  aims at it.
+  car inside the guarded band, the target shift not above the car's speed) the wheels get
+  the zero action, all four motors idle, as the ``dp``'s coast arcs do; meanwhile the
+  driver's target is the car's own speed, so that its integral does not wind up over the
+  coast.
 
 In every plan mode a planner with a coast head coasts so (the committed ``planner`` has
 none; :class:`agents.planner.PlannerAgent` with ``path=`` the coast planner drives it alone).
