@@ -387,7 +387,7 @@ def fit(x: np.ndarray, y: np.ndarray, epochs: int = 15, seed: int = 0, log: Any 
 
 def fit_coast(x: np.ndarray, c: np.ndarray, mean: np.ndarray, std: np.ndarray, epochs: int = 15,
               seed: int = 0, log: Any = None) -> tuple[list[np.ndarray], dict[str, float]]:
-    """Logistic fit of the coast head to (features, coast labels), the inputs normalised as
+    """Fit of the coast head (a tanh MLP on the binary cross-entropy) to (features, coast labels), normalised as
     the offset head's (``mean``, ``std``); a tenth held out. Returns its weights and the
     held-out accuracy, precision and recall."""
     import torch
