@@ -108,6 +108,12 @@ def _mlp(weights: list[np.ndarray], x: np.ndarray) -> np.ndarray:
     return x[..., 0]
 
 
+def speed_excess(obs: np.ndarray) -> np.ndarray:
+    """The car's speed above the trace's now, ``u - v_ref(t)`` [m/s], per observation (in the
+    observation's own precision)."""
+    return obs[..., _U] * _SCALE_U - obs[..., _NOW[0]] * float(_SCALE_NOW[0])  # Python floats keep float32
+
+
 def guard_bounds(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Lowest and highest target shift [m/s] the guard allows, per observation."""
     v = np.asarray(obs, float)[..., _NOW] * _SCALE_NOW
@@ -212,7 +218,7 @@ class Planner:
         :data:`COAST_MARGIN` above its own speed (a coast that the speed plan agrees with)."""
         obs = np.asarray(obs, float)
         lo, hi = guard_bounds(obs)
-        excess = obs[..., _U] * _SCALE_U - obs[..., _NOW[0]] * _SCALE_NOW[0]
+        excess = speed_excess(obs)
         moving = (obs[..., _NOW[0]] > 0.0) & (obs[..., _NOW[2]] > 0.0)
         straight = ((np.abs(obs[..., _RREF]) * _SCALE_RREF < COAST_YAW_RATE)
                     & (np.abs(obs[..., _R] * _SCALE_R - obs[..., _RREF] * _SCALE_RREF) < COAST_YAW_RATE))
@@ -226,7 +232,7 @@ class Planner:
         """``shift`` [m/s] limited to the guard (module docstring), per observation."""
         lo, hi = guard_bounds(obs)
         obs = np.asarray(obs, float)
-        excess = obs[..., _U] * _SCALE_U - obs[..., _NOW[0]] * _SCALE_NOW[0]  # u - v_ref(t)
+        excess = speed_excess(obs)
         back = np.minimum(0.0, excess - lo) + np.maximum(0.0, excess - hi)  # < 0 below, > 0 above
         return np.clip(shift, lo - back, hi - back)
 
@@ -346,19 +352,18 @@ def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH, log: Any
     return np.concatenate(xs), np.concatenate(ys), np.concatenate(cs), skipped
 
 
-def fit(x: np.ndarray, y: np.ndarray, epochs: int = 15, seed: int = 0, log: Any = None
-        ) -> tuple[Planner, dict[str, float]]:
-    """Least-squares fit of the planner to (features, offsets); a tenth held out."""
+def _train_mlp(xn: Any, loss: Any, epochs: int, seed: int, rng: np.random.Generator,
+               report: Any) -> tuple[list[np.ndarray], np.ndarray]:
+    """Adam on a tanh MLP (:data:`HIDDEN`, one output) over the inputs ``xn`` (a float tensor),
+    a tenth of the rows held out: ``loss(out, rows)`` of the output on a minibatch of rows,
+    ``report(epoch, out, rows)`` on the held-out rows after each epoch. Returns the weights and
+    the held-out rows."""
     import torch
     from torch import nn
 
     torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
-    mean, std = x.mean(0).astype(np.float64), x.std(0).astype(np.float64) + 1e-3
-    xn = torch.tensor((x - mean) / std, dtype=torch.float32)
-    yt = torch.tensor(np.clip(y, -SHIFT_MAX, SHIFT_MAX) / SHIFT_MAX, dtype=torch.float32)
     layers: list[nn.Module] = []
-    width = x.shape[1]
+    width = xn.shape[1]
     for h in HIDDEN:
         layers += [nn.Linear(width, h), nn.Tanh()]
         width = h
@@ -371,62 +376,65 @@ def fit(x: np.ndarray, y: np.ndarray, epochs: int = 15, seed: int = 0, log: Any 
         order = rng.permutation(train)
         for i in range(0, len(order), 1024):
             b = order[i:i + 1024]
-            loss = ((torch.tanh(net(xn[b])[:, 0]) - yt[b]) ** 2).mean()
+            value = loss(net(xn[b])[:, 0], b)
             opt.zero_grad()
-            loss.backward()
+            value.backward()
             opt.step()
         with torch.no_grad():
-            rmse = float(SHIFT_MAX * ((torch.tanh(net(xn[val])[:, 0]) - yt[val]) ** 2).mean().sqrt())
+            report(ep, net(xn[val])[:, 0], val)
+    return [p.detach().numpy().astype(np.float64) for p in net.parameters()], val
+
+
+def fit(x: np.ndarray, y: np.ndarray, epochs: int = 15, seed: int = 0, log: Any = None
+        ) -> tuple[Planner, dict[str, float]]:
+    """Least-squares fit of the planner to (features, offsets); a tenth held out."""
+    import torch
+
+    rng = np.random.default_rng(seed)
+    mean, std = x.mean(0).astype(np.float64), x.std(0).astype(np.float64) + 1e-3
+    xn = torch.tensor((x - mean) / std, dtype=torch.float32)
+    yt = torch.tensor(np.clip(y, -SHIFT_MAX, SHIFT_MAX) / SHIFT_MAX, dtype=torch.float32)
+    held: dict[str, float] = {}
+
+    def report(ep: int, out: Any, rows: np.ndarray) -> None:
+        held["rmse"] = float(SHIFT_MAX * ((torch.tanh(out) - yt[rows]) ** 2).mean().sqrt())
         if log is not None:
-            print(f"epoch {ep}: held-out RMSE {rmse:.4f} m/s", file=log, flush=True)
-    weights = [p.detach().numpy().astype(np.float64) for p in net.parameters()]
-    stats = {"val_rmse_mps": rmse, "target_rms_mps": float(np.sqrt(np.mean(y[val] ** 2))),
+            print(f"epoch {ep}: held-out RMSE {held['rmse']:.4f} m/s", file=log, flush=True)
+
+    weights, val = _train_mlp(xn, lambda out, b: ((torch.tanh(out) - yt[b]) ** 2).mean(), epochs, seed, rng,
+                              report)
+    stats = {"val_rmse_mps": held["rmse"], "target_rms_mps": float(np.sqrt(np.mean(y[val] ** 2))),
              "samples": int(len(xn)), "epochs": int(epochs)}
     return Planner(weights, mean, std), stats
 
 
 def fit_coast(x: np.ndarray, c: np.ndarray, mean: np.ndarray, std: np.ndarray, epochs: int = 15,
               seed: int = 0, log: Any = None) -> tuple[list[np.ndarray], dict[str, float]]:
-    """Fit of the coast head (a tanh MLP on the binary cross-entropy) to (features, coast labels), normalised as
-    the offset head's (``mean``, ``std``); a tenth held out. Returns its weights and the
-    held-out accuracy, precision and recall."""
+    """Fit of the coast head (a tanh MLP on the binary cross-entropy) to (features, coast labels),
+    normalised as the offset head's (``mean``, ``std``); a tenth held out. Returns its weights
+    and the held-out accuracy, precision and recall."""
     import torch
     from torch import nn
 
-    torch.manual_seed(seed)
     rng = np.random.default_rng(seed + 1)
     xn = torch.tensor((x[:, :len(FEATURES)] - mean[:len(FEATURES)]) / std[:len(FEATURES)], dtype=torch.float32)
     ct = torch.tensor(np.asarray(c, np.float32))
-    layers: list[nn.Module] = []
-    width = len(FEATURES)
-    for h in HIDDEN:
-        layers += [nn.Linear(width, h), nn.Tanh()]
-        width = h
-    net = nn.Sequential(*layers, nn.Linear(width, 1))
-    opt = torch.optim.Adam(net.parameters(), 1e-3)
     bce = nn.BCEWithLogitsLoss()
-    idx = rng.permutation(len(xn))
-    n_val = len(idx) // 10
-    val, train = idx[:n_val], idx[n_val:]
-    for ep in range(epochs):
-        order = rng.permutation(train)
-        for i in range(0, len(order), 1024):
-            b = order[i:i + 1024]
-            loss = bce(net(xn[b])[:, 0], ct[b])
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-        with torch.no_grad():
-            said = (net(xn[val])[:, 0] > 0).numpy()
-        truth = np.asarray(c)[val].astype(bool)
-        stats = {"coast_accuracy": float(np.mean(said == truth)),
-                 "coast_precision": float(np.sum(said & truth) / max(1, np.sum(said))),
-                 "coast_recall": float(np.sum(said & truth) / max(1, np.sum(truth))),
-                 "coast_share": float(np.mean(truth))}
+    truth_all = np.asarray(c).astype(bool)
+    stats: dict[str, float] = {}
+
+    def report(ep: int, out: Any, rows: np.ndarray) -> None:
+        said, truth = (out > 0).numpy(), truth_all[rows]
+        stats.update({"coast_accuracy": float(np.mean(said == truth)),
+                      "coast_precision": float(np.sum(said & truth) / max(1, np.sum(said))),
+                      "coast_recall": float(np.sum(said & truth) / max(1, np.sum(truth))),
+                      "coast_share": float(np.mean(truth))})
         if log is not None:
             print(f"coast epoch {ep}: held-out accuracy {stats['coast_accuracy']:.4f}, precision "
                   f"{stats['coast_precision']:.3f}, recall {stats['coast_recall']:.3f}", file=log, flush=True)
-    return [p.detach().numpy().astype(np.float64) for p in net.parameters()], stats
+
+    weights, _ = _train_mlp(xn, lambda out, b: bce(out, ct[b]), epochs, seed, rng, report)
+    return weights, stats
 
 
 def main(argv: list[str] | None = None) -> int:

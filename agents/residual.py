@@ -74,7 +74,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from agents.planner import COAST_DIR, DISTANCE_GAIN, Planner
+from agents.planner import COAST_DIR, DISTANCE_GAIN, Planner, speed_excess
 from otd_gym.envs import spaces as S
 
 MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw", "plan+yaw-gated",
@@ -90,8 +90,6 @@ _RREF = S.index("yaw_rate_ref")
 _RREF_SCALE = float(S.OBS_FIELDS[_RREF][1])  # [rad/s] per observation unit
 _R = S.index("yaw_rate")
 _R_SCALE = float(S.OBS_FIELDS[_R][1])  # [rad/s] per observation unit
-_U, _VREF = S.index("speed"), S.index("speed_ref")
-_U_SCALE, _VREF_SCALE = float(S.OBS_FIELDS[_U][1]), float(S.OBS_FIELDS[_VREF][1])  # [m/s] per unit
 PLAN_MODES = ("plan+yaw", "plan+yaw-gated", "plan+yaw-errgated", "plan+yaw-coast")
 ERRGATED_MODES = ("plan+yaw-errgated", "plan+yaw-coast")
 
@@ -256,7 +254,7 @@ class Residual:
             if coast is not None and np.any(coast):
                 # a coasting car's target is its own speed: the driver's error and integral stay
                 # at 0 (no wind-up for the demand after the coast)
-                shift = np.where(coast, obs[..., _U] * _U_SCALE - obs[..., _VREF] * _VREF_SCALE, shift)
+                shift = np.where(coast, speed_excess(obs), shift)
             self.core.v_offset[:] = np.broadcast_to(shift, self.core.v_offset.shape)
         if self.mode == "speed+action":
             a_otd = self.otd_action(obs)
