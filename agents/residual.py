@@ -58,7 +58,14 @@ ways to correct OTD (``mode``):
   car inside the guarded band, the target shift not above the car's speed) the wheels get
   the zero action, all four motors idle, as the ``dp``'s coast arcs do; meanwhile the
   driver's target is the car's own speed, so that its integral does not wind up over the
-  coast.
+  coast;
+* ``"plan+yaw-corridor"``: ``"plan+yaw-coast"`` with the distance kept in a corridor: outside
+  ``|e| <= CORRIDOR_FRAC * d_ref + CORRIDOR_M`` (``d_ref`` the trace's distance so far [m])
+  the keeper adds ``CORRIDOR_GAIN`` [1/s] times the excess to the proportional pull ``g e``,
+  and the policy sees ``e / 10 m`` as a last entry, after the planner's offset. The plan
+  modes' proportional keeper alone lets a policy whose speed output sits below the trace
+  settle where the pull balances it (0.7-0.8 % short on NEDC for some seeds); the distance
+  criterion (within 0.5 % of the trace's) is relative, and so is the corridor.
 
 In every plan mode a planner with a coast head coasts so (the committed ``planner`` has
 none; :class:`agents.planner.PlannerAgent` with ``path=`` the coast planner drives it alone).
@@ -78,7 +85,7 @@ from agents.planner import COAST_DIR, DISTANCE_GAIN, Planner, speed_excess
 from otd_gym.envs import spaces as S
 
 MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw", "plan+yaw-gated",
-         "plan+yaw-errgated", "plan+yaw-coast")
+         "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor")
 ACTION_SCALE = 0.25  # wheel-action correction per unit output in mode "speed+action"
 YAW_SCALE = 1000.0  # [N m] yaw-moment demand shift per unit output in mode "speed+yaw"
 YAW_GATE = 0.05  # [rad/s] desired yaw rate at which the gated yaw shift acts in full
@@ -90,8 +97,12 @@ _RREF = S.index("yaw_rate_ref")
 _RREF_SCALE = float(S.OBS_FIELDS[_RREF][1])  # [rad/s] per observation unit
 _R = S.index("yaw_rate")
 _R_SCALE = float(S.OBS_FIELDS[_R][1])  # [rad/s] per observation unit
-PLAN_MODES = ("plan+yaw", "plan+yaw-gated", "plan+yaw-errgated", "plan+yaw-coast")
-ERRGATED_MODES = ("plan+yaw-errgated", "plan+yaw-coast")
+PLAN_MODES = ("plan+yaw", "plan+yaw-gated", "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor")
+ERRGATED_MODES = ("plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor")
+COAST_MODES = ("plan+yaw-coast", "plan+yaw-corridor")  # the modes that load the coast planner
+CORRIDOR_FRAC = 0.003  # the distance corridor's half-width per metre of the trace so far
+CORRIDOR_M = 2.0  # [m] and its half-width at the start
+CORRIDOR_GAIN = 0.05  # [1/s] the keeper's pull per metre outside the corridor
 
 
 def action_size(mode: str) -> int:
@@ -103,7 +114,10 @@ def action_size(mode: str) -> int:
 
 def extra_entries(mode: str, distance_gain: float = 0.0) -> int:
     """Entries a residual in ``mode`` appends after the OTD action (the distance error with a
-    distance keeper in mode "speed", the planner's offset in mode "plan+yaw")."""
+    distance keeper in mode "speed", the planner's offset in the plan modes, and the distance
+    error after it in mode "plan+yaw-corridor")."""
+    if mode == "plan+yaw-corridor":
+        return 2
     return 1 if (distance_gain > 0 or mode in PLAN_MODES) else 0
 
 
@@ -155,9 +169,9 @@ class Residual:
         self._memo_plan: tuple[np.ndarray, np.ndarray] | None = None
         if mode in PLAN_MODES:
             self.planner = planner if planner is not None else (
-                Planner.load(COAST_DIR) if mode == "plan+yaw-coast" else Planner.load())
-            if mode == "plan+yaw-coast" and not self.planner.has_coast:
-                raise ValueError("residual mode 'plan+yaw-coast': the planner has no coast head; allowed: one "
+                Planner.load(COAST_DIR) if mode in COAST_MODES else Planner.load())
+            if mode in COAST_MODES and not self.planner.has_coast:
+                raise ValueError(f"residual mode {mode!r}: the planner has no coast head; allowed: one "
                                  f"built with `python -m agents.planner --coast` (default {COAST_DIR})")
         self.bind(env)
 
@@ -185,13 +199,37 @@ class Residual:
     def observation_space(self, n_envs: int | None = None) -> spaces.Box:
         return residual_observation_space(n_envs, self.extra_obs, self.n_obs)
 
-    def distance_error(self) -> np.ndarray:
-        """Distance driven minus the trace's so far [m], per car (the core's accumulators)."""
+    def _distances(self) -> tuple[np.ndarray, np.ndarray]:
+        """Distance driven and the trace's so far [m], per car (the core's accumulators)."""
         from otd_gym import metrics as M
         from otd_gym.envs import core as C
 
         acc = self.core.state[:, C.C_ACC:C.C_ACC + M.N_ACC]
-        return acc[:, M.A_DIST] - acc[:, M.A_DIST_REF]
+        return acc[:, M.A_DIST], acc[:, M.A_DIST_REF]
+
+    def distance_error(self) -> np.ndarray:
+        """Distance driven minus the trace's so far [m], per car (the core's accumulators)."""
+        d, d_ref = self._distances()
+        return d - d_ref
+
+    def keeper_pull(self) -> np.ndarray:
+        """The plan modes' distance keeper [m/s] (subtracted from the target shift), per car:
+        ``g e``, in mode "plan+yaw-corridor" plus ``CORRIDOR_GAIN`` times ``e``'s excess over
+        the corridor, with its sign."""
+        d, d_ref = self._distances()
+        e = d - d_ref
+        pull = self.plan_gain * e
+        if self.mode == "plan+yaw-corridor":
+            excess = np.maximum(0.0, np.abs(e) - (CORRIDOR_FRAC * d_ref + CORRIDOR_M))
+            pull = pull + CORRIDOR_GAIN * np.sign(e) * excess
+        return pull
+
+    def _with_distance(self, x: np.ndarray, e: Any) -> np.ndarray:
+        """``x`` with the distance error / 10 m appended (``e`` [m] overrides the cars')."""
+        e = (self.distance_error() if e is None else np.asarray(e, float)) / 10.0
+        e = e.reshape(-1)[0] if x.ndim == 1 else e
+        return np.concatenate([x, np.clip(np.atleast_1d(e), -S.OBS_CLIP, S.OBS_CLIP).reshape(
+            x.shape[:-1] + (1,))], axis=-1).astype(np.float32)
 
     def otd_action(self, obs: np.ndarray) -> np.ndarray:
         """OTD's action(s) for observation(s). The last one is kept: ``act`` is called with
@@ -224,12 +262,10 @@ class Residual:
         x = augment(obs, self.otd_action(obs))
         if self.planner is not None:
             p = np.asarray(self.plan_offset(obs, e), np.float32)
-            return np.concatenate([x, p[..., None]], axis=-1).astype(np.float32)
+            x = np.concatenate([x, p[..., None]], axis=-1).astype(np.float32)
+            return self._with_distance(x, e) if self.mode == "plan+yaw-corridor" else x
         if self.distance_gain > 0:
-            e = (self.distance_error() if e is None else np.asarray(e, float)) / 10.0
-            e = e.reshape(-1)[0] if x.ndim == 1 else e
-            x = np.concatenate([x, np.clip(np.atleast_1d(e), -S.OBS_CLIP, S.OBS_CLIP).reshape(
-                x.shape[:-1] + (1,))], axis=-1).astype(np.float32)
+            x = self._with_distance(x, e)
         return x
 
     def act(self, obs: np.ndarray, a_policy: np.ndarray) -> np.ndarray:
@@ -249,7 +285,7 @@ class Residual:
                                                     self.core.v_offset.shape)
         if self.mode in PLAN_MODES:
             shift = self.plan_offset(obs) + self.scale * np.clip(corr[..., 0], -1.0, 1.0)
-            shift = self.planner.guard(obs, shift - self.plan_gain * self.distance_error().reshape(np.shape(shift)))
+            shift = self.planner.guard(obs, shift - self.keeper_pull().reshape(np.shape(shift)))
             coast = self.planner.coast(obs, shift) if self.planner.has_coast else None
             if coast is not None and np.any(coast):
                 # a coasting car's target is its own speed: the driver's error and integral stay

@@ -340,3 +340,36 @@ def test_the_committed_coast_planner_is_the_planner_with_a_head():
     env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=20.0)
     env.reset(seed=0)
     assert isinstance(make_agent("planner-coast", env), CoastPlannerAgent)
+
+
+def test_corridor_mode_holds_a_lagging_car_nearer_the_trace_and_shows_it_the_distance():
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents.planner import COAST_DIR, Planner
+    from agents.residual import CORRIDOR_FRAC, CORRIDOR_M, Residual, extra_entries
+
+    p = Planner.load(COAST_DIR)
+    envs = [gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=120.0) for _ in range(2)]
+    coast, corridor = (Residual(e.unwrapped, 0.5, m, distance_gain=0.005, planner=p)
+                       for e, m in zip(envs, ("plan+yaw-coast", "plan+yaw-corridor")))
+    assert extra_entries("plan+yaw-corridor") == 2 and extra_entries("plan+yaw-coast") == 1
+    obs = [e.reset(seed=0)[0] for e in envs]
+    inside, done = True, False
+    while not done:
+        x = corridor.observe(obs[1])
+        assert x.shape == (coast.observe(obs[0]).size + 1,)
+        assert x[-1] == pytest.approx(corridor.distance_error()[0] / 10.0, abs=1e-5)
+        d, d_ref = corridor._distances()
+        inside = inside and abs(d[0] - d_ref[0]) <= CORRIDOR_FRAC * d_ref[0] + CORRIDOR_M
+        slow = np.array([-1.0, 0.0])  # a policy that wants the slowest speed the guard allows
+        a = [coast.act(obs[0], slow), corridor.act(obs[1], slow)]
+        if inside:  # the same car, the same action: the corridor pulls only outside it
+            assert np.array_equal(a[0], a[1])
+        out = [e.step(ai) for e, ai in zip(envs, a)]
+        obs = [o[0] for o in out]
+        done = out[0][2] or out[0][3]
+    assert not inside  # the slow policy left the corridor
+    e_coast, e_corr = coast.distance_error()[0], corridor.distance_error()[0]
+    assert e_coast < e_corr < 0 and e_corr - e_coast > 3.0  # [m]: the corridor's pull made up part of the lag
+    assert out[1][4]["episode_metrics"]["trace_valid"]
