@@ -65,7 +65,14 @@ ways to correct OTD (``mode``):
   and the policy sees ``e / 10 m`` as a last entry, after the planner's offset. The plan
   modes' proportional keeper alone lets a policy whose speed output sits below the trace
   settle where the pull balances it (0.7-0.8 % short on NEDC for some seeds); the distance
-  criterion (within 0.5 % of the trace's) is relative, and so is the corridor.
+  criterion (within 0.5 % of the trace's) is relative, and so is the corridor;
+* ``"plan+yaw-gain"``: ``"plan+yaw-corridor"`` with output 1 a gain on the signed yaw-rate
+  error instead of a shift the policy signs: the yaw-moment demand OTD allocates is raised by
+  ``YAW_GAIN_MOMENT * (1 + a_1) / 2 * clip((r_ref - r) / YAW_ERROR_GATE, -1, 1)`` [N m], so
+  the policy chooses how much stronger than OTD's the yaw correction is (0 at ``a_1 = -1``),
+  never its sign, in a curve and on a straight road alike. And in a turn (``|r_ref| >=
+  TURN_YAW_RATE``) the target shift is not lowered below the last step's (then guarded
+  again): a car that slows in a turn moves load off the rear axle and sideslips more.
 
 In every plan mode a planner with a coast head coasts so (the committed ``planner`` has
 none; :class:`agents.planner.PlannerAgent` with ``path=`` the coast planner drives it alone).
@@ -85,11 +92,13 @@ from agents.planner import COAST_DIR, DISTANCE_GAIN, Planner, speed_excess
 from otd_gym.envs import spaces as S
 
 MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw", "plan+yaw-gated",
-         "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor")
+         "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor", "plan+yaw-gain")
 ACTION_SCALE = 0.25  # wheel-action correction per unit output in mode "speed+action"
 YAW_SCALE = 1000.0  # [N m] yaw-moment demand shift per unit output in mode "speed+yaw"
 YAW_GATE = 0.05  # [rad/s] desired yaw rate at which the gated yaw shift acts in full
 YAW_ERROR_GATE = 0.02  # [rad/s] yaw-rate error at which the "errgated" yaw shift acts in full
+YAW_GAIN_MOMENT = 4000.0  # [N m] the "gain" mode's yaw-moment shift at full output and error YAW_ERROR_GATE
+TURN_YAW_RATE = 0.05  # [rad/s] desired yaw rate from which the "gain" mode holds the target shift from falling
 _TD = S.index("driver_torque_demand")
 _MYAW = S.index("yaw_moment_demand")
 _MYAW_SCALE = float(S.OBS_FIELDS[_MYAW][1])  # [N m] per observation unit
@@ -97,9 +106,11 @@ _RREF = S.index("yaw_rate_ref")
 _RREF_SCALE = float(S.OBS_FIELDS[_RREF][1])  # [rad/s] per observation unit
 _R = S.index("yaw_rate")
 _R_SCALE = float(S.OBS_FIELDS[_R][1])  # [rad/s] per observation unit
-PLAN_MODES = ("plan+yaw", "plan+yaw-gated", "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor")
+PLAN_MODES = ("plan+yaw", "plan+yaw-gated", "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor",
+              "plan+yaw-gain")
 ERRGATED_MODES = ("plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor")
-COAST_MODES = ("plan+yaw-coast", "plan+yaw-corridor")  # the modes that load the coast planner
+COAST_MODES = ("plan+yaw-coast", "plan+yaw-corridor", "plan+yaw-gain")  # the modes that load the coast planner
+CORRIDOR_MODES = ("plan+yaw-corridor", "plan+yaw-gain")  # the modes with the distance corridor
 CORRIDOR_FRAC = 0.003  # the distance corridor's half-width per metre of the trace so far
 CORRIDOR_M = 2.0  # [m] and its half-width at the start
 CORRIDOR_GAIN = 0.05  # [1/s] the keeper's pull per metre outside the corridor
@@ -115,8 +126,8 @@ def action_size(mode: str) -> int:
 def extra_entries(mode: str, distance_gain: float = 0.0) -> int:
     """Entries a residual in ``mode`` appends after the OTD action (the distance error with a
     distance keeper in mode "speed", the planner's offset in the plan modes, and the distance
-    error after it in mode "plan+yaw-corridor")."""
-    if mode == "plan+yaw-corridor":
+    error after it in the corridor modes)."""
+    if mode in CORRIDOR_MODES:
         return 2
     return 1 if (distance_gain > 0 or mode in PLAN_MODES) else 0
 
@@ -214,12 +225,12 @@ class Residual:
 
     def keeper_pull(self) -> np.ndarray:
         """The plan modes' distance keeper [m/s] (subtracted from the target shift), per car:
-        ``g e``, in mode "plan+yaw-corridor" plus ``CORRIDOR_GAIN`` times ``e``'s excess over
+        ``g e``, in the corridor modes plus ``CORRIDOR_GAIN`` times ``e``'s excess over
         the corridor, with its sign."""
         d, d_ref = self._distances()
         e = d - d_ref
         pull = self.plan_gain * e
-        if self.mode == "plan+yaw-corridor":
+        if self.mode in CORRIDOR_MODES:
             excess = np.maximum(0.0, np.abs(e) - (CORRIDOR_FRAC * d_ref + CORRIDOR_M))
             pull = pull + CORRIDOR_GAIN * np.sign(e) * excess
         return pull
@@ -263,7 +274,7 @@ class Residual:
         if self.planner is not None:
             p = np.asarray(self.plan_offset(obs, e), np.float32)
             x = np.concatenate([x, p[..., None]], axis=-1).astype(np.float32)
-            return self._with_distance(x, e) if self.mode == "plan+yaw-corridor" else x
+            return self._with_distance(x, e) if self.mode in CORRIDOR_MODES else x
         if self.distance_gain > 0:
             x = self._with_distance(x, e)
         return x
@@ -286,6 +297,10 @@ class Residual:
         if self.mode in PLAN_MODES:
             shift = self.plan_offset(obs) + self.scale * np.clip(corr[..., 0], -1.0, 1.0)
             shift = self.planner.guard(obs, shift - self.keeper_pull().reshape(np.shape(shift)))
+            if self.mode == "plan+yaw-gain":  # in a turn the target shift does not fall
+                turning = np.abs(obs[..., _RREF] * _RREF_SCALE) >= TURN_YAW_RATE
+                held = self.planner.guard(obs, np.maximum(shift, self.core.v_offset.reshape(np.shape(shift))))
+                shift = np.where(turning, held, shift)
             coast = self.planner.coast(obs, shift) if self.planner.has_coast else None
             if coast is not None and np.any(coast):
                 # a coasting car's target is its own speed: the driver's error and integral stay
@@ -303,7 +318,13 @@ class Residual:
             if self.mode in ERRGATED_MODES:
                 err = np.abs(obs[..., _R] * _R_SCALE - obs[..., _RREF] * _RREF_SCALE)
                 yaw = yaw * np.minimum(1.0, err / YAW_ERROR_GATE)
-            shifted[..., _MYAW] = shifted[..., _MYAW] + YAW_SCALE / _MYAW_SCALE * yaw
+            if self.mode == "plan+yaw-gain":
+                err = obs[..., _RREF] * _RREF_SCALE - obs[..., _R] * _R_SCALE
+                gain = 0.5 * (1.0 + yaw)
+                shifted[..., _MYAW] = shifted[..., _MYAW] + YAW_GAIN_MOMENT / _MYAW_SCALE * gain * np.clip(
+                    err / YAW_ERROR_GATE, -1.0, 1.0)
+            else:
+                shifted[..., _MYAW] = shifted[..., _MYAW] + YAW_SCALE / _MYAW_SCALE * yaw
             action = self.otd_action(shifted)
             if self.mode in PLAN_MODES and coast is not None and np.any(coast):
                 action = np.where(np.asarray(coast)[..., None], 0.0, action).astype(action.dtype)

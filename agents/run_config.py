@@ -39,7 +39,8 @@ FORMAT = 2
 CONFIG, MODEL, NORM, VECNORM = "config.json", "model.zip", "normalization.npz", "vecnormalize.pkl"
 ALGOS = ("ppo", "sac")
 RESIDUAL_MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw",
-                  "plan+yaw-gated", "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor")
+                  "plan+yaw-gated", "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor",
+                  "plan+yaw-gain")
 STATUSES = ("new", "running", "done")
 
 # the project's single-env wrappers and callback as RL Zoo names them in the yml files
