@@ -373,3 +373,42 @@ def test_corridor_mode_holds_a_lagging_car_nearer_the_trace_and_shows_it_the_dis
     e_coast, e_corr = coast.distance_error()[0], corridor.distance_error()[0]
     assert e_coast < e_corr < 0 and e_corr - e_coast > 3.0  # [m]: the corridor's pull made up part of the lag
     assert out[1][4]["episode_metrics"]["trace_valid"]
+
+
+def test_gain_mode_corrects_the_yaw_rate_error_and_holds_the_target_in_a_turn():
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents.planner import COAST_DIR, Planner
+    from agents.residual import _RREF, _RREF_SCALE, TURN_YAW_RATE, Residual
+
+    p = Planner.load(COAST_DIR)
+    # with the gain at 0 and no turn (NEDC: no steering) it is the corridor mode with no yaw shift
+    envs = [gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=40.0) for _ in range(2)]
+    gain, corridor = (Residual(e.unwrapped, 0.5, m, distance_gain=0.005, planner=p)
+                      for e, m in zip(envs, ("plan+yaw-gain", "plan+yaw-corridor")))
+    obs = [e.reset(seed=0)[0] for e in envs]
+    for k in range(2000):
+        u = np.sin(0.01 * k)
+        a = [gain.act(obs[0], np.array([u, -1.0])), corridor.act(obs[1], np.array([u, 0.0]))]
+        assert np.array_equal(a[0], a[1])
+        obs = [e.step(ai)[0] for e, ai in zip(envs, a)]
+    # lane change mu 0.55: the full gain tracks the desired yaw rate closer than none
+    rmse = {}
+    for a1 in (-1.0, 1.0):
+        env = gym.make("otd_gym/EVLaneChange-v0", preview=True)
+        res = Residual(env.unwrapped, 0.5, "plan+yaw-gain", distance_gain=0.005, planner=p)
+        obs, _ = env.reset(seed=0)
+        done, turns = False, 0
+        while not done:
+            before = float(res.core.v_offset[0])
+            a = res.act(obs, np.array([-1.0, a1]))  # a policy that wants the slowest speed the guard allows
+            if abs(float(obs[_RREF]) * _RREF_SCALE) >= TURN_YAW_RATE:  # in a turn: no lower target
+                turns += 1
+                top = float(np.asarray(p.guard(obs, np.array([1e3]))).reshape(-1)[0])
+                assert float(res.core.v_offset[0]) >= min(before, top) - 1e-12
+            obs, _, term, trunc, info = env.step(a)
+            done = term or trunc
+        assert turns > 50 and info["episode_metrics"]["trace_valid"]
+        rmse[a1] = info["episode_metrics"]["yaw_rate_rmse"]
+    assert rmse[1.0] < 0.6 * rmse[-1.0]
