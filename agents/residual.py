@@ -71,8 +71,9 @@ ways to correct OTD (``mode``):
   ``YAW_GAIN_MOMENT * (1 + a_1) / 2 * clip((r_ref - r) / YAW_ERROR_GATE, -1, 1)`` [N m], so
   the policy chooses how much stronger than OTD's the yaw correction is (0 at ``a_1 = -1``),
   never its sign, in a curve and on a straight road alike. And in a turn (``|r_ref| >=
-  TURN_YAW_RATE``) the target shift is not lowered below the last step's (then guarded
-  again): a car that slows in a turn moves load off the rear axle and sideslips more.
+  TURN_YAW_RATE``) the target shift is held at the last step's (then guarded again): a car
+  that slows in a turn moves load off the rear axle and sideslips more, and one whose
+  target only may not fall keeps every upward spike of the policy's output to the turn's end.
 
 In every plan mode a planner with a coast head coasts so (the committed ``planner`` has
 none; :class:`agents.planner.PlannerAgent` with ``path=`` the coast planner drives it alone).
@@ -98,7 +99,7 @@ YAW_SCALE = 1000.0  # [N m] yaw-moment demand shift per unit output in mode "spe
 YAW_GATE = 0.05  # [rad/s] desired yaw rate at which the gated yaw shift acts in full
 YAW_ERROR_GATE = 0.02  # [rad/s] yaw-rate error at which the "errgated" yaw shift acts in full
 YAW_GAIN_MOMENT = 4000.0  # [N m] the "gain" mode's yaw-moment shift at full output and error YAW_ERROR_GATE
-TURN_YAW_RATE = 0.05  # [rad/s] desired yaw rate from which the "gain" mode holds the target shift from falling
+TURN_YAW_RATE = 0.05  # [rad/s] desired yaw rate from which the "gain" mode holds the target shift
 _TD = S.index("driver_torque_demand")
 _MYAW = S.index("yaw_moment_demand")
 _MYAW_SCALE = float(S.OBS_FIELDS[_MYAW][1])  # [N m] per observation unit
@@ -297,9 +298,9 @@ class Residual:
         if self.mode in PLAN_MODES:
             shift = self.plan_offset(obs) + self.scale * np.clip(corr[..., 0], -1.0, 1.0)
             shift = self.planner.guard(obs, shift - self.keeper_pull().reshape(np.shape(shift)))
-            if self.mode == "plan+yaw-gain":  # in a turn the target shift does not fall
+            if self.mode == "plan+yaw-gain":  # in a turn the target shift is held (then guarded)
                 turning = np.abs(obs[..., _RREF] * _RREF_SCALE) >= TURN_YAW_RATE
-                held = self.planner.guard(obs, np.maximum(shift, self.core.v_offset.reshape(np.shape(shift))))
+                held = self.planner.guard(obs, self.core.v_offset.reshape(np.shape(shift)).copy())
                 shift = np.where(turning, held, shift)
             coast = self.planner.coast(obs, shift) if self.planner.has_coast else None
             if coast is not None and np.any(coast):

@@ -401,12 +401,12 @@ def test_gain_mode_corrects_the_yaw_rate_error_and_holds_the_target_in_a_turn():
         obs, _ = env.reset(seed=0)
         done, turns = False, 0
         while not done:
-            before = float(res.core.v_offset[0])
-            a = res.act(obs, np.array([-1.0, a1]))  # a policy that wants the slowest speed the guard allows
-            if abs(float(obs[_RREF]) * _RREF_SCALE) >= TURN_YAW_RATE:  # in a turn: no lower target
+            before = res.core.v_offset.copy()
+            u = np.array([np.sign(np.sin(0.3 * turns)), a1])  # a policy's speed output that jumps
+            a = res.act(obs, u)
+            if abs(float(obs[_RREF]) * _RREF_SCALE) >= TURN_YAW_RATE:  # in a turn: the target is held
                 turns += 1
-                top = float(np.asarray(p.guard(obs, np.array([1e3]))).reshape(-1)[0])
-                assert float(res.core.v_offset[0]) >= min(before, top) - 1e-12
+                assert np.array_equal(res.core.v_offset, np.asarray(p.guard(obs, before)).reshape(-1))
             obs, _, term, trunc, info = env.step(a)
             done = term or trunc
         assert turns > 50 and info["episode_metrics"]["trace_valid"]
