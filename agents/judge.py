@@ -197,7 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     if "planner-coast" in baselines:
         md += ["", "`planner-coast` is no RL policy either: `planner` with the coast head of "
                "`agents/trained/generalist/planner-coast` (all four motors idle where the dp would coast and the "
-               "coast guard holds); mode `plan+yaw-coast` learns on top of it."]
+               "coast guard holds); modes `plan+yaw-coast`, `plan+yaw-corridor` and `plan+yaw-gain` learn on top "
+               "of it."]
     md += ["", "## Floors", "", "| policy | floor | rows passed | failed rows |", "|---|---|---|---|"]
     for name, v in verdicts.items():
         for floor in dict.fromkeys(x["floor"] for x in v):
