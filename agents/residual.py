@@ -72,8 +72,9 @@ ways to correct OTD (``mode``):
   the policy chooses how much stronger than OTD's the yaw correction is (0 at ``a_1 = -1``),
   never its sign, in a curve and on a straight road alike. And in a turn (``|r_ref| >=
   TURN_YAW_RATE``) the target shift is held at the last step's (then guarded again): a car
-  that slows in a turn moves load off the rear axle and sideslips more, and one whose
-  target only may not fall keeps every upward spike of the policy's output to the turn's end.
+  that slows in a turn sideslips more (load moves off the rear axle, and below the speed
+  where the steady-state sideslip changes sign a slower car has more of it), and a target
+  that only may not fall would keep every upward spike of the policy's output to the turn's end.
 
 In every plan mode a planner with a coast head coasts so (the committed ``planner`` has
 none; :class:`agents.planner.PlannerAgent` with ``path=`` the coast planner drives it alone).
