@@ -146,6 +146,11 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return a.shape == b.shape and bool(np.array_equal(a, b))
 
 
+def _yaw_rate_error(obs: np.ndarray) -> np.ndarray:
+    """``r_ref - r`` [rad/s], per observation (in the observation's own precision)."""
+    return obs[..., _RREF] * _RREF_SCALE - obs[..., _R] * _R_SCALE
+
+
 def augment(obs: np.ndarray, a_otd: np.ndarray) -> np.ndarray:
     """Observation(s) with the OTD action appended."""
     return np.concatenate([obs, a_otd], axis=-1).astype(np.float32)
@@ -301,7 +306,7 @@ class Residual:
             shift = self.planner.guard(obs, shift - self.keeper_pull().reshape(np.shape(shift)))
             if self.mode == "plan+yaw-gain":  # in a turn the target shift is held (then guarded)
                 turning = np.abs(obs[..., _RREF] * _RREF_SCALE) >= TURN_YAW_RATE
-                held = self.planner.guard(obs, self.core.v_offset.reshape(np.shape(shift)).copy())
+                held = self.planner.guard(obs, self.core.v_offset.reshape(np.shape(shift)))
                 shift = np.where(turning, held, shift)
             coast = self.planner.coast(obs, shift) if self.planner.has_coast else None
             if coast is not None and np.any(coast):
@@ -318,10 +323,9 @@ class Residual:
             if self.mode in ("plan+yaw-gated", *ERRGATED_MODES):
                 yaw = yaw * np.minimum(1.0, np.abs(obs[..., _RREF]) * _RREF_SCALE / YAW_GATE)
             if self.mode in ERRGATED_MODES:
-                err = np.abs(obs[..., _R] * _R_SCALE - obs[..., _RREF] * _RREF_SCALE)
-                yaw = yaw * np.minimum(1.0, err / YAW_ERROR_GATE)
+                yaw = yaw * np.minimum(1.0, np.abs(_yaw_rate_error(obs)) / YAW_ERROR_GATE)
             if self.mode == "plan+yaw-gain":
-                err = obs[..., _RREF] * _RREF_SCALE - obs[..., _R] * _R_SCALE
+                err = _yaw_rate_error(obs)
                 gain = 0.5 * (1.0 + yaw)
                 shifted[..., _MYAW] = shifted[..., _MYAW] + YAW_GAIN_MOMENT / _MYAW_SCALE * gain * np.clip(
                     err / YAW_ERROR_GATE, -1.0, 1.0)
