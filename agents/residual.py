@@ -74,7 +74,15 @@ ways to correct OTD (``mode``):
   TURN_YAW_RATE``) the target shift is held at the last step's (then guarded again): a car
   that slows in a turn sideslips more (load moves off the rear axle, and below the speed
   where the steady-state sideslip changes sign a slower car has more of it), and a target
-  that only may not fall would keep every upward spike of the policy's output to the turn's end.
+  that only may not fall would keep every upward spike of the policy's output to the turn's end;
+* ``"plan+yaw-grip"``: ``"plan+yaw-gain"`` with two changes. Near the friction limit (``|u r_ref|
+  >= GRIP_FRAC g mu_min``, ``mu_min`` the lowest friction under the four wheels) the target shift
+  is at least 0, the trace's own speed (then guarded): in the gain mode the car still slowed
+  in a turn toward a lower target set just before it, and on the mu 0.55 lane change that
+  slowing, not the yaw gain, raised the peak sideslip (``benchmarks/yaw_gain.py`` prints both);
+  the policy may slow before and after such a turn, not in it. And the distance corridor's
+  half-width is ``CORRIDOR_FRAC_GRIP`` per metre of the trace so far, still inside the distance
+  criterion (within 0.5 % of the trace's).
 
 In every plan mode a planner with a coast head coasts so (the committed ``planner`` has
 none; :class:`agents.planner.PlannerAgent` with ``path=`` the coast planner drives it alone).
@@ -94,13 +102,15 @@ from agents.planner import COAST_DIR, DISTANCE_GAIN, Planner, speed_excess
 from otd_gym.envs import spaces as S
 
 MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw", "plan+yaw-gated",
-         "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor", "plan+yaw-gain")
+         "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor", "plan+yaw-gain", "plan+yaw-grip")
 ACTION_SCALE = 0.25  # wheel-action correction per unit output in mode "speed+action"
 YAW_SCALE = 1000.0  # [N m] yaw-moment demand shift per unit output in mode "speed+yaw"
 YAW_GATE = 0.05  # [rad/s] desired yaw rate at which the gated yaw shift acts in full
 YAW_ERROR_GATE = 0.02  # [rad/s] yaw-rate error at which the "errgated" yaw shift acts in full
 YAW_GAIN_MOMENT = 4000.0  # [N m] the "gain" mode's yaw-moment shift at full output and error YAW_ERROR_GATE
 TURN_YAW_RATE = 0.05  # [rad/s] desired yaw rate from which the "gain" mode holds the target shift
+GRIP_FRAC = 0.3  # lateral acceleration / (g mu_min) from which the "grip" mode keeps the target at the trace's
+G = 9.81  # [m/s^2]
 _TD = S.index("driver_torque_demand")
 _MYAW = S.index("yaw_moment_demand")
 _MYAW_SCALE = float(S.OBS_FIELDS[_MYAW][1])  # [N m] per observation unit
@@ -108,12 +118,18 @@ _RREF = S.index("yaw_rate_ref")
 _RREF_SCALE = float(S.OBS_FIELDS[_RREF][1])  # [rad/s] per observation unit
 _R = S.index("yaw_rate")
 _R_SCALE = float(S.OBS_FIELDS[_R][1])  # [rad/s] per observation unit
+_U = S.index("speed")
+_U_SCALE = float(S.OBS_FIELDS[_U][1])  # [m/s] per observation unit
+_MU = [S.index(f"mu_{w}") for w in S.WHEELS]
+_MU_SCALE = float(S.OBS_FIELDS[_MU[0]][1])  # [-] per observation unit
 PLAN_MODES = ("plan+yaw", "plan+yaw-gated", "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor",
-              "plan+yaw-gain")
+              "plan+yaw-gain", "plan+yaw-grip")
 ERRGATED_MODES = ("plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor")
-COAST_MODES = ("plan+yaw-coast", "plan+yaw-corridor", "plan+yaw-gain")  # the modes that load the coast planner
-CORRIDOR_MODES = ("plan+yaw-corridor", "plan+yaw-gain")  # the modes with the distance corridor
+GAIN_MODES = ("plan+yaw-gain", "plan+yaw-grip")  # the modes whose yaw output is a gain
+COAST_MODES = ("plan+yaw-coast", "plan+yaw-corridor", *GAIN_MODES)  # the modes that load the coast planner
+CORRIDOR_MODES = ("plan+yaw-corridor", *GAIN_MODES)  # the modes with the distance corridor
 CORRIDOR_FRAC = 0.003  # the distance corridor's half-width per metre of the trace so far
+CORRIDOR_FRAC_GRIP = 0.004  # and in mode "plan+yaw-grip"
 CORRIDOR_M = 2.0  # [m] and its half-width at the start
 CORRIDOR_GAIN = 0.05  # [1/s] the keeper's pull per metre outside the corridor
 
@@ -149,6 +165,13 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
 def _yaw_rate_error(obs: np.ndarray) -> np.ndarray:
     """``r_ref - r`` [rad/s], per observation (in the observation's own precision)."""
     return obs[..., _RREF] * _RREF_SCALE - obs[..., _R] * _R_SCALE
+
+
+def near_grip_limit(obs: np.ndarray) -> np.ndarray:
+    """Whether the desired lateral acceleration ``|u r_ref|`` is at least ``GRIP_FRAC g mu_min``
+    (``mu_min`` the lowest friction under the four wheels), per observation."""
+    mu = np.min(obs[..., _MU], axis=-1) * _MU_SCALE
+    return np.abs(obs[..., _U] * _U_SCALE * obs[..., _RREF] * _RREF_SCALE) >= GRIP_FRAC * G * mu
 
 
 def augment(obs: np.ndarray, a_otd: np.ndarray) -> np.ndarray:
@@ -238,7 +261,8 @@ class Residual:
         e = d - d_ref
         pull = self.plan_gain * e
         if self.mode in CORRIDOR_MODES:
-            excess = np.maximum(0.0, np.abs(e) - (CORRIDOR_FRAC * d_ref + CORRIDOR_M))
+            frac = CORRIDOR_FRAC_GRIP if self.mode == "plan+yaw-grip" else CORRIDOR_FRAC
+            excess = np.maximum(0.0, np.abs(e) - (frac * d_ref + CORRIDOR_M))
             pull = pull + CORRIDOR_GAIN * np.sign(e) * excess
         return pull
 
@@ -304,10 +328,12 @@ class Residual:
         if self.mode in PLAN_MODES:
             shift = self.plan_offset(obs) + self.scale * np.clip(corr[..., 0], -1.0, 1.0)
             shift = self.planner.guard(obs, shift - self.keeper_pull().reshape(np.shape(shift)))
-            if self.mode == "plan+yaw-gain":  # in a turn the target shift is held (then guarded)
+            if self.mode in GAIN_MODES:  # in a turn the target shift is held (then guarded)
                 turning = np.abs(obs[..., _RREF] * _RREF_SCALE) >= TURN_YAW_RATE
                 held = self.planner.guard(obs, self.core.v_offset.reshape(np.shape(shift)))
                 shift = np.where(turning, held, shift)
+            if self.mode == "plan+yaw-grip":  # near the friction limit: not below the trace's speed
+                shift = np.where(near_grip_limit(obs), self.planner.guard(obs, np.maximum(shift, 0.0)), shift)
             coast = self.planner.coast(obs, shift) if self.planner.has_coast else None
             if coast is not None and np.any(coast):
                 # a coasting car's target is its own speed: the driver's error and integral stay
@@ -324,7 +350,7 @@ class Residual:
                 yaw = yaw * np.minimum(1.0, np.abs(obs[..., _RREF]) * _RREF_SCALE / YAW_GATE)
             if self.mode in ERRGATED_MODES:
                 yaw = yaw * np.minimum(1.0, np.abs(_yaw_rate_error(obs)) / YAW_ERROR_GATE)
-            if self.mode == "plan+yaw-gain":
+            if self.mode in GAIN_MODES:
                 err = _yaw_rate_error(obs)
                 gain = 0.5 * (1.0 + yaw)
                 shifted[..., _MYAW] = shifted[..., _MYAW] + YAW_GAIN_MOMENT / _MYAW_SCALE * gain * np.clip(

@@ -40,7 +40,7 @@ CONFIG, MODEL, NORM, VECNORM = "config.json", "model.zip", "normalization.npz", 
 ALGOS = ("ppo", "sac")
 RESIDUAL_MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw",
                   "plan+yaw-gated", "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor",
-                  "plan+yaw-gain")
+                  "plan+yaw-gain", "plan+yaw-grip")
 STATUSES = ("new", "running", "done")
 
 # the project's single-env wrappers and callback as RL Zoo names them in the yml files

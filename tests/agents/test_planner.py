@@ -412,3 +412,56 @@ def test_gain_mode_corrects_the_yaw_rate_error_and_holds_the_target_in_a_turn():
         assert turns > 50 and info["episode_metrics"]["trace_valid"]
         rmse[a1] = info["episode_metrics"]["yaw_rate_rmse"]
     assert rmse[1.0] < 0.6 * rmse[-1.0]
+
+
+def test_grip_mode_keeps_the_trace_speed_near_the_friction_limit_and_sideslips_less():
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents.planner import COAST_DIR, Planner
+    from agents.residual import Residual, near_grip_limit
+
+    p = Planner.load(COAST_DIR)
+    peak, near = {}, 0
+    for mode in ("plan+yaw-gain", "plan+yaw-grip"):
+        env = gym.make("otd_gym/EVLaneChange-v0", preview=True, mu=0.55)
+        res = Residual(env.unwrapped, 0.5, mode, distance_gain=0.005, planner=p)
+        obs, _ = env.reset(seed=0)
+        done = False
+        while not done:
+            a = res.act(obs, np.array([-1.0, 1.0]))  # a policy that always wants the slowest speed
+            if mode == "plan+yaw-grip" and near_grip_limit(obs):
+                near += 1
+                assert res.core.v_offset[0] >= 0.0  # not below the trace's speed
+            obs, _, term, trunc, info = env.step(a)
+            done = term or trunc
+        assert not term and info["episode_metrics"]["trace_valid"]
+        peak[mode] = info["episode_metrics"]["max_abs_sideslip_rad"]
+    assert near > 20
+    # slowing in the turn is what raised the sideslip: without it the peak is lower
+    assert peak["plan+yaw-grip"] < 0.9 * peak["plan+yaw-gain"]
+
+
+def test_grip_mode_corridor_is_wider():
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents.planner import COAST_DIR, Planner
+    from agents.residual import CORRIDOR_FRAC, CORRIDOR_FRAC_GRIP, CORRIDOR_GAIN, CORRIDOR_M, Residual
+    from otd_gym import metrics as M
+    from otd_gym.envs import core as C
+
+    p = Planner.load(COAST_DIR)
+    d_ref = 10000.0
+    lag = 0.5 * (CORRIDOR_FRAC + CORRIDOR_FRAC_GRIP) * d_ref + CORRIDOR_M  # outside the one, inside the other
+    pulls = {}
+    for mode in ("plan+yaw-gain", "plan+yaw-grip"):
+        env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=20.0)
+        res = Residual(env.unwrapped, 0.5, mode, distance_gain=0.005, planner=p)
+        env.reset(seed=0)
+        res.core.state[0, C.C_ACC + M.A_DIST_REF] = d_ref
+        res.core.state[0, C.C_ACC + M.A_DIST] = d_ref - lag
+        pulls[mode] = float(res.keeper_pull()[0])
+    assert pulls["plan+yaw-grip"] == pytest.approx(-0.005 * lag)
+    excess = lag - (CORRIDOR_FRAC * d_ref + CORRIDOR_M)
+    assert pulls["plan+yaw-gain"] == pytest.approx(-0.005 * lag - CORRIDOR_GAIN * excess)
