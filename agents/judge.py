@@ -188,6 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     for name, zip_path in policies.items():
         cfg = json.loads((Path(zip_path).parent / "config.json").read_text())
         mode = f"residual on OTD, mode `{cfg.get('residual_mode')}`" if cfg.get("residual", 0) else "raw torques"
+        if not cfg.get("ke_shaping", False):
+            mode += " (trained without kinetic-energy shaping)"
         md.append(f"| {name} | {cfg['algo']} | {mode} | {cfg.get('timesteps', 0):,} | "
                   f"{float(cfg.get('train_minutes', 0.0)):.1f} |")
     if "planner" in baselines:
@@ -197,8 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     if "planner-coast" in baselines:
         md += ["", "`planner-coast` is no RL policy either: `planner` with the coast head of "
                "`agents/trained/generalist/planner-coast` (all four motors idle where the dp would coast and the "
-               "coast guard holds); modes `plan+yaw-coast`, `plan+yaw-corridor` and `plan+yaw-gain` learn on top "
-               "of it."]
+               "coast guard holds); modes `plan+yaw-coast`, `plan+yaw-corridor`, `plan+yaw-gain` and "
+               "`plan+yaw-grip` learn on top of it."]
     md += ["", "## Floors", "", "| policy | floor | rows passed | failed rows |", "|---|---|---|---|"]
     for name, v in verdicts.items():
         for floor in dict.fromkeys(x["floor"] for x in v):
