@@ -100,6 +100,7 @@ from gymnasium import spaces
 
 from agents.planner import COAST_DIR, DISTANCE_GAIN, Planner, speed_excess
 from otd_gym.envs import spaces as S
+from otd_gym.params import G
 
 MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw", "plan+yaw-gated",
          "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor", "plan+yaw-gain", "plan+yaw-grip")
@@ -110,7 +111,6 @@ YAW_ERROR_GATE = 0.02  # [rad/s] yaw-rate error at which the "errgated" yaw shif
 YAW_GAIN_MOMENT = 4000.0  # [N m] the "gain" mode's yaw-moment shift at full output and error YAW_ERROR_GATE
 TURN_YAW_RATE = 0.05  # [rad/s] desired yaw rate from which the "gain" mode holds the target shift
 GRIP_FRAC = 0.3  # lateral acceleration / (g mu_min) from which the "grip" mode keeps the target at the trace's
-G = 9.81  # [m/s^2]
 _TD = S.index("driver_torque_demand")
 _MYAW = S.index("yaw_moment_demand")
 _MYAW_SCALE = float(S.OBS_FIELDS[_MYAW][1])  # [N m] per observation unit

@@ -51,7 +51,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-G = 9.81  # [m/s^2]
+from otd_gym.params import G
+
 CONE_RADIUS = 0.15  # [m] decision 6
 CONE_SPACING = 3.0  # [m] decision 5, largest gap between cones of one lane edge
 BOS_COS_FRACTION = 0.05  # decision 7
