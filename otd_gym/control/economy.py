@@ -47,8 +47,13 @@ envelope at the actual wheel speeds, and keeps the one of least input power
 
 from __future__ import annotations
 
+import hashlib
+import os
+import tempfile
+import warnings
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 from numba import njit
@@ -172,6 +177,57 @@ def _build(model: MotorModel) -> EconomyTable:
                 tm = sign * 4.0 * tmax * f
                 p_hi = min(1.0, 0.5 / f)
                 p[side, i, k], je[side, i, k] = _optimise_cell(model, tm, n, 0.5, p_hi)
+    return _table(model, speed=speed, frac=frac, p=p, je=je)
+
+
+_CACHE: dict[int, tuple[MotorModel, EconomyTable]] = {}
+_CACHE_SIZE = 8
+# Bump when _build's method changes: the key of every stored table changes with it.
+TABLE_FORMAT = 1
+# Tables shipped with the package (the default motor's), read-only.
+SHIPPED_DIR = Path(__file__).with_name("economy_tables")
+
+
+def table_key(model: MotorModel) -> str:
+    """Hash of everything :func:`_build` reads: the motor's tables and axis ranges, the
+    grid sizes and the format version (16 hex digits of a SHA-256)."""
+    h = hashlib.sha256()
+    h.update(f"{TABLE_FORMAT}|{N_SPEED}|{N_FRAC}|{N_SCAN}|{float(model.speed_max)!r}|"
+             f"{float(model.torque_max)!r}|".encode())
+    for a in (model.envelope, model.loss):
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    """Where built tables are stored: ``$OTD_GYM_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/otd_gym`` (``~/.cache/otd_gym``)."""
+    env = os.environ.get("OTD_GYM_CACHE_DIR")
+    if env:
+        return Path(env)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "otd_gym"
+
+
+def _table_arrays(table: EconomyTable) -> dict[str, np.ndarray]:
+    return {"speed": table.speed, "frac": table.frac, "p": table.p, "je": table.je}
+
+
+def _load_table(path: Path, model: MotorModel) -> EconomyTable | None:
+    """The table stored at ``path``, or None when it is absent or does not fit the grid."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrs = {k: np.array(z[k], dtype=np.float64) for k in ("speed", "frac", "p", "je")}
+    except (OSError, KeyError, ValueError):
+        return None
+    if arrs["p"].shape != (2, N_SPEED, N_FRAC) or arrs["je"].shape != arrs["p"].shape:
+        return None
+    return _table(model, **arrs)
+
+
+def _table(model: MotorModel, speed: np.ndarray, frac: np.ndarray, p: np.ndarray,
+           je: np.ndarray) -> EconomyTable:
     for a in (p, je):
         a.setflags(write=False)
     return EconomyTable(speed=speed, frac=frac, p=p, je=je,
@@ -180,8 +236,33 @@ def _build(model: MotorModel) -> EconomyTable:
                         speed_max=float(model.speed_max), torque_max=float(model.torque_max))
 
 
-_CACHE: dict[int, tuple[MotorModel, EconomyTable]] = {}
-_CACHE_SIZE = 8
+def _store_table(path: Path, table: EconomyTable) -> None:
+    """Write atomically (a reader never sees half a file); a cache folder that cannot be
+    written is reported once as a warning and the table is still used."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=path.stem, suffix=".npz", dir=path.parent)
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **_table_arrays(table))
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except OSError as e:
+        warnings.warn(f"economy table cache {path.parent} not writable ({e}); the table is "
+                      "rebuilt in every process (set OTD_GYM_CACHE_DIR to a writable folder)",
+                      stacklevel=3)
+
+
+def stored_table(model: MotorModel) -> EconomyTable:
+    """The economy table of ``model`` from the shipped tables or the cache folder, built
+    with SLSQP (seconds) and stored there on a miss."""
+    name = f"economy_{table_key(model)}.npz"
+    for folder in (SHIPPED_DIR, cache_dir()):
+        table = _load_table(folder / name, model)
+        if table is not None:
+            return table
+    table = _build(model)
+    _store_table(cache_dir() / name, table)
+    return table
 
 
 def economy_split(model: MotorModel | None = None) -> EconomyTable:
@@ -190,9 +271,12 @@ def economy_split(model: MotorModel | None = None) -> EconomyTable:
     Parameters
     ----------
     model : MotorModel, optional
-        The motor (default :meth:`MotorModel.from_params`). The table is cached on the
-        object's ``id`` (the cache keeps the model object alive, so the id stays unique;
-        at most 8 models are kept); the default model is built and cached once.
+        The motor (default :meth:`MotorModel.from_params`). In a process the table is
+        cached on the object's ``id`` (the cache keeps the model object alive, so the id
+        stays unique; at most 8 models are kept). Across processes it is stored as an npz
+        keyed by :func:`table_key` (a hash of the motor's tables and the grid): the default
+        motor's table ships with the package (``economy_tables/``), any other is built with
+        SLSQP on first use (seconds) and stored in :func:`cache_dir`.
 
     Returns
     -------
@@ -204,7 +288,7 @@ def economy_split(model: MotorModel | None = None) -> EconomyTable:
     hit = _CACHE.get(id(model))
     if hit is not None and hit[0] is model:
         return hit[1]
-    table = _build(model)
+    table = stored_table(model)
     if len(_CACHE) >= _CACHE_SIZE:  # drop the oldest entry
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[id(model)] = (model, table)

@@ -137,3 +137,37 @@ def test_generating_side(table, model):
 def test_zero_torque_and_cache(table, model):
     np.testing.assert_array_equal(economy_torques(table, 0.0, 100.0, BETA), 0.0)
     assert economy_split(model) is table
+
+
+def test_stored_table_equals_a_fresh_slsqp_build(table, model):
+    """The table loaded from the shipped npz (or the cache folder) is the SLSQP build:
+    the same shares (to 1e-9; a tie flip between scipy versions would show as a jump of
+    0.5) and the same input power (1e-9 relative)."""
+    from otd_gym.control.economy import SHIPPED_DIR, _build, table_key
+
+    assert (SHIPPED_DIR / f"economy_{table_key(model)}.npz").is_file(), "the default motor's table ships"
+    fresh = _build(model)
+    np.testing.assert_allclose(table.p, fresh.p, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(table.je, fresh.je, rtol=1e-9, atol=1e-6)
+    np.testing.assert_array_equal(table.speed, fresh.speed)
+    np.testing.assert_array_equal(table.frac, fresh.frac)
+
+
+def test_table_key_follows_the_motor_and_cache_round_trips(model, tmp_path, monkeypatch):
+    """Another motor (torques scaled) has another key; its table is built once, stored in
+    OTD_GYM_CACHE_DIR and read back equal, without a rebuild, in a later lookup."""
+    import dataclasses
+
+    import otd_gym.control.economy as E
+
+    other = dataclasses.replace(model, loss=model.loss * 1.1)
+    assert E.table_key(other) != E.table_key(model)
+    assert E.table_key(dataclasses.replace(model)) == E.table_key(model)
+    monkeypatch.setenv("OTD_GYM_CACHE_DIR", str(tmp_path))
+    built = E.stored_table(other)
+    files = list(tmp_path.glob("economy_*.npz"))
+    assert [f.name for f in files] == [f"economy_{E.table_key(other)}.npz"]
+    monkeypatch.setattr(E, "_build", lambda m: pytest.fail("rebuilt although the table was stored"))
+    again = E.stored_table(other)
+    np.testing.assert_array_equal(again.p, built.p)
+    np.testing.assert_array_equal(again.je, built.je)
