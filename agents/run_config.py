@@ -403,9 +403,10 @@ class RunConfig:
             normalize = {"norm_obs": False, "norm_reward": False}
         if normalize is True:
             normalize = {"norm_obs": True, "norm_reward": True}
-        n_env = int(n_envs or hp.pop("n_envs", 1))
+        # None (not 0) means "the recipe's": a 0 reaches the checks below and is refused there
+        n_env = int(n_envs if n_envs is not None else hp.pop("n_envs", 1))
         hp.pop("n_envs", None)
-        target = int(timesteps or hp.pop("n_timesteps"))
+        target = int(timesteps if timesteps is not None else hp.pop("n_timesteps"))
         hp.pop("n_timesteps", None)
         policy = str(hp.pop("policy", "MlpPolicy"))
         if isinstance(hp.get("policy_kwargs"), str):

@@ -233,8 +233,15 @@ class ExperimentManager:
 
     # -- the run ---------------------------------------------------------------------------
     def learn(self) -> None:
+        from agents.training.train import collection_size
+
         callbacks = self.create_callbacks()
         remaining = max(self.cfg.target_timesteps - self.model.num_timesteps, 0)
+        size, why = collection_size(self.cfg)
+        if remaining > 0 and size is not None and remaining % size:
+            end = self.model.num_timesteps + (remaining // size + 1) * size
+            self.log(f"train.py: {why}: the run ends at {end} steps, not {self.cfg.target_timesteps} "
+                     f"({remaining} steps from {self.model.num_timesteps} are not a whole number of them)")
         self._t0 = time.monotonic()
         try:
             if remaining > 0:

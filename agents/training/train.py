@@ -28,7 +28,7 @@ import inspect
 import shlex
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from agents.run_config import RESIDUAL_MODES
 
@@ -47,13 +47,93 @@ def _yaml_value(text: str) -> Any:
 
 
 def parse_overrides(items: list[str] | None, what: str) -> dict[str, Any]:
+    """``["k=v", ...]`` as a dict (values read as YAML); a key given twice is an error."""
     out: dict[str, Any] = {}
+    given: dict[str, str] = {}
     for item in items or []:
         if "=" not in item:
             raise ValueError(f"{what}: item {item!r} is not of the form k=v")
         k, v = item.split("=", 1)
-        out[k.strip()] = _yaml_value(v)
+        k = k.strip()
+        if k in given:
+            raise ValueError(f"{what}: {k} given twice ({given[k]}, {item}); allowed: each key once")
+        given[k] = item
+        out[k] = _yaml_value(v)
     return out
+
+
+SEED_MAX = 2**32 - 1  # numpy's legacy seeding (stable-baselines3's set_random_seed) takes [0, 2**32 - 1]
+
+
+def _int_in(lo: int, hi: int | None = None) -> Any:
+    """An argparse type: an integer in [lo, hi] (hi None: no upper bound)."""
+    allowed = f"an integer in [{lo}, {hi}]" if hi is not None else f"an integer >= {lo}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer; allowed: {allowed}") from None
+        if value < lo or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(f"{value} is out of range; allowed: {allowed}")
+        return value
+
+    return parse
+
+
+def _residual_scale(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number; allowed: a number in [0, 2]") from None
+    if not 0.0 <= value <= 2.0:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"{text} is out of range; allowed: a number in [0, 2]")
+    return value
+
+
+def _default(algo: str, name: str) -> Any:
+    """The default of a keyword of the stable-baselines3 algorithm's constructor."""
+    import stable_baselines3 as sb3
+
+    return inspect.signature(getattr(sb3, algo.upper()).__init__).parameters[name].default
+
+
+def collection_size(cfg: Any) -> tuple[int | None, str]:
+    """The steps the algorithm adds between two checks of ``total_timesteps`` (a run's step
+    count is always a multiple of it) and why; ``None`` where it counts episodes.
+
+    PPO collects whole rollouts of ``n_steps`` per env; SAC collects ``train_freq`` steps
+    per env between updates. Each env step is ``n_envs`` timesteps."""
+    hp = cfg.hyperparams
+    if cfg.algo == "ppo":
+        n = int(hp.get("n_steps", _default("ppo", "n_steps")))
+        return n * cfg.n_envs, f"PPO trains whole rollouts of n_steps x n_envs = {n} x {cfg.n_envs} steps"
+    tf = hp.get("train_freq", _default(cfg.algo, "train_freq"))
+    freq, unit = (tf if isinstance(tf, (list, tuple)) else (tf, "step"))
+    if unit != "step":
+        return None, f"{cfg.algo.upper()} collects train_freq = {freq} episodes between updates"
+    return int(freq) * cfg.n_envs, (f"{cfg.algo.upper()} collects train_freq x n_envs = {int(freq)} x "
+                                    f"{cfg.n_envs} steps between updates")
+
+
+def check_timesteps(cfg: Any, flag: str) -> None:
+    """The asked step count (``flag``: where it came from) trains at all: at least one
+    :func:`collection_size` (PPO learns from whole rollouts) and for SAC past
+    ``learning_starts`` (it updates nothing before); else a ValueError giving the reason and
+    the smallest allowed value. A count between two multiples is trained up to the next one
+    (said before training, :meth:`ExperimentManager.learn`, and in the summary)."""
+    t = cfg.target_timesteps
+    size, why = collection_size(cfg)
+    if size is None:
+        return
+    lo, extra = size, ""
+    if cfg.algo == "sac":
+        starts = int(cfg.hyperparams.get("learning_starts", _default("sac", "learning_starts")))
+        lo = (starts // size + 1) * size  # the first multiple past learning_starts
+        extra = f"; it updates only past learning_starts = {starts} steps"
+    if t < lo:
+        raise ValueError(f"{flag} {t}: below the smallest run that learns, {lo} steps ({why}{extra}); "
+                         f"allowed: an integer >= {lo} (a multiple of {size} trains exactly that many)")
 
 
 def load_recipe(conf_file: Path, env_id: str) -> dict[str, Any]:
@@ -82,22 +162,32 @@ def check_env_kwargs(env_id: str, kwargs: dict[str, Any], what: str) -> None:
         raise ValueError(f"{what}: {env_id} has no keyword {', '.join(map(repr, bad))}; allowed: {', '.join(allowed)}")
 
 
+class _Parser(argparse.ArgumentParser):
+    """Errors in one line (and a pointer to ``--help``), not a usage block above the message."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="train.py", description=__doc__.split("\n\n")[0])
+    p = _Parser(prog="train.py", description=__doc__.split("\n\n")[0])
     p.add_argument("--algo", choices=ALGOS, default="ppo")
     p.add_argument("--env", default="otd_gym/EVLaneChange-v0")
     p.add_argument("--env-kwargs", nargs="+", action="extend", default=None, metavar="K=V")
     p.add_argument("--eval-env-kwargs", nargs="*", default=None, metavar="K=V")
-    p.add_argument("--timesteps", type=int, default=None, help="training steps (default: the yml's n_timesteps)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--n-envs", type=int, default=None)
+    p.add_argument("--timesteps", type=_int_in(1), default=None,
+                   help="training steps, at least one collection (PPO: n_steps x n_envs; SAC: past "
+                        "learning_starts); a count that is no multiple of it is trained up to the next one "
+                        "(default: the yml's n_timesteps)")
+    p.add_argument("--seed", type=_int_in(0, SEED_MAX), default=0, help=f"an integer in [0, {SEED_MAX}] (default 0)")
+    p.add_argument("--n-envs", type=_int_in(1), default=None, help="parallel envs, >= 1 (default: the yml's n_envs)")
     p.add_argument("--out", default=None, help="run directory (default runs/<env>/<algo>-seed<seed>)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true", help="continue the run in --out (a finished one is left alone)")
     g.add_argument("--replace", "--force", dest="replace", action="store_true",
                    help="clear a used run directory first")
-    p.add_argument("--residual", type=float, default=None,
-                   help="residual scale on top of OTD (0: raw torques; see agents/residual.py)")
+    p.add_argument("--residual", type=_residual_scale, default=None,
+                   help="residual scale on top of OTD, in [0, 2] (0: raw torques; see agents/residual.py)")
     p.add_argument("--residual-mode", choices=RESIDUAL_MODES, default=None,
                    help="what the residual corrects (see agents/residual.py)")
     p.add_argument("--hyperparams", nargs="+", action="extend", default=None, metavar="K=V")
@@ -130,15 +220,23 @@ def main(argv: list[str] | None = None) -> int:
     command = "python " + shlex.join(["train.py", *(sys.argv[1:] if argv is None else argv)])
     try:
         recipe = load_recipe(args.conf_file or HYPER / f"{args.algo}.yml", args.env)
+        overrides = parse_overrides(args.hyperparams, "--hyperparams")
+        for flag, key in (("--timesteps", "n_timesteps"), ("--n-envs", "n_envs"), ("--residual", "residual"),
+                          ("--residual-mode", "residual_mode")):
+            if getattr(args, flag[2:].replace("-", "_")) is not None and key in overrides:
+                raise ValueError(f"{flag} and --hyperparams {key}= both given; allowed: one of them")
         cfg = RunConfig.from_recipe(
             args.algo, args.env, recipe, seed=args.seed,
-            overrides=parse_overrides(args.hyperparams, "--hyperparams"),
+            overrides=overrides,
             env_kwargs=parse_overrides(args.env_kwargs, "--env-kwargs"),
             eval_env_kwargs=parse_overrides(args.eval_env_kwargs, "--eval-env-kwargs"),
             timesteps=args.timesteps, n_envs=args.n_envs, residual=args.residual,
             residual_mode=args.residual_mode, command=command)
         check_env_kwargs(cfg.env, cfg.env_kwargs, "--env-kwargs / the yml's env_kwargs")
         check_env_kwargs(cfg.env, cfg.eval_env_kwargs, "--eval-env-kwargs")
+        asked = "--timesteps" if args.timesteps is not None else (
+            "--hyperparams n_timesteps" if "n_timesteps" in overrides else "the yml's n_timesteps")
+        check_timesteps(cfg, asked)
     except (RecipeError, ValueError) as exc:
         return fail(str(exc))
     out = Path(args.out or ROOT / "runs" / args.env.split("/")[-1] / f"{args.algo}-seed{args.seed}")
