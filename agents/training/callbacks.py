@@ -137,10 +137,15 @@ class EvalVsOTD(BaseCallback):
 
 
 def baseline_rows(env_id: str, eval_env_kwargs: dict[str, Any], seed: int) -> dict[str, dict[str, Any]]:
-    """OTD and the even split on the evaluation env (their rows of the comparison)."""
+    """OTD and the even split on the evaluation env (their rows of the comparison: the mean
+    metrics and whether an episode ended in a loss of control, ``terminated``)."""
     from otd_gym.evaluate import evaluate
 
-    return {name: evaluate(name, env_id, eval_env_kwargs, episodes=1, seed=seed)["mean"] for name in ("otd", "even")}
+    rows = {}
+    for name in ("otd", "even"):
+        res = evaluate(name, env_id, eval_env_kwargs, episodes=1, seed=seed)
+        rows[name] = {**res["mean"], "terminated": any(e["terminated"] for e in res["episodes"])}
+    return rows
 
 
 class Checkpoints(BaseCallback):

@@ -26,6 +26,15 @@ from otd_gym.metrics import J2951_KEYS, METRIC_KEYS
 
 LOWER_IS_BETTER = ("energy_kJ", "wh_per_km", "speed_rmse_kmh", "yaw_rate_rmse", "max_abs_sideslip_rad",
                    "path_rmse_m")
+HIGHER_IS_BETTER = ("trace_valid",)
+# neither better nor worse in itself: the task sets the distance and the manoeuvre the lateral acceleration
+NEITHER = ("distance_km", "max_abs_lateral_accel_mps2")
+# figures that say nothing once the car has left the speed trace (it drove another, cheaper, cycle)
+NEEDS_TRACE = ("energy_kJ", "wh_per_km")
+# what each kind of task is judged on (the verdict's last line): on a speed trace (a cycle, a
+# route) the energy at the trace; on a manoeuvre the yaw tracking and the sideslip
+TRACE_TASK = ("energy_kJ", "wh_per_km")
+MANOEUVRE_TASK = ("yaw_rate_rmse", "max_abs_sideslip_rad")
 
 
 class RunDirError(ValueError):
@@ -64,27 +73,77 @@ def comparison_table(rows: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _difference(k: str, p: float, o: float) -> str:
+    """``k`` of the policy against OTD's: a percentage where both have one sign, else the
+    absolute difference (a percentage of a value that crosses zero means nothing)."""
+    if p == o:
+        return f"{k} equal ({p:.4g})"
+    if k in NEITHER:
+        rel = f"{100.0 * (p / o - 1.0):+.2f} %" if o and p * o > 0 else f"{p - o:+.4g} ({p:.4g} vs {o:.4g})"
+        return f"{k} {rel} (neither: the task sets it)"
+    better = (p < o) if k in LOWER_IS_BETTER else (p > o)
+    word = "better" if better else "worse"
+    if k == "trace_valid":  # a fraction of episodes: the two values say it
+        return f"{k} {p:.2f} vs {o:.2f}, {word}"
+    if o != 0 and p * o > 0:
+        return f"{k} {abs(100.0 * (p / o - 1.0)):.2f} % {word}"
+    if o == 0:
+        return f"{k} {p:.4g} vs 0, {word}"
+    return (f"{k} {p:.4g} vs {o:.4g}, {word} by {abs(p - o):.4g} (no percentage: from {o:.4g} to {p:.4g} "
+            "crosses zero)")
+
+
+def _task_verdict(policy: dict[str, Any], otd: dict[str, Any], has_trace: bool) -> str:
+    """The last line: better than OTD on the task's metrics or not, and why."""
+    task = TRACE_TASK if has_trace else MANOEUVRE_TASK
+    if policy.get("terminated") and not otd.get("terminated"):
+        return "verdict: not better than OTD: the policy lost control (its episode ended early), OTD did not"
+    pv, ov = _value(policy, "trace_valid"), _value(otd, "trace_valid")
+    if pv < ov:
+        return (f"verdict: not better than OTD: the policy left the speed trace (trace_valid {pv:.2f} vs OTD's "
+                f"{ov:.2f}), so its {' and '.join(NEEDS_TRACE)} do not count")
+    if has_trace and pv < 1.0:
+        return (f"verdict: not better than OTD: neither kept the speed trace (trace_valid {pv:.2f}, OTD {ov:.2f}); "
+                f"{' and '.join(NEEDS_TRACE)} are not comparable")
+    vals = {k: (_value(policy, k), _value(otd, k)) for k in task}
+    missing = [k for k, (p, o) in vals.items() if not (math.isfinite(p) and math.isfinite(o))]
+    if missing:
+        return f"verdict: cannot say: {', '.join(missing)} not available"
+    worse = [k for k, (p, o) in vals.items() if p > o]
+    better = [k for k, (p, o) in vals.items() if p < o]
+    said = "; ".join(_difference(k, *vals[k]) for k in task)
+    if worse:
+        return f"verdict: not better than OTD on its task's metrics ({said}): worse on {', '.join(worse)}"
+    if not better:
+        return f"verdict: not better than OTD on its task's metrics ({said}): equal"
+    kept = "with the trace kept" if has_trace else "kept control and the speed trace"
+    return f"verdict: better than OTD on its task's metrics ({said}), {kept}"
+
+
 def verdict(policy: dict[str, Any], otd: dict[str, Any]) -> str:
-    """One line: the policy against OTD on each metric (better or worse, by how much)."""
+    """The policy against OTD: one line on each metric, the SAE J2951 drive quality where the
+    env has a speed trace, and the last line: better than OTD on the task's metrics or not,
+    and why. A metric of :data:`NEEDS_TRACE` is not counted when the policy left the trace
+    or lost control (``terminated``, where the row has it); a value that crosses zero gets its absolute
+    difference, not a percentage."""
     parts = []
     drive = []
-    for k in _columns({"policy": policy, "otd": otd}):
+    cols = _columns({"policy": policy, "otd": otd})
+    has_trace = any(k in J2951_KEYS for k in cols)
+    lost = bool(policy.get("terminated")) or not _value(policy, "trace_valid") >= 1.0
+    for k in cols:
         p, o = _value(policy, k), _value(otd, k)
         if k in J2951_KEYS:  # how it drove against the trace: neither better nor worse in itself
             drive.append(f"{k} {p:+.3g} vs {o:+.3g}")
             continue
-        if k == "distance_km":
-            rel = f"{100.0 * (p / o - 1.0):+.2f} %" if o else f"{p:.4g} vs 0"
-            parts.append(f"{k} {rel} (neither: the task sets the distance)")
+        if k in NEEDS_TRACE and lost:
+            parts.append(f"{k} {p:.4g} vs {o:.4g}, not counted (the policy left the trace)")
             continue
-        if p == o:
-            parts.append(f"{k} equal ({p:.4g})")
-            continue
-        better = (p < o) if k in LOWER_IS_BETTER else (p > o)
-        size = f"{abs(100.0 * (p / o - 1.0)):.2f} %" if o else f"{p:.4g} vs 0"
-        parts.append(f"{k} {size} {'better' if better else 'worse'}")
+        parts.append(_difference(k, p, o))
     line = "vs OTD: " + "; ".join(parts)
-    return line + ("\nSAE J2951 drive quality (policy vs OTD): " + "; ".join(drive) if drive else "")
+    if drive:
+        line += "\nSAE J2951 drive quality (policy vs OTD): " + "; ".join(drive)
+    return line + "\n" + _task_verdict(policy, otd, has_trace)
 
 
 class ExperimentManager:
@@ -275,16 +334,22 @@ class ExperimentManager:
             env.close()
         result["agent"] = str(out / MODEL)
         write_json_atomic(out / "eval.json", result)
-        comparison = {"policy": result["mean"], **self.baselines}
+        comparison = {"policy": {**result["mean"], "terminated": any(e["terminated"] for e in result["episodes"])},
+                      **self.baselines}
         write_json_atomic(out / "comparison.json", comparison)
         plot_curves(out, self.baselines)
         self.base.close()
         return comparison
 
     def summary(self, comparison: dict[str, dict[str, Any]]) -> str:
+        from agents.training.train import collection_size
+
         c = self.cfg
+        steps = f"{c.timesteps} steps"
+        if c.timesteps != c.target_timesteps:
+            steps += f" (asked {c.target_timesteps}: {collection_size(c)[1]})"
         return "\n".join([
-            f"{c.algo} on {c.env} {c.eval_env_kwargs}, seed {c.seed}: {c.timesteps} steps, {c.train_minutes} min",
+            f"{c.algo} on {c.env} {c.eval_env_kwargs}, seed {c.seed}: {steps}, {c.train_minutes} min",
             comparison_table(comparison), verdict(comparison["policy"], comparison["otd"]),
             *self._throughput_line(),
             f"run: {self.out}", f"evaluate: {evaluate_command(c, self.out)}"])

@@ -68,6 +68,12 @@ def test_a_run_writes_its_files_one_table_a_verdict_and_the_command(finished):
     for k in lane_keys:
         assert k in verdict
     assert any(w in verdict for w in ("better", "worse")) and "%" in verdict
+    # the verdict ends with one line: better than OTD on the task's metrics, or not, and why
+    i = lines.index(verdict)
+    final = next(line for line in lines[i:] if line.startswith("verdict: "))
+    assert final.startswith(("verdict: better than OTD", "verdict: not better than OTD", "verdict: cannot say"))
+    assert lines.index(final) < lines.index(f"run: {out}")
+    assert isinstance(comp["policy"]["terminated"], bool) and comp["otd"]["terminated"] is False
     ev = next(line for line in lines if line.startswith("evaluate: "))[len("evaluate: "):]
     assert f"run: {out}" in lines
     cli = subprocess.run([*ev.replace("python", sys.executable, 1).split(), "--json", str(out / "cli.json")],
