@@ -117,6 +117,10 @@ class Route:
         with path.open(newline="", encoding="utf-8-sig") as fh:
             reader = csv.reader(fh)
             head = [h.strip() for h in next(reader, [])]
+            twice = sorted({c for c in head if head.count(c) > 1})
+            if twice:
+                raise ValueError(f"{path}: line 1: column{'s' if len(twice) > 1 else ''} {', '.join(twice)} "
+                                 "given more than once; allowed: each column once")
             missing = [c for c in REQUIRED_COLUMNS if c not in head]
             if missing:
                 raise ValueError(f"{path}: line 1: missing column{'s' if len(missing) > 1 else ''} "
