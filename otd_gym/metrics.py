@@ -124,8 +124,11 @@ def j2951_ratings(dt: float, v_driven: np.ndarray, v_target: np.ndarray, f0: flo
     * ``IWR = (IW_d - IW_t) / IW_t`` with ``IW = sum max(F_i, 0) ds``, inertial work;
     * ``RMSSE = sqrt(mean((v_d - v_t)^2))``, RMS speed error [km/h here; J2951 uses mph].
 
-    The ratings are returned in percent (``er_pct`` ...); a rating whose target value is 0
-    (e.g. ``ascr_pct`` on a constant-speed trace) is NaN.
+    The ratings are returned in percent (``er_pct`` ...). A rating whose denominator is 0 is
+    NaN, never an error: ER, DR, ASCR and IWR when the target's value is 0 (e.g. ``ascr_pct``
+    on a constant-speed trace), EER when the driven cycle energy is 0 (``1 + ER = 0``: a car
+    that coasted or braked the whole way did no tractive work, so it has no energy per
+    distance to compare; ER is then -100 %).
     """
     vd = np.asarray(v_driven, dtype=float)
     vt = np.asarray(v_target, dtype=float)
@@ -164,10 +167,11 @@ def j2951_ratings(dt: float, v_driven: np.ndarray, v_target: np.ndarray, f0: flo
         return 100.0 * (x - ref) / ref if ref > 0 else nan
 
     er, dr = rating(ce_d, ce_t), rating(d_d, d_t)
+    er_1 = 1.0 + er / 100.0  # CE_d / CE_t: 0 when the driven trace did no tractive work
     return {
         "er_pct": er,
         "dr_pct": dr,
-        "eer_pct": 100.0 * (1.0 - (1.0 + dr / 100.0) / (1.0 + er / 100.0)) if math.isfinite(er + dr) else nan,
+        "eer_pct": 100.0 * (1.0 - (1.0 + dr / 100.0) / er_1) if math.isfinite(er + dr) and er_1 > 0 else nan,
         "ascr_pct": rating(asc_d, asc_t),
         "iwr_pct": rating(iw_d, iw_t),
         "rmsse_kmh": 3.6 * float(np.sqrt(np.mean((out_v[0] - out_v[1]) ** 2))),

@@ -64,6 +64,17 @@ def test_braking_harder_than_the_target_adds_no_tractive_energy():
     assert r["dr_pct"] < 0
 
 
+def test_no_tractive_work_rates_eer_nan_and_never_raises():
+    """A car that stood still (or braked from the start) against a trace did no tractive work:
+    CE_d = 0, so ER = -100 % and EER, whose denominator 1 + ER is then 0, is not defined (NaN,
+    as a rating whose target is 0); DR is -100 % (no distance), ASCR and IWR -100 %."""
+    v = trapezoid()
+    r = j2951_ratings(DT, np.zeros_like(v), v, 150.0, 0.0, 0.4, 1200.0)
+    assert r["er_pct"] == -100.0 and r["dr_pct"] == -100.0
+    assert r["ascr_pct"] == -100.0 and r["iwr_pct"] == -100.0
+    assert np.isnan(r["eer_pct"])
+
+
 def test_bad_input_is_named():
     with pytest.raises(ValueError, match="two 1-D arrays of one length"):
         j2951_ratings(DT, np.zeros(3), np.zeros(4), 0, 0, 0, 1.0)
