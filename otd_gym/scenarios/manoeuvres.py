@@ -220,7 +220,7 @@ class SlowlyIncreasingSteer:
     def evaluate(self, traj: dict[str, np.ndarray]) -> dict[str, float]:
         from otd_gym.scenarios import standards as SD
 
-        return {"steer_at_0_3g": float(SD.sis_steer_at_ay(traj["steer"], traj["ay"]))}
+        return {"steer_at_0_3g": float(SD.sis_steer_at_ay(traj["steer"], traj["ay"], partial=True))}
 
 
 @dataclass(frozen=True)
@@ -262,11 +262,25 @@ class SineWithDwell:
         return v, d
 
     def evaluate(self, traj: dict[str, np.ndarray]) -> dict[str, float]:
+        """FMVSS 126 metrics of the run (:func:`otd_gym.scenarios.standards.sine_with_dwell_metrics`,
+        ``partial=True``): a run that ended before the standard's instants (the car lost
+        control and the episode terminated, or it was truncated) has NaN for each quantity
+        it does not reach (ratios at COS + 1 s / 1.75 s, lateral displacement at BOS + 1.07
+        s, first yaw-rate peak), ``False`` for the criteria on them and ``complete`` False;
+        BOS and COS then come from the commanded steer of the whole manoeuvre."""
         from dataclasses import asdict
 
         from otd_gym.scenarios import standards as SD
 
-        res = SD.sine_with_dwell_metrics(traj["t"], traj["steer"], traj["yaw_rate"], traj["y"])
+        t = traj["t"]
+        command = None
+        if t.size >= 2:
+            dt = float(t[1] - t[0])
+            _, steer = self.profile(dt)
+            if t.size < steer.size:  # the run ended before the manoeuvre did
+                command = (np.arange(steer.size) * dt, steer)
+        res = SD.sine_with_dwell_metrics(t, traj["steer"], traj["yaw_rate"], traj["y"], steer_command=command,
+                                         partial=True)
         return {k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v)) for k, v in asdict(res).items()}
 
 
@@ -299,7 +313,7 @@ class StepSteer:
 
         from otd_gym.scenarios import standards as SD
 
-        res = SD.step_steer_metrics(traj["t"], traj["steer"], traj["yaw_rate"])
+        res = SD.step_steer_metrics(traj["t"], traj["steer"], traj["yaw_rate"], partial=True)
         return {k: float(v) for k, v in asdict(res).items()}
 
 
@@ -336,7 +350,7 @@ class SteadyStateCircular:
         keep = (traj["t"] >= self.settle) & (np.abs(traj["yaw_rate"]) > 1e-3)
         radius = traj["u"][keep] / traj["yaw_rate"][keep]
         k = SD.understeer_gradient(traj["ay"][keep], traj["steer"][keep], float(traj["wheelbase"]),
-                                  radius=radius)
+                                  radius=radius, partial=True)
         return {"understeer_gradient": float(k), "max_lateral_accel": float(np.max(np.abs(traj["ay"])))}
 
 
@@ -377,8 +391,9 @@ class StraightLine:
         t, u = traj["t"], traj["u"]
         on = t >= self.start
         dur = float(t[-1] - self.start)
-        return {"mean_accel": float((u[-1] - u[on][0]) / max(dur, 1e-9)),
-                "speed_change_kmh": float((u[-1] - u[on][0]) * 3.6),
+        u0 = u[on][0] if on.any() else math.nan  # NaN: the run ended before the ramp's start
+        return {"mean_accel": float((u[-1] - u0) / max(dur, 1e-9)),
+                "speed_change_kmh": float((u[-1] - u0) * 3.6),
                 "peak_yaw_rate": float(np.max(np.abs(traj["yaw_rate"]))),
                 "lateral_drift_m": float(traj["y"][-1] - traj["y"][0]),
                 "heading_change_deg": float(math.degrees(traj["psi"][-1] - traj["psi"][0]))}

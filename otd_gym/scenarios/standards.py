@@ -69,11 +69,11 @@ def _positive(name: str, value: float, unit: str, *, zero_ok: bool = False) -> f
     return v
 
 
-def _signals(t: np.ndarray, **signals: np.ndarray) -> tuple[np.ndarray, ...]:
+def _signals(t: np.ndarray, min_size: int = 3, **signals: np.ndarray) -> tuple[np.ndarray, ...]:
     """``t`` and the named signals as float arrays; t 1-D strictly increasing, signals alike."""
     t = np.asarray(t, dtype=float)
-    if t.ndim != 1 or t.size < 3 or not np.all(np.isfinite(t)) or not np.all(np.diff(t) > 0):
-        raise ValueError(f"t has shape {t.shape}; allowed: 1-D, >= 3 finite strictly increasing samples")
+    if t.ndim != 1 or t.size < min_size or not np.all(np.isfinite(t)) or not np.all(np.diff(t) > 0):
+        raise ValueError(f"t has shape {t.shape}; allowed: 1-D, >= {min_size} finite strictly increasing samples")
     out = [t]
     for name, s in signals.items():
         a = np.asarray(s, dtype=float)
@@ -263,49 +263,92 @@ class SineWithDwellResult:
     passed_ratio_1_75s: bool  # ratio_1_75s <= 0.20
     passed_lateral: bool  # >= 1.83 m (GVWR <= 3500 kg), or not applicable (decision 9)
     passed: bool
+    # every quantity above was measured; False only with ``partial=True`` (the run ended before
+    # an instant a criterion needs): those quantities are NaN and their criteria fail
+    complete: bool = True
 
 
 def sine_with_dwell_metrics(t: np.ndarray, steer: np.ndarray, yaw_rate: np.ndarray, y_lateral: np.ndarray,
-                            amplitude_steer_for_lateral_check: float | None = None) -> SineWithDwellResult:
-    """FMVSS 126 S5.2/S5.3 metrics of one sine-with-dwell run (decisions 7-9)."""
-    t, steer, r, yl = _signals(t, steer=steer, yaw_rate=yaw_rate, y_lateral=y_lateral)
-    mag = np.abs(steer)
+                            amplitude_steer_for_lateral_check: float | None = None, *,
+                            steer_command: tuple[np.ndarray, np.ndarray] | None = None,
+                            partial: bool = False) -> SineWithDwellResult:
+    """FMVSS 126 S5.2/S5.3 metrics of one sine-with-dwell run (decisions 7-9).
+
+    ``steer_command``: None (BOS, COS and the steer's sign change come from the recorded
+    ``steer``), or ``(t, steer)`` of the whole commanded steer, for a run recorded only in
+    part. ``partial``: False, the recorded run must cover every instant a criterion needs
+    (BOS to COS + 1.75 s; else ``ValueError``). True, the run may end early (a car that lost
+    control, an episode truncated): a quantity the run does not give is NaN, i.e. the
+    yaw-rate ratio at an instant beyond its end, the lateral displacement when it ends
+    before BOS + 1.07 s, the first yaw-rate peak when the run shows none after the steer's
+    sign change (and then both ratios); a criterion on a NaN quantity fails (``passed_*``
+    False, ``passed`` False: a run that never reached the check cannot pass it) and
+    ``complete`` is False. ``t`` then needs 1 sample or more.
+    """
+    t, steer, r, yl = _signals(t, 1 if partial else 3, steer=steer, yaw_rate=yaw_rate, y_lateral=y_lateral)
+    if steer_command is None:
+        tc, sc = t, steer
+    else:
+        tc, sc = _signals(steer_command[0], steer_command=steer_command[1])
+    mag = np.abs(sc)
     level = BOS_COS_FRACTION * mag.max()
     if level == 0:
         raise ValueError("steer is all zero; allowed: a sine-with-dwell steer trace")
-    bos, cos_ = _first_reach(t, mag, level), _last_reach(t, mag, level)
+    bos, cos_ = _first_reach(tc, mag, level), _last_reach(tc, mag, level)
     i_bos = int(np.flatnonzero(mag >= level)[0])
-    first = np.sign(steer[i_bos])
-    reversed_ = np.flatnonzero(first * steer[i_bos:] <= -level)
+    first = np.sign(sc[i_bos])
+    reversed_ = np.flatnonzero(first * sc[i_bos:] <= -level)
     if reversed_.size == 0:
         raise ValueError("steer never changes sign; allowed: a sine-with-dwell steer trace")
-    z = -first * r[i_bos + int(reversed_[0]) :]  # positive in the dwell direction
+    j_rev = i_bos + int(reversed_[0])
+    if steer_command is not None:  # the same instant on the recorded run's grid
+        j_rev = int(np.searchsorted(t, tc[j_rev] - 1e-9 * max(1.0, abs(tc[j_rev]))))
+    nan = math.nan
+    z = -first * r[j_rev:]  # positive in the dwell direction
     local = np.flatnonzero((z[:-1] > 0) & (z[:-1] >= z[1:]))
-    i_pk = int(local[0]) if local.size else int(np.argmax(z))
-    if z[i_pk] <= 0:
+    covered = t[-1] >= cos_ + 1.75  # the run reaches the last check
+    if local.size:
+        peak = -first * z[int(local[0])]
+    elif z.size and (covered or not partial):
+        i_pk = int(np.argmax(z))
+        peak = -first * z[i_pk] if z[i_pk] > 0 else nan
+    else:
+        peak = nan
+    if not partial and not math.isfinite(peak):
         raise ValueError("yaw_rate never turns in the dwell direction after the steer changes sign; "
                          "allowed: a yaw-rate trace of the run")
-    peak = -first * z[i_pk]
-    ratio_1 = _at(t, r, cos_ + 1.0, "COS + 1 s") / peak
-    ratio_175 = _at(t, r, cos_ + 1.75, "COS + 1.75 s") / peak
-    lateral = abs(_at(t, yl, bos + 1.07, "BOS + 1.07 s") - _at(t, yl, bos, "BOS"))
+
+    def at(z_: np.ndarray, tq: float, what: str) -> float:
+        if partial and not t[0] <= tq <= t[-1]:
+            return nan
+        return _at(t, z_, tq, what)
+
+    ratio_1 = at(r, cos_ + 1.0, "COS + 1 s") / peak
+    ratio_175 = at(r, cos_ + 1.75, "COS + 1.75 s") / peak
+    lateral = abs(at(yl, bos + 1.07, "BOS + 1.07 s") - at(yl, bos, "BOS"))
     applies = True
     if amplitude_steer_for_lateral_check is not None:
         a_sis = _positive("amplitude_steer_for_lateral_check", amplitude_steer_for_lateral_check, "")
         applies = mag.max() >= 5.0 * a_sis * (1 - 1e-9)
     ok1, ok175, ok_lat = ratio_1 <= 0.35, ratio_175 <= 0.20, (not applies) or lateral >= 1.83
+    complete = all(math.isfinite(x) for x in (peak, ratio_1, ratio_175, lateral))
     return SineWithDwellResult(bos, cos_, float(peak), float(ratio_1), float(ratio_175), float(lateral),
-                               bool(ok1), bool(ok175), bool(ok_lat), bool(ok1 and ok175 and ok_lat))
+                               bool(ok1), bool(ok175), bool(ok_lat), bool(ok1 and ok175 and ok_lat), complete)
 
 
-def sis_steer_at_ay(steer: np.ndarray, ay: np.ndarray, target_ay: float = 0.3 * G) -> float:
-    """Slowly-increasing-steer amplitude A: |steer| regressed on |ay| over 0.1-0.375 g, at target_ay."""
+def sis_steer_at_ay(steer: np.ndarray, ay: np.ndarray, target_ay: float = 0.3 * G, *,
+                    partial: bool = False) -> float:
+    """Slowly-increasing-steer amplitude A: |steer| regressed on |ay| over 0.1-0.375 g, at target_ay.
+    ``partial``: a run with fewer than 10 samples in that range (it ended early) gives NaN
+    instead of ``ValueError``."""
     target = _positive("target_ay", target_ay, "m/s^2")
     steer, ay = np.asarray(steer, dtype=float), np.asarray(ay, dtype=float)
     if steer.shape != ay.shape or steer.ndim != 1:
         raise ValueError(f"steer has shape {steer.shape}, ay {ay.shape}; allowed: equal 1-D shapes")
     m = (np.abs(ay) >= 0.1 * G) & (np.abs(ay) <= 0.375 * G)
     if m.sum() < 10:
+        if partial:
+            return math.nan
         raise ValueError(f"ay has {int(m.sum())} samples with 0.1 g <= |ay| <= 0.375 g; allowed: >= 10")
     slope, intercept = np.polyfit(np.abs(ay[m]), np.abs(steer[m]), 1)
     return float(slope * target + intercept)
@@ -324,14 +367,22 @@ class StepSteerResult:
     overshoot: float  # (peak - steady) / steady, 0 without overshoot
 
 
-def step_steer_metrics(t: np.ndarray, steer: np.ndarray, yaw_rate: np.ndarray) -> StepSteerResult:
-    """ISO 7401 step-steer response times and overshoot (decision 11)."""
-    t, steer, r = _signals(t, steer=steer, yaw_rate=yaw_rate)
+def step_steer_metrics(t: np.ndarray, steer: np.ndarray, yaw_rate: np.ndarray, *,
+                       partial: bool = False) -> StepSteerResult:
+    """ISO 7401 step-steer response times and overshoot (decision 11). ``partial``: a run
+    that ended early (no 1 s of data after the step, no steer or yaw rate at its end) gives
+    NaN for every quantity instead of ``ValueError``."""
+    t, steer, r = _signals(t, 1 if partial else 3, steer=steer, yaw_rate=yaw_rate)
+    nan = math.nan
     if t[-1] - t[0] <= 1.0:
+        if partial:
+            return StepSteerResult(nan, nan, nan, nan, nan, nan)
         raise ValueError(f"t spans {t[-1] - t[0]:g} s; allowed: > 1 s (the steady state is the last 1 s)")
     last = t >= t[-1] - 1.0
     steer_final, steady = float(steer[last].mean()), float(r[last].mean())
     if steer_final == 0 or steady == 0:
+        if partial:
+            return StepSteerResult(nan, nan, nan, nan, nan, nan)
         raise ValueError(f"final steer = {steer_final!r}, steady yaw rate = {steady!r}; allowed: non-zero")
     t50 = _first_reach(t, np.sign(steer_final) * steer, 0.5 * abs(steer_final))
     i50 = int(np.searchsorted(t, t50))
@@ -346,8 +397,11 @@ def step_steer_metrics(t: np.ndarray, steer: np.ndarray, yaw_rate: np.ndarray) -
 
 
 def understeer_gradient(ay: np.ndarray, steer: np.ndarray, wheelbase: float, speed: np.ndarray | float | None = None,
-                        radius: np.ndarray | float | None = None, *, ay_limit: float = LINEAR_AY_LIMIT) -> float:
-    """K = d(delta - L/R)/d(ay) [rad/(m/s^2)] over |ay| <= ay_limit; R from ``radius`` or u^2/ay."""
+                        radius: np.ndarray | float | None = None, *, ay_limit: float = LINEAR_AY_LIMIT,
+                        partial: bool = False) -> float:
+    """K = d(delta - L/R)/d(ay) [rad/(m/s^2)] over |ay| <= ay_limit; R from ``radius`` or u^2/ay.
+    ``partial``: fewer than 3 distinct samples in the range (a run that ended early) give NaN
+    instead of ``ValueError``."""
     ay, steer = np.asarray(ay, dtype=float), np.asarray(steer, dtype=float)
     if ay.shape != steer.shape or ay.ndim != 1 or not np.all(np.isfinite(ay) & np.isfinite(steer)):
         raise ValueError(f"ay has shape {ay.shape}, steer {steer.shape}; allowed: equal 1-D finite arrays")
@@ -367,6 +421,8 @@ def understeer_gradient(ay: np.ndarray, steer: np.ndarray, wheelbase: float, spe
         ackermann = wb * ay / u**2  # L/R with R = u^2/ay in the steady state
     m = np.abs(ay) <= lim
     if m.sum() < 3 or np.ptp(ay[m]) == 0:
+        if partial:
+            return math.nan
         raise ValueError(f"ay has {int(m.sum())} samples with |ay| <= {lim:g} m/s^2; allowed: >= 3 distinct")
     return float(np.polyfit(ay[m], steer[m] - ackermann[m], 1)[0])
 

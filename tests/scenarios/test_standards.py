@@ -185,6 +185,39 @@ def test_sine_with_dwell_lateral_check_applicability():
     assert not sine_with_dwell_metrics(t, d, r, y, amplitude_steer_for_lateral_check=0.3).passed_lateral
 
 
+def test_sine_with_dwell_run_that_ends_early_gives_what_it_reached():
+    """A run cut at COS + 1.3 s (the car lost control, the episode ended): with the
+    commanded steer, BOS, COS, the peak, the lateral displacement and the ratio at COS + 1 s
+    are those of the whole run; the ratio at COS + 1.75 s is NaN and fails, and so does the
+    run (``complete`` False). Cut before COS + 1 s both ratios are NaN."""
+    t, d = _swd(1.5)
+    r = 0.4 * _lag(d, 0.15)
+    y = 2.0 * np.clip(t - START, 0, None) ** 2
+    whole = sine_with_dwell_metrics(t, d, r, y)
+    assert whole.complete
+    cut = int(np.searchsorted(t, whole.cos + 1.3))
+    part = sine_with_dwell_metrics(t[:cut], d[:cut], r[:cut], y[:cut], steer_command=(t, d), partial=True)
+    for k in ("bos", "cos", "first_peak_yaw_rate", "ratio_1s", "lateral_displacement_1_07s"):
+        assert getattr(part, k) == pytest.approx(getattr(whole, k), rel=1e-12), k
+    assert math.isnan(part.ratio_1_75s) and not part.passed_ratio_1_75s
+    assert part.passed_ratio_1s and part.passed_lateral and not part.passed and not part.complete
+    cut = int(np.searchsorted(t, whole.cos + 0.5))
+    part = sine_with_dwell_metrics(t[:cut], d[:cut], r[:cut], y[:cut], steer_command=(t, d), partial=True)
+    assert math.isnan(part.ratio_1s) and math.isnan(part.ratio_1_75s) and not part.passed_ratio_1s
+    assert part.cos == pytest.approx(whole.cos, rel=1e-12)
+    # cut inside the dwell: the recorded steer alone would put COS at the cut
+    cut = int(np.searchsorted(t, START + 0.75 / F + 0.2))
+    part = sine_with_dwell_metrics(t[:cut], d[:cut], r[:cut], y[:cut], steer_command=(t, d), partial=True)
+    assert part.cos == pytest.approx(whole.cos, rel=1e-12) and t[cut - 1] < whole.cos
+    # cut before the steer changes sign: no first peak, nothing but BOS/COS
+    cut = int(np.searchsorted(t, START + 0.4 / F))
+    part = sine_with_dwell_metrics(t[:cut], d[:cut], r[:cut], y[:cut], steer_command=(t, d), partial=True)
+    assert math.isnan(part.first_peak_yaw_rate) and not part.passed and not part.complete
+    cut = int(np.searchsorted(t, whole.cos + 1.3))
+    with pytest.raises(ValueError, match="COS \\+ 1.75 s"):  # without partial it stays an error
+        sine_with_dwell_metrics(t[:cut], d[:cut], r[:cut], y[:cut])
+
+
 def test_sis_regression():
     ay = np.linspace(0, 6, 601)
     steer = 0.02 + 0.015 * ay + np.where(ay > 0.375 * G, 0.05 * (ay - 0.375 * G) ** 2, 0.0)
