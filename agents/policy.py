@@ -112,6 +112,25 @@ def policy_spaces(cfg: RunConfig, env: Any) -> tuple[Any, Any]:
     return S.observation_space((n_obs,)), env.action_space
 
 
+def _zip_data(model_zip: Path) -> dict[str, Any]:
+    """The JSON ``data`` entry of a stable-baselines3 model zip (a :class:`RunFilesError`
+    saying what is wrong with a file that is none)."""
+    try:
+        with zipfile.ZipFile(model_zip) as z:
+            data = json.loads(z.read("data"))
+    except zipfile.BadZipFile as exc:
+        raise RunFilesError(f"{model_zip}: not a zip file ({exc}); a model.zip is what stable-baselines3's "
+                            "model.save writes") from None
+    except KeyError:
+        raise RunFilesError(f"{model_zip}: a zip without the 'data' entry: not a stable-baselines3 model") from None
+    except (OSError, EOFError, UnicodeDecodeError, json.JSONDecodeError, zipfile.LargeZipFile) as exc:
+        raise RunFilesError(f"{model_zip}: unreadable stable-baselines3 model ({type(exc).__name__}: "
+                            f"{exc})") from None
+    if not isinstance(data, dict):
+        raise RunFilesError(f"{model_zip}: its 'data' entry is not a JSON object: not a stable-baselines3 model")
+    return data
+
+
 def _custom_objects(model_zip: Path, cfg: RunConfig, env: Any) -> dict[str, Any]:
     """Values for every cloudpickled entry of the zip's ``data``, so that none is unpickled."""
     import stable_baselines3 as sb3
@@ -128,8 +147,7 @@ def _custom_objects(model_zip: Path, cfg: RunConfig, env: Any) -> dict[str, Any]
         "_last_obs": None, "_last_episode_starts": None, "_last_original_obs": None,
         "ep_info_buffer": None, "ep_success_buffer": None,
     }
-    with zipfile.ZipFile(model_zip) as z:
-        data = json.loads(z.read("data"))
+    data = _zip_data(model_zip)
     serialized = [k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v]
     unknown = sorted(set(serialized) - set(known))
     if unknown:
@@ -146,7 +164,15 @@ def load_model(model_zip: Path, cfg: RunConfig, env: Any, device: str = "cpu") -
     import stable_baselines3 as sb3
 
     cls = getattr(sb3, cfg.algo.upper())
-    return cls.load(str(model_zip), device=device, custom_objects=_custom_objects(model_zip, cfg, env))
+    objects = _custom_objects(model_zip, cfg, env)
+    try:
+        return cls.load(str(model_zip), device=device, custom_objects=objects)
+    except Exception as exc:  # noqa: BLE001 (whatever a damaged file raises: BadZipFile, UnpicklingError, ...)
+        # a truncated or altered file: its weights (policy.pth) missing, corrupt or of another network
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise RunFilesError(f"{model_zip}: the {cfg.algo.upper()} model does not load ({type(exc).__name__}: "
+                            f"{first[:300]})") from None
+
 
 
 def load_policy(path: str | Path, env: Any, *, allow_env_mismatch: bool = False,

@@ -3,7 +3,8 @@
 Commands::
 
     evaluate   run an agent (baseline name or trained-model path) on an env, print a
-               table, optionally write JSON (--json), figures (--plot) and the first
+               table and the agent beside --baseline (default otd) on the same env and
+               seeds, optionally write JSON (--json), figures (--plot) and the first
                episode step by step as CSV (--trace)
     reproduce-paper
                the paper's Table 3 and figures into --out DIR (default docs/paper)
@@ -43,6 +44,17 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer; allowed: an integer >= 0") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} < 0; allowed: an integer >= 0 (Gymnasium seeds are "
+                                         "non-negative)")
+    return value
+
+
 def _int(text: str) -> int:
     try:
         return int(text)
@@ -75,8 +87,12 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
                         "null, [0.8,0.8,0.5,0.5]) and as a string otherwise")
     p.add_argument("--episodes", type=_positive_int, default=1, metavar="N",
                    help="number of episodes (default 1)")
-    p.add_argument("--seed", type=_int, default=0, metavar="S",
-                   help="seed of the first episode; episode i uses S + i (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, metavar="S",
+                   help="seed of the first episode, >= 0; episode i uses S + i (default 0)")
+    p.add_argument("--baseline", nargs="+", action="extend", default=None, metavar="NAME",
+                   help="agents run on the same env, kwargs and seeds and shown beside the agent in one "
+                        "table: registered names or model paths, space- or comma-separated (default otd; "
+                        "none: the agent alone)")
     p.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the result as JSON")
     p.add_argument("--plot", type=Path, default=None, metavar="DIR",
                    help="write time-series figures (PNG) of every episode into DIR")
@@ -105,6 +121,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         ConfigError,
         check_trace_path,
         evaluate,
+        format_comparison,
         format_table,
         parse_env_kwargs,
         plot_result,
@@ -130,13 +147,20 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             check_trace_path(args.trace, "--trace")
         except ConfigError as exc:
             parser.error(str(exc))
+    baselines = _baselines(parser, args.baseline, args.agent)
     try:
         result = evaluate(args.agent, args.env, env_kwargs, episodes=args.episodes, seed=args.seed,
                           record=args.plot is not None, progress=args.progress, agent_kwargs=agent_kwargs,
                           trace=args.trace)
+        others = {b: evaluate(b, args.env, env_kwargs, episodes=args.episodes, seed=args.seed,
+                              progress=args.progress) for b in baselines}
     except ConfigError as exc:
         parser.error(str(exc))
     print(format_table(result))
+    if others:
+        print()
+        print(format_comparison([result, *others.values()]))
+        result["baselines"] = others
     if args.trace is not None:
         print(f"wrote {args.trace} (episode seed {args.seed})")
     if args.json is not None:
@@ -147,6 +171,28 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         paths = plot_result(result, args.plot)
         print(f"wrote {len(paths)} figure(s) to {args.plot}")
     return 0
+
+
+def _baselines(parser: argparse.ArgumentParser, given: list[str] | None, agent: str) -> list[str]:
+    """The ``--baseline`` names to run beside ``agent`` (default ``otd``; ``none``: none);
+    the agent itself is not run twice."""
+    from otd_gym.agent_registry import allowed_agents, resolves
+
+    names = [n.strip() for item in (given or ["otd"]) for n in item.split(",") if n.strip()]
+    if not names:
+        parser.error("--baseline: no name given; allowed: registered agents or model paths, or none")
+    if "none" in (n.lower() for n in names):
+        if len(names) > 1:
+            parser.error(f"--baseline: none with other names ({', '.join(names)}); allowed: none alone, or names")
+        return []
+    out: list[str] = []
+    for n in names:
+        if not resolves(n):
+            parser.error(f"--baseline: {n!r} is neither a registered agent nor a model file; allowed: "
+                         f"{allowed_agents()}; or none")
+        if n.lower() != str(agent).lower() and n not in out:
+            out.append(n)
+    return out
 
 
 def _is_model(agent: str) -> bool:

@@ -187,7 +187,11 @@ def make_agent(name_or_path: Any, env: Any, **agent_kwargs: Any) -> Any:
     path = Path(key)
     model = _model_path(path)
     if model is None:
-        if path.suffix.lower().lstrip(".") in _LOADERS or path.is_dir():
+        if path.is_dir():
+            files = "/".join(f"model.{s}" for s in sorted(_LOADERS)) or "model file"
+            raise AgentError(f"agent {key!r}: the folder exists but is no run: it holds no {files} (a run "
+                             f"directory holds config.json and {files})")
+        if path.suffix.lower().lstrip(".") in _LOADERS:
             raise AgentError(f"agent model {key!r} not found; allowed: {allowed_agents()}")
         raise AgentError(f"unknown agent {key!r}; allowed: {allowed_agents()}")
     if not model.is_file():

@@ -44,13 +44,17 @@ class ConfigError(ValueError):
 def parse_env_kwargs(items: Iterable[str] | None) -> dict[str, Any]:
     """``["k=v", ...]`` to a dict; each value is read as JSON where it parses (``0.55``,
     ``false``, ``null``, ``[0.8, 0.8, 0.5, 0.5]``), else kept as a string. Only the first
-    ``=`` splits (``a=b=c`` gives ``{"a": "b=c"}``)."""
+    ``=`` splits (``a=b=c`` gives ``{"a": "b=c"}``); a key given twice is a ValueError."""
     out: dict[str, Any] = {}
+    given: dict[str, str] = {}
     for item in items or ():
         key, sep, raw = str(item).partition("=")
         key = key.strip()
         if not sep or not key:
             raise ValueError(f"env kwarg {item!r} is not of the form key=value")
+        if key in given:
+            raise ValueError(f"env kwarg {key!r} given twice ({given[key]}, {item}); allowed: each key once")
+        given[key] = str(item)
         try:
             value = json.loads(raw)
         except json.JSONDecodeError:
@@ -343,8 +347,9 @@ def evaluate(agent_name: Any, env_id: str, env_kwargs: Mapping[str, Any] | None 
     """
     if not (isinstance(episodes, int) and not isinstance(episodes, bool) and episodes >= 1):
         raise ConfigError(f"episodes = {episodes!r}; allowed: an integer >= 1")
-    if not (isinstance(seed, int) and not isinstance(seed, bool)):
-        raise ConfigError(f"seed = {seed!r}; allowed: an integer")
+    if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0):
+        raise ConfigError(f"seed = {seed!r}; allowed: an integer >= 0 (Gymnasium seeds are non-negative)")
+    seed = int(seed)
     kwargs = dict(env_kwargs or {})
     writer = TraceWriter(trace) if trace is not None else None
     try:
@@ -433,6 +438,29 @@ def format_table(result: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def format_comparison(results: list[Mapping[str, Any]]) -> str:
+    """One table of the mean of each result (one row per agent), for results on the same
+    env, kwargs and seeds: the agent beside its baselines (the columns of :func:`format_table`)."""
+    first = results[0]
+    seeds = [row.get("seed") for row in first["episodes"]]
+    span = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}..{seeds[-1]}"
+    has_trace = any(r["mean"].get("er_pct") is not None for r in results)
+    cols = _COLUMNS + (_J2951_COLUMNS if has_trace else ())
+    header = ["agent"] + [h for _, h, _ in cols]
+    body = []
+    for r in results:
+        name = str(r["agent"]) + (" [ORACLE]" if r.get("oracle") else "")
+        body.append([name] + [_cell(r["mean"].get(k), f, True) for k, _, f in cols])
+    widths = [max(len(row[j]) for row in [header] + body) for j in range(len(header))]
+
+    def fmt(row: list[str]) -> str:
+        return "  ".join([row[0].ljust(widths[0])] + [c.rjust(w) for c, w in zip(row[1:], widths[1:])])
+
+    lines = [f"side by side (mean over {len(seeds)} episode{'s' if len(seeds) > 1 else ''}, {span}, "
+             f"the same env and kwargs):", fmt(header), "-" * len(fmt(header))]
+    return "\n".join(lines + [fmt(row) for row in body])
+
+
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "trace"
 
@@ -507,5 +535,5 @@ def plot_result(result: Mapping[str, Any], out_dir: str | Path) -> list[Path]:
     return paths
 
 
-__all__ = ["ConfigError", "TraceWriter", "check_trace_path", "evaluate", "format_table", "make_env",
-           "parse_env_kwargs", "plot_result", "plot_trace", "run_episode", "to_jsonable"]
+__all__ = ["ConfigError", "TraceWriter", "check_trace_path", "evaluate", "format_comparison", "format_table",
+           "make_env", "parse_env_kwargs", "plot_result", "plot_trace", "run_episode", "to_jsonable"]

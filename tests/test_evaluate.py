@@ -129,3 +129,111 @@ def test_episode_rows_carry_the_envs_manoeuvre_metrics():
     assert "manoeuvre_metrics" not in res["mean"]
     cyc = evaluate("even", CYCLE, {"window_s": 5}, episodes=1, seed=0)
     assert "manoeuvre_metrics" not in cyc["episodes"][0]  # a cycle has none
+
+
+# -- bad input: one-line errors naming the thing, the value and what is allowed -------------
+def _main_refuses(capsys, *argv: str) -> str:
+    from otd_gym.__main__ import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["evaluate", *argv])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len([ln for ln in err.splitlines() if "error" in ln]) == 1, err
+    return err
+
+
+def test_a_key_given_twice_is_a_named_error(capsys):
+    with pytest.raises(ValueError, match=r"env kwarg 'mu' given twice \(mu=0.55, mu=0.9\); allowed: each key once"):
+        parse_env_kwargs(["mu=0.55", "mu=0.9"])
+    err = _main_refuses(capsys, "--agent", "even", "--env", CYCLE, "--env-kwargs", "mu=0.55", "mu=0.9")
+    assert "--env-kwargs: env kwarg 'mu' given twice" in err
+
+
+def test_a_negative_seed_is_refused_with_the_allowed_range(capsys):
+    err = _main_refuses(capsys, "--agent", "even", "--env", CYCLE, "--seed", "-3")
+    assert "argument --seed: -3 < 0; allowed: an integer >= 0" in err
+    from otd_gym.evaluate import ConfigError
+
+    with pytest.raises(ConfigError, match=r"seed = -3; allowed: an integer >= 0"):
+        evaluate("even", CYCLE, {"window_s": 5}, seed=-3)
+
+
+def _run_dir_with(tmp_path: Path, model: bytes | None) -> Path:
+    run = tmp_path / "run"
+    run.mkdir()
+    src = ROOT / "agents" / "trained" / "EVLaneChange-v0" / "ppo-seed0"
+    for name in ("config.json", "normalization.npz"):
+        (run / name).write_bytes((src / name).read_bytes())
+    if model is not None:
+        (run / "model.zip").write_bytes(model)
+    return run
+
+
+def test_a_corrupt_model_zip_is_a_one_line_error(capsys, tmp_path):
+    import io
+    import zipfile
+
+    run = _run_dir_with(tmp_path, b"not a zip at all")
+    err = _main_refuses(capsys, "--agent", str(run), "--env", "otd_gym/EVLaneChange-v0", "--baseline", "none")
+    assert f"{run / 'model.zip'}: not a zip file" in err and "BadZipFile" not in err
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        z.writestr("other", "x")
+    (run / "model.zip").write_bytes(buf.getvalue())
+    err = _main_refuses(capsys, "--agent", str(run), "--env", "otd_gym/EVLaneChange-v0")
+    assert "a zip without the 'data' entry: not a stable-baselines3 model" in err
+    good = ROOT / "agents" / "trained" / "EVLaneChange-v0" / "ppo-seed0" / "model.zip"
+    (run / "model.zip").write_bytes(good.read_bytes()[: good.stat().st_size // 2])  # cut short
+    err = _main_refuses(capsys, "--agent", str(run), "--env", "otd_gym/EVLaneChange-v0")
+    assert f"{run / 'model.zip'}: " in err
+    with zipfile.ZipFile(good) as z, zipfile.ZipFile(run / "model.zip", "w") as o:  # its weights garbled
+        for name in z.namelist():
+            o.writestr(name, b"garbage" if name == "policy.pth" else z.read(name))
+    err = _main_refuses(capsys, "--agent", str(run), "--env", "otd_gym/EVLaneChange-v0")
+    assert f"{run / 'model.zip'}: the PPO model does not load (UnpicklingError: " in err
+
+
+def test_a_folder_that_is_no_run_says_so(capsys, tmp_path):
+    (tmp_path / "notes.txt").write_text("x")
+    err = _main_refuses(capsys, "--agent", str(tmp_path), "--env", CYCLE)
+    assert f"agent {str(tmp_path)!r}: the folder exists but is no run: it holds no model.zip" in err
+    assert "not found" not in err
+    err = _main_refuses(capsys, "--agent", str(tmp_path / "nosuch.zip"), "--env", CYCLE)
+    assert "not found" in err  # what does not exist is not found
+
+
+# -- --baseline: the agent beside OTD on the same env and seeds -------------------------------
+def test_the_agent_is_shown_beside_otd_on_the_same_env_and_seeds(capsys, tmp_path):
+    from otd_gym.__main__ import main
+
+    out = tmp_path / "out.json"
+    assert main(["evaluate", "--agent", "even", "--env", CYCLE, "--env-kwargs", "window_s=5", "--seed", "2",
+                 "--episodes", "2", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    lines = text.splitlines()
+    i = next(j for j, ln in enumerate(lines) if ln.startswith("side by side"))
+    assert "mean over 2 episodes, seeds 2..3" in lines[i]
+    assert [ln.split()[0] for ln in lines[i + 3:i + 5]] == ["even", "otd"]
+    res = json.loads(out.read_text())
+    otd = res["baselines"]["otd"]
+    assert [e["seed"] for e in otd["episodes"]] == [2, 3] and otd["env_kwargs"] == res["env_kwargs"]
+    assert otd["mean"] == evaluate("otd", CYCLE, {"window_s": 5}, episodes=2, seed=2)["mean"]
+    assert lines[i + 4].split()[1] == f"{otd['mean']['energy_kJ']:.2f}"
+
+    assert main(["evaluate", "--agent", "even", "--env", CYCLE, "--env-kwargs", "window_s=5",
+                 "--baseline", "otd,fwd", "even"]) == 0  # a list; the agent itself is not run twice
+    lines = capsys.readouterr().out.splitlines()
+    i = next(j for j, ln in enumerate(lines) if ln.startswith("side by side"))
+    assert [ln.split()[0] for ln in lines[i + 3:]] == ["even", "otd", "fwd"]
+    assert main(["evaluate", "--agent", "even", "--env", CYCLE, "--env-kwargs", "window_s=5",
+                 "--baseline", "none"]) == 0
+    assert "side by side" not in capsys.readouterr().out
+
+
+def test_a_bad_baseline_is_a_named_error(capsys):
+    err = _main_refuses(capsys, "--agent", "even", "--env", CYCLE, "--baseline", "nosuch")
+    assert "--baseline: 'nosuch' is neither a registered agent nor a model file; allowed: " in err
+    assert "otd" in err and "none" in err
+    err = _main_refuses(capsys, "--agent", "even", "--env", CYCLE, "--baseline", "none", "otd")
+    assert "--baseline: none with other names" in err

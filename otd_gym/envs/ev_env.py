@@ -65,7 +65,8 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
         ``Box(-1, 1, (4,), float32)``, order FL, FR, RL, RR. ``a_i >= 0`` asks motor i for
         ``a_i T_max,i(w_i)``; ``a_i < 0`` brakes the wheel with the generating limit:
         regenerative with ``regen=True``, friction braking (nothing recovered) with
-        ``regen=False``. Values outside [-1, 1] are clipped; NaN/inf raise ValueError.
+        ``regen=False``. Values outside [-1, 1] are clipped; NaN/inf and any other shape
+        than (4,) (a scalar is not broadcast to the four wheels) raise ValueError.
 
     Observation Space
         ``Box(-10, 10, (48,), float32)``: SI quantities over documented scales, clipped to
@@ -144,11 +145,16 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._needs_reset:
             raise RuntimeError("EVEnv.step called before reset() or after the episode ended")
         a = self._action
+        shape = np.shape(action)
+        if shape != (4,):
+            what = "a scalar, not broadcast to the wheels" if shape == () else f"shape {shape}"
+            raise ValueError(f"action = {action!r} ({what}); allowed: 4 numbers (FL, FR, RL, RR) in "
+                             "[-1, 1], shape (4,)")
         try:
             a[0] = action
         except (ValueError, TypeError):
             raise ValueError(
-                f"action {action!r} must be 4 numbers (FL, FR, RL, RR) in [-1, 1]"
+                f"action = {action!r}; allowed: 4 numbers (FL, FR, RL, RR) in [-1, 1]"
             ) from None
         core = self.core
         bad = core.step(a)
@@ -239,7 +245,8 @@ class EVVectorEnv(VectorEnv):
     resets that car and ignores its action) or SAME_STEP (reset at once; the last
     observation and info are in ``info["final_obs"]`` / ``info["final_info"]``). Sub-env
     ``i`` draws its scenarios from a generator seeded with ``seed + i``, so it equals a
-    single env reset with that seed.
+    single env reset with that seed. ``step`` takes actions of shape ``(num_envs, 4)`` only
+    (nothing is broadcast).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -294,11 +301,14 @@ class EVVectorEnv(VectorEnv):
     def step(self, actions: np.ndarray):
         core = self.core
         a = self._action
+        shape = np.shape(actions)
         try:
+            if shape != a.shape:
+                raise ValueError
             a[:] = actions
         except (ValueError, TypeError):
             raise ValueError(
-                f"actions of shape {np.shape(actions)}; allowed: ({self.num_envs}, 4) in [-1, 1]"
+                f"actions of shape {shape}; allowed: numbers of shape ({self.num_envs}, 4) in [-1, 1]"
             ) from None
         reset_now = self._autoreset.copy()
         core.active[:] = ~reset_now
