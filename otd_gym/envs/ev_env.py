@@ -17,6 +17,8 @@ vectors :data:`INFO_VECTORS` (FL, FR, RL, RR) and ``reward_terms``.
 
 from __future__ import annotations
 
+import sys
+import weakref
 from collections import deque
 from collections.abc import Sequence
 from typing import Any
@@ -87,9 +89,14 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Episode End
         Terminated when ``|beta| > 0.35 rad`` at more than 2 m/s (loss of control);
-        truncated at the scenario's end. The last step's info carries
-        ``episode_metrics`` and ``energy_audit``, and for a manoeuvre with standard metrics
-        (double lane change, sine with dwell, ...) ``manoeuvre_metrics``.
+        truncated at the scenario's end, or at the step where a
+        ``gymnasium.wrappers.TimeLimit`` around the env truncates
+        (``gym.make(..., max_episode_steps=N)``; the env finds the wrapper at reset). The
+        last step's info carries ``episode_metrics`` and ``energy_audit`` (over the steps
+        driven), and for a manoeuvre with standard metrics (double lane change, sine with
+        dwell, ...) ``manoeuvre_metrics``: those the run did not reach (a car that lost
+        control before the standard's instants) are NaN, see the manoeuvre's ``evaluate``.
+        ``step`` after the last step raises RuntimeError until ``reset``.
 
     Arguments
         See the factories of :mod:`otd_gym.envs.registration`: ``make_cycle``,
@@ -123,6 +130,7 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
         self.obs_scales = self.core.obs_scale  # read-only: the scales the core divides by
         self._action = np.zeros((1, 4))
         self._needs_reset = True
+        self._limits: list[weakref.ref] = []  # the TimeLimit wrappers around this env
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -135,11 +143,21 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._traj is not None:
             self._traj.append(self.core.info[0].copy())
         self._needs_reset = False
+        self._limits = _time_limits_around(self)
         if self._path is not None:
             self._path.clear()
             self._record()
         info = _info_row(self.core, 0)
         return self.core.obs[0].copy(), info
+
+    def _limit_truncates(self) -> bool:
+        """A TimeLimit around the env truncates the episode at the step being taken."""
+        for ref in self._limits:
+            tl = ref()
+            elapsed, limit = getattr(tl, "_elapsed_steps", None), getattr(tl, "_max_episode_steps", None)
+            if isinstance(elapsed, int) and isinstance(limit, int) and elapsed + 1 >= limit:
+                return True
+        return False
 
     def step(self, action: np.ndarray):
         if self._needs_reset:
@@ -164,7 +182,7 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._path is not None:
             self._record()
         term = bool(core.terminated[0])
-        trunc = bool(core.truncated[0])
+        trunc = bool(core.truncated[0]) or (not term and self._limit_truncates())
         info = _info_row(core, 0)
         if self._traj is not None:
             self._traj.append(core.info[0].copy())
@@ -227,6 +245,24 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
             self._renderer = None
 
 
+def _time_limits_around(env: EVEnv, depth: int = 32) -> list[weakref.ref]:
+    """The ``gymnasium.wrappers.TimeLimit`` wrappers of ``env`` on the call stack (those whose
+    ``reset`` is resetting it): Gymnasium's ``make`` wraps the env in one for
+    ``max_episode_steps`` without telling the env, whose last step must carry the episode's
+    metrics all the same."""
+    out: list[weakref.ref] = []
+    frame = sys._getframe(1)
+    for _ in range(depth):
+        if frame is None:
+            break
+        obj = frame.f_locals.get("self")
+        if isinstance(obj, gym.wrappers.TimeLimit) and obj.unwrapped is env and \
+                all(r() is not obj for r in out):
+            out.append(weakref.ref(obj))
+        frame = frame.f_back
+    return out
+
+
 def _info_row(core: C.EnvCore, k: int) -> dict[str, Any]:
     row = core.info[k].copy()  # one copy; the per-wheel vectors are slices of it
     vals = row.tolist()
@@ -245,8 +281,10 @@ class EVVectorEnv(VectorEnv):
     resets that car and ignores its action) or SAME_STEP (reset at once; the last
     observation and info are in ``info["final_obs"]`` / ``info["final_info"]``). Sub-env
     ``i`` draws its scenarios from a generator seeded with ``seed + i``, so it equals a
-    single env reset with that seed. ``step`` takes actions of shape ``(num_envs, 4)`` only
-    (nothing is broadcast).
+    single env reset with that seed. ``max_episode_steps``: None, or a car's episode is
+    truncated after that many steps (what ``gym.make_vec(..., max_episode_steps=N)`` asks;
+    the TimeLimit of a single env), with its ``episode_metrics`` as at the scenario's end.
+    ``step`` takes actions of shape ``(num_envs, 4)`` only (nothing is broadcast).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -254,9 +292,16 @@ class EVVectorEnv(VectorEnv):
     def __init__(self, num_envs: int, task: CycleTask | ManoeuvreTask, cfg: C.CoreConfig,
                  mu: np.ndarray, render_mode: str | None = None,
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
-                 mu_range: tuple[float, float] | None = None) -> None:
+                 mu_range: tuple[float, float] | None = None, max_episode_steps: int | None = None) -> None:
         if not (isinstance(num_envs, int) and num_envs >= 1):
             raise ValueError(f"num_envs = {num_envs!r}; allowed: an integer >= 1")
+        if max_episode_steps == -1:  # gym.make's "no TimeLimit"
+            max_episode_steps = None
+        if max_episode_steps is not None and not (isinstance(max_episode_steps, (int, np.integer))
+                                                  and not isinstance(max_episode_steps, bool)
+                                                  and max_episode_steps >= 1):
+            raise ValueError(f"max_episode_steps = {max_episode_steps!r}; allowed: None or an integer >= 1")
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         if render_mode is not None:
             raise ValueError(f"render_mode = {render_mode!r}; allowed: None")
         mode = AutoresetMode(autoreset_mode)
@@ -315,6 +360,8 @@ class EVVectorEnv(VectorEnv):
         bad = core.step(a)
         if bad >= 0:
             raise ValueError(f"actions[{bad}] = {a[bad].tolist()} holds NaN or inf; allowed: finite values in [-1, 1]")
+        if self.max_episode_steps is not None:
+            core.truncated |= ~reset_now & ~core.terminated & (core.kidx >= self.max_episode_steps)
         for k in np.flatnonzero(reset_now):
             self._reset_one(int(k))
             core.reward[k] = 0.0

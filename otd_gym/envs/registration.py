@@ -117,11 +117,13 @@ def make_cycle(
 def _vec(make: Any) -> Any:
     """The vector entry point of a single-env factory: the factory validates every keyword
     exactly as for the single env, and the vector env runs its task and configuration."""
-    def make_vec(*, num_envs: int = 1, autoreset_mode: Any = "NextStep", **kwargs: Any) -> EVVectorEnv:
+    def make_vec(*, num_envs: int = 1, autoreset_mode: Any = "NextStep", max_episode_steps: int | None = None,
+                 **kwargs: Any) -> EVVectorEnv:
         env = make(**kwargs)
         return EVVectorEnv(num_envs, env.task, env.core.cfg, env._mu, autoreset_mode=autoreset_mode,
-                           mu_range=env.mu_range)
-    make_vec.__doc__ = f"Vector entry point of :func:`{make.__name__}` (same keywords)."
+                           mu_range=env.mu_range, max_episode_steps=max_episode_steps)
+    make_vec.__doc__ = (f"Vector entry point of :func:`{make.__name__}` (same keywords); "
+                        "``max_episode_steps`` (None or >= 1) truncates each car's episode after that many steps.")
     return make_vec
 
 
