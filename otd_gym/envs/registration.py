@@ -323,7 +323,7 @@ def make_mixture(
     control_dt: float = 0.02, physics_dt: float = _PHYS_DT,
     w_energy: float = 0.5, w_speed: float = 0.3, w_yaw: float = 2.0, w_sideslip: float = 1.0,
     w_termination: float = 100.0, w_trace: float = 1.0, w_progress: float = 0.0,
-    vehicle: Any = None, tyre: Any = None, motor: Any = None,
+    vehicle: Any = None, tyre: Any = None, motor: Any = None, render_mode: str | None = None,
 ) -> EVEnv:
     """``otd_gym/EVMixture-v0``: a task drawn per episode from :data:`MIXTURE_TASKS` (drive
     cycles, roads, lane changes), one reward for all (training a single controller for
@@ -331,7 +331,8 @@ def make_mixture(
     drawn: windows of NEDC, synthetic cycles and ``random`` roads only).
 
     ``weights``: task name -> weight >= 0 (missing names keep their defaults; 0 drops a
-    task); the other keywords as in :func:`make_cycle`.
+    task); ``render_mode`` None, ``"rgb_array"`` or ``"human"``; the other keywords as in
+    :func:`make_cycle`.
     """
     w_tasks = dict(MIXTURE_TASKS)
     if weights is not None:
@@ -358,7 +359,7 @@ def make_mixture(
                                        (0.7, 1.0)),
     }
     entries = [(name, wt, *build[name]()) for name, wt in w_tasks.items() if wt > 0]
-    return EVEnv(MixtureTask(entries), cfg, mu_arr)
+    return EVEnv(MixtureTask(entries), cfg, mu_arr, render_mode=render_mode)
 
 
 make_mixture_vec = _vec(make_mixture)
