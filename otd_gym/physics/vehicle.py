@@ -31,11 +31,39 @@ Numerics (the car must be stable from standstill to 135 km/h):
 * the body is integrated explicitly (the low-speed damper rate ``4 C_kappa/(m v_low)``
   times the substep stays well below 1).
 
+Hill hold (an automatic hold, "auto hold", of the friction brakes at a standstill on a
+grade; the same for every agent, as the actions stay the four motor torques):
+
+* [decision] the hold grips the car in a substep when the env asks for it (``S_HOLD`` > 0:
+  the trace stands still, see :func:`otd_gym.envs.core.driver_demand`), the road has a
+  grade (``sin(theta) != 0``), the car is (nearly) stopped (``|u| <= V_HOLD``) and the
+  brakes and tyres can take what it needs::
+
+      F_drive = sum_i a_i+ T_max,i(w_i) beta_g eta_g / r_w      (drive actions only) [N]
+      F_start = m g sin(theta) + f_r sum_i F_z,i                (slope force + rolling resistance)
+      held  iff  F_drive <= max(F_start, 0)  and  |m g sin(theta) - F_drive| <= sum_i mu_i F_z,i
+
+  A held car is at rest (``u = v = r = 0``, every ``w_i = 0``, ``a_x = a_y = 0``; the
+  tyres carry the slope force shared by load, ``F_x,i = m g sin(theta) F_z,i / sum F_z``).
+  The hold lets go when the trace moves off (``S_HOLD`` = 0) or when the agent drives
+  beyond what setting off needs (``F_drive > max(F_start, 0)``, as an auto hold lets go
+  under the accelerator: the car moves off forward, never back; downhill any drive lets
+  go); beyond the tyres' friction it cannot hold (the car moves as without it). On a
+  level road it never grips: there a car at rest with no torque stays at rest by itself
+  (rolling resistance is Coulomb), and level-road runs are unchanged to the bit. Without
+  the hold a car left with no torque at a stop on a grade rolls away; braked wheels alone
+  would not hold it either (the tyre's low-speed damper lets a car on locked wheels creep
+  at ``F v_low / sum C_kappa``), hence a held car is put at rest.
+* Energy: the friction brakes take the kinetic energy left when the hold grips (the car
+  is slower than ``V_HOLD``: a few joules, into ``S_E_BRAKE``); holding does no work and
+  draws no battery energy; a motor driving against the hold draws its stall loss
+  (``S_E_MOTOR``, taken from the battery).
+
 Energy bookkeeping (per car, in J, accumulated over substeps with mid-step speeds):
 battery, motor loss, reducer loss, friction-brake loss, rolling loss, tyre-slip loss,
 aerodynamic loss, and the work against gravity ``int m g sin(theta) u dt`` (``S_E_GRADE``,
 the potential-energy change). ``battery = dKE + dPE + sum(losses)`` closes to the
-discretisation error.
+discretisation error (the hill hold's brake work is in the friction-brake loss).
 """
 
 from __future__ import annotations
@@ -69,7 +97,10 @@ S_FX = 44  # 44..47 longitudinal tyre forces (wheel frame) [N]
 S_FY = 48  # 48..51 lateral tyre forces (wheel frame) [N]
 S_SIN_GRADE = 52  # input: sine of the road's grade under the car (> 0 uphill), set by the env
 S_E_GRADE = 53  # work done against gravity [J]: the potential-energy change m g dz
-N_STATE = 54
+S_HOLD = 54  # input: 1 asks for the hill hold (the trace stands still), 0 not; set by the env
+N_STATE = 55
+
+V_HOLD = 0.05  # [m/s] the hill hold grips a car slower than this (the driver's "at rest", control.driver)
 
 ENERGY_TERMS = ("battery", "motor", "reducer", "friction_brake", "rolling", "tyre_slip", "aero")
 
@@ -139,6 +170,53 @@ def kinetic_energy(p: np.ndarray, st: np.ndarray) -> float:
 
 
 @njit(cache=True)
+def hold_substep(st: np.ndarray, act: np.ndarray, av: np.ndarray, mu: np.ndarray, fz: np.ndarray,
+                 p: np.ndarray, envelope: np.ndarray, loss: np.ndarray, speed_max: float,
+                 torque_max: float, h: float, f_grade: float, tq_sum: np.ndarray, fx_app: np.ndarray,
+                 fy_t: np.ndarray) -> tuple[bool, float]:
+    """One substep of the hill hold (module docstring) for a car the hold may grip.
+
+    ``act``, ``av``, ``mu`` the car's actions, motor availability and wheel mu; ``fz`` the
+    loads of this substep; ``f_grade = m g sin(theta)`` [N]. Returns ``(held, e_batt)``:
+    ``held`` False (nothing written) when the agent drives beyond what gravity needs or
+    the tyres cannot take the hold force; else the car is put at rest, the brakes take its
+    kinetic energy, and ``e_batt`` [J] is the battery energy of the substep (the stall
+    loss of motors driving against the hold)."""
+    gear, eta_g, rw = p[P_GEAR], p[P_ETA_G], p[P_RW]
+    f_drive = 0.0
+    f_cap = 0.0
+    fz_sum = 0.0
+    for i in range(4):
+        if act[i] > 0.0:
+            wm = gear * abs(st[S_OMEGA + i])
+            f_drive += act[i] * av[i] * envelope_lookup(envelope, speed_max, wm, 0) * gear * eta_g / rw
+        f_cap += mu[i] * fz[i]
+        fz_sum += fz[i]
+    f_start = f_grade + fz_sum * p[P_D] / rw  # to set off uphill: the slope force and rolling resistance
+    if f_drive > max(f_start, 0.0) or abs(f_grade - f_drive) > f_cap:
+        return False, 0.0
+    st[S_E_BRAKE] += kinetic_energy(p, st)  # the brakes stop what motion is left
+    e_batt = 0.0
+    for i in range(4):
+        a = act[i]
+        wm = gear * abs(st[S_OMEGA + i])
+        if a > 0.0:  # a motor at stall against the hold: copper loss, no work
+            tm = a * av[i] * envelope_lookup(envelope, speed_max, wm, 0)
+            lm = loss_lookup(loss, speed_max, torque_max, tm, 0.0)
+            st[S_E_MOTOR] += h * lm
+            e_batt += h * lm
+            tq_sum[i] += tm
+        elif a < 0.0:
+            tq_sum[i] += a * av[i] * envelope_lookup(envelope, speed_max, wm, 1)
+        st[S_OMEGA + i] = 0.0
+        fx_app[i] = f_grade * fz[i] / fz_sum if fz_sum > 0.0 else 0.0
+        fy_t[i] = 0.0
+    st[S_U], st[S_V], st[S_R] = 0.0, 0.0, 0.0
+    st[S_AX], st[S_AY] = 0.0, 0.0
+    return True, e_batt
+
+
+@njit(cache=True)
 def integrate(
     state: np.ndarray,
     action: np.ndarray,
@@ -163,7 +241,8 @@ def integrate(
     steer angle [rad], ``mu[k, i]`` the road friction under each wheel, ``avail[k, i]`` in
     [0, 1] the share of motor i's envelope that is available (0: a failed motor gives no
     torque, driving or braking, and reports a zero envelope). The grade under the car is
-    the state's ``S_SIN_GRADE`` (held over the step).
+    the state's ``S_SIN_GRADE`` and the hill-hold request its ``S_HOLD`` (both held over
+    the step; the hold: :func:`hold_substep`).
     """
     n = state.shape[0]
     m, iz, a, b, tr = p[P_M], p[P_IZ], p[P_A], p[P_B], p[P_TRACK]
@@ -186,9 +265,16 @@ def integrate(
         tq_sum = np.zeros(4)
         sg = st[S_SIN_GRADE]
         f_grade = m * G * sg  # slope force along the road [N], resisting uphill
+        hold = st[S_HOLD] > 0.0 and sg != 0.0  # the hill hold may grip (never on a level road)
         for _ in range(n_sub):
             u, v, r = st[S_U], st[S_V], st[S_R]
             wheel_loads(p, st[S_AX], st[S_AY], fz, sg)
+            if hold and abs(u) <= V_HOLD:
+                held, e_hold = hold_substep(st, action[k], avail[k], mu[k], fz, p, envelope, loss, speed_max,
+                                            torque_max, h, f_grade, tq_sum, fx_app, fy_t)
+                if held:
+                    e_batt += e_hold
+                    continue
             sum_fx = 0.0
             sum_fy = 0.0
             mz = 0.0

@@ -16,12 +16,15 @@ from otd_gym.physics import vehicle as V
 class Plant:
     """Open-loop plant driver for tests: one car, fixed action and steer."""
 
-    def __init__(self, u0: float, mu: float = 0.8, regen: bool = True) -> None:
+    def __init__(self, u0: float, mu: float = 0.8, regen: bool = True, grade_pct: float = 0.0,
+                 hold: bool = False) -> None:
         cfg = CoreConfig(regen=regen)
         self.core = EnvCore(1, cfg)
         self.st = np.zeros((1, V.N_STATE))
         self.st[0, V.S_U] = u0
         self.st[0, V.S_OMEGA:V.S_OMEGA + 4] = u0 / cfg.vehicle.wheel_radius
+        self.st[0, V.S_SIN_GRADE] = math.sin(math.atan(grade_pct / 100.0))
+        self.st[0, V.S_HOLD] = 1.0 if hold else 0.0  # the env's request: the trace stands still
         self.mu = np.full((1, 4), mu)
         self.regen = regen
 
@@ -148,3 +151,88 @@ def test_random_torque_fuzz_is_finite(surface):
         assert np.all(np.isfinite(st))
         assert st[V.S_U] > -1e-9
     assert math.isfinite(st[V.S_E_BATT])
+
+
+# ---- the hill hold (physics.vehicle.hold_substep) -----------------------------------------
+def residual(p: Plant, ke0: float) -> float:
+    """battery - kinetic change - potential change - losses [J] since the plant's start."""
+    st = p.st[0]
+    losses = sum(st[V.S_E_BATT + j] for j in range(1, len(V.ENERGY_TERMS)))
+    return st[V.S_E_BATT] - (V.kinetic_energy(p.core.p, st) - ke0) - st[V.S_E_GRADE] - losses
+
+
+def setting_off_force(p: Plant) -> tuple[float, float]:
+    """(slope force m g sin(theta), what setting off uphill needs: that plus rolling resistance) [N]."""
+    veh = p.core.cfg.vehicle
+    sg = p.st[0, V.S_SIN_GRADE]
+    f_grade = veh.mass * G * sg
+    return f_grade, f_grade + veh.rolling_resistance * veh.mass * G * math.sqrt(1.0 - sg * sg)
+
+
+@pytest.mark.parametrize("grade_pct", [8.0, -8.0])
+def test_hill_hold_keeps_a_car_with_no_torque_at_rest_on_a_grade(grade_pct):
+    p = Plant(0.0, grade_pct=grade_pct, hold=True)
+    rows = p.run(20.0, 0.0, record=True)
+    assert np.all(rows[:, V.S_U] == 0.0) and np.all(rows[:, V.S_V] == 0.0) and np.all(rows[:, V.S_R] == 0.0)
+    assert np.all(rows[:, V.S_X] == 0.0) and np.all(rows[:, V.S_OMEGA:V.S_OMEGA + 4] == 0.0)
+    # a friction-brake hold: no battery energy, and no work as nothing moves
+    assert np.all(rows[:, V.S_E_BATT:V.S_E_AERO + 1] == 0.0) and np.all(rows[:, V.S_E_GRADE] == 0.0)
+    # the tyres carry the slope force
+    f_grade, _ = setting_off_force(p)
+    assert rows[-1, V.S_FX:V.S_FX + 4].sum() == pytest.approx(f_grade, rel=1e-12)
+    # without the request (the trace moving) nothing holds it: it rolls downhill
+    free = Plant(0.0, grade_pct=grade_pct)
+    st = free.run(5.0, 0.0)
+    assert np.sign(st[V.S_X]) == -np.sign(grade_pct) and abs(st[V.S_U]) * 3.6 > 5.0
+
+
+@pytest.mark.parametrize("grade_pct", [8.0, -8.0])
+def test_hill_hold_catches_a_car_coming_to_rest_and_its_brakes_take_the_last_motion(grade_pct):
+    # up the hill with no torque (gravity stops it) / down the hill braking gently
+    p = Plant(1.0, grade_pct=grade_pct, hold=True)
+    ke0 = V.kinetic_energy(p.core.p, p.st[0])
+    rows = p.run(8.0, 0.0 if grade_pct > 0 else -0.3, record=True)
+    u = rows[:, V.S_U]
+    assert u.min() >= 0.0  # caught as it stops: it never rolls back
+    assert np.all(rows[-100:, V.S_U] == 0.0) and np.ptp(rows[-100:, V.S_X]) == 0.0
+    # the friction brakes take what motion is left when the hold grips (regeneration brakes
+    # the rest): the kinetic energy of a car slower than V_HOLD
+    veh = p.core.cfg.vehicle
+    e_grip = rows[-1, V.S_E_BRAKE]
+    assert 0.0 < e_grip < 0.5 * (veh.mass + 4 * veh.wheel_inertia / veh.wheel_radius**2) * V.V_HOLD**2
+    assert abs(residual(p, ke0)) < 1e-3 * ke0
+
+
+def test_hill_hold_lets_go_when_the_drive_exceeds_what_setting_off_needs():
+    p = Plant(0.0, grade_pct=8.0, hold=True)
+    veh = p.core.cfg.vehicle
+    f_grade, f_start = setting_off_force(p)
+    f_full = 4 * p.core.envelope[0, 0] * veh.gear_ratio * veh.gear_efficiency / veh.wheel_radius
+    assert f_grade < f_start < f_full
+    # below it: held; the motors at stall draw their copper loss from the battery, nothing else
+    rows = p.run(2.0, 0.95 * f_start / f_full, record=True)
+    assert np.all(rows[:, V.S_U] == 0.0) and np.all(rows[:, V.S_X] == 0.0)
+    st = p.st[0]
+    assert st[V.S_E_BATT] > 0.0 and st[V.S_E_BATT] == pytest.approx(st[V.S_E_MOTOR], rel=1e-12)
+    assert abs(residual(p, 0.0)) < 1e-9 * st[V.S_E_BATT]
+    # beyond it: the car moves off uphill, never back
+    rows = p.run(3.0, 1.5 * f_start / f_full, record=True)
+    assert rows[:, V.S_U].min() >= 0.0 and rows[-1, V.S_U] > 0.5
+    # downhill any drive lets it go (gravity already pulls forward)
+    q = Plant(0.0, grade_pct=-8.0, hold=True)
+    assert q.run(1.0, 0.01)[V.S_U] > 0.1
+
+
+def test_hill_hold_never_grips_on_a_level_road():
+    """The request changes nothing on a level road, to the bit (there a car at rest stays at
+    rest by itself): level-road runs are those of the plant without the hold."""
+    for u0, a in ((0.03, 0.0), (0.03, -0.5), (2.0, -0.2), (0.0, 0.2)):
+        held = Plant(u0, hold=True).run(4.0, a, record=True)
+        free = Plant(u0).run(4.0, a, record=True)
+        keep = np.arange(V.N_STATE) != V.S_HOLD
+        assert np.array_equal(held[:, keep], free[:, keep])
+
+
+def test_hill_hold_cannot_hold_a_car_beyond_the_tyres_friction():
+    p = Plant(0.0, mu=0.05, grade_pct=8.0, hold=True)  # the slope needs 0.08 g > mu g
+    assert p.run(2.0, 0.0)[V.S_U] < -0.5
