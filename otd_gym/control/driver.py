@@ -11,7 +11,9 @@ from the reference ``lookahead_s`` ahead, and the road-load feedforward (the slo
 limited to what the four motors can give (``td_min <= Td <= td_max``); the integrator
 stops while the demand is saturated (anti-windup). At a standstill reference the driver
 never asks to drive: with the reference at 0 now and ahead, ``Td <= 0``, and once the car
-is at rest ``Td = 0`` (the car stays at rest by itself, spec: no creep).
+is at rest ``Td = 0`` (spec: no creep; on a level road the car stays at rest by itself, on
+a grade the plant's hill hold keeps it there while the reference stands still:
+:func:`otd_gym.physics.vehicle.hold_substep`).
 """
 
 from __future__ import annotations

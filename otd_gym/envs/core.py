@@ -240,7 +240,9 @@ def driver_demand(st: np.ndarray, p: np.ndarray, dv: np.ndarray, cp: np.ndarray,
     """The longitudinal driver's total wheel-torque demand Td [N m] for the coming step,
     limited to what the four motors give at their speeds (motoring: ``T_max beta_g eta_g``
     each; generating: ``T_gen beta_g / eta_g``). ``voff`` [m/s] shifts the target speed (a
-    residual's speed-target correction), never at a standstill. Writes ``C_TD``, ``C_DRV_I``."""
+    residual's speed-target correction), never at a standstill. Writes ``C_TD``, ``C_DRV_I``
+    and the plant's hill-hold request ``S_HOLD``: 1 while the trace stands still (its speed
+    now is 0), else 0 (the hold itself: :func:`otd_gym.physics.vehicle.hold_substep`)."""
     gear, eta_g = p[V.P_GEAR], p[V.P_ETA_G]
     td_max = 0.0
     td_min = 0.0
@@ -255,6 +257,7 @@ def driver_demand(st: np.ndarray, p: np.ndarray, dv: np.ndarray, cp: np.ndarray,
                               integ, 0.0 if first else cp[L.CP_DT], td_min, td_max,
                               p[V.P_M] * G * st[V.S_SIN_GRADE])
     st[L.C_TD], st[L.C_DRV_I] = td, integ
+    st[V.S_HOLD] = 1.0 if v_now <= 0.0 else 0.0
     return td
 
 
@@ -753,7 +756,9 @@ class EnvCore:
     # -- episode summaries ----------------------------------------------------------------
     def energy_audit(self, k: int) -> dict[str, float]:
         """Energy terms of car k since reset [J] and the audit residual ``battery -
-        kinetic_change - potential_change - losses``."""
+        kinetic_change - potential_change - losses``. The hill hold is the friction brakes:
+        what motion they stop is in ``friction_brake``, and holding draws no battery energy
+        (:func:`otd_gym.physics.vehicle.hold_substep`)."""
         st = self.state[k]
         out = {name: float(st[V.S_E_BATT + j]) for j, name in enumerate(V.ENERGY_TERMS)}
         out["kinetic_change"] = float(V.kinetic_energy(self.p, st) - st[L.C_ACC + M.A_KE0])

@@ -77,6 +77,80 @@ def test_a_descent_regenerates_and_friction_braking_does_not():
     assert st[-1, V.S_E_BRAKE] > 0.5 * abs(down["gravity"]) and i > 0
 
 
+def stop_on_a_grade(grade_pct: float) -> Route:
+    """One grade throughout: the car starts at rest on it (the trace's 2 s at rest), stops
+    150 m in (5 s at rest) and drives on to the end, 300 m in."""
+    s = np.array([0.0, 149.0, 150.0, 151.0, 300.0])
+    return Route(f"stop{grade_pct:g}", s, np.zeros(5), grade_pct=np.full(5, grade_pct),
+                 speed_limit_kmh=np.array([50.0, 50.0, 0.0, 50.0, 50.0]))
+
+
+@pytest.mark.parametrize("grade_pct", [8.0, -8.0])
+def test_a_car_with_no_torque_is_held_on_a_grade_while_the_trace_stands_still(grade_pct):
+    env = gym.make("otd_gym/EVRoute-v0", route=stop_on_a_grade(grade_pct)).unwrapped
+    _, info = env.reset(seed=0)
+    infos = [info]
+    while infos[-1]["time_s"] < 4.0:  # the 2 s at rest and 2 s after the trace moves off
+        infos.append(env.step(np.zeros(4))[4])
+    u, ref, x = column(infos, "speed_mps"), column(infos, "speed_ref_mps"), column(infos, "x_m")
+    still = np.flatnonzero(ref <= 0.0)
+    assert still.size == 101  # t = 0 ... 2 s
+    assert np.ptp(x[still]) < 0.05 and np.max(np.abs(u[still])) < 0.01 / 3.6
+    assert all(i["energy_audit"]["battery"] == 0.0 for i in infos if "energy_audit" in i)
+    # the hold lets go when the trace moves off: down the hill the car rolls off with it;
+    # up the hill, with no torque, it rolls back (a hold, not a parking brake)
+    moved = u[still[-1] + 50]  # 1 s after
+    assert (moved > 0.3) if grade_pct < 0 else (moved < -0.3)
+
+
+@pytest.mark.parametrize("grade_pct", [8.0, 3.6, -3.6, -8.0])
+def test_otd_holds_a_stop_on_a_grade_and_moves_off_with_the_trace(grade_pct):
+    """Without the hill hold otd rolled back at up to 3.3 km/h at the stop on 3.6 % (9.8 km/h
+    on 8 %) while the trace stood still, and lost the trace."""
+    env, infos, st = drive(stop_on_a_grade(grade_pct), agent="otd")
+    u, ref, x = column(infos, "speed_mps"), column(infos, "speed_ref_mps"), column(infos, "x_m")
+    m = infos[-1]["episode_metrics"]
+    assert m["trace_valid"] and m["distance_km"] * 1000 == pytest.approx(300.0, abs=1.0)
+    assert u.min() > -0.01 / 3.6  # it never rolls back
+    # the two standstills of the trace (the start and the stop): from the car at rest until
+    # the driver's look-ahead sees the trace move off (it sets off that much early, as on a
+    # level road), the car stays where it stopped
+    look = int(round(env.core.cfg.driver.lookahead_s / env.core.cfg.control_dt))
+    n = ref.size
+    ahead = np.array([ref[min(j + look, n - 1)] for j in range(n)])
+    blocks = np.split(np.arange(n), np.flatnonzero(np.diff((ref <= 0.0).astype(int))) + 1)
+    stops = [b for b in blocks if ref[b[0]] <= 0.0 and b.size > 50]
+    assert len(stops) == 2
+    for b in stops:
+        rest = b[np.argmax(u[b] == 0.0)]  # the hold has it
+        win = np.arange(rest, b[-1] + 1)
+        win = win[ahead[win] <= 0.0]
+        assert win.size * env.core.cfg.control_dt > 1.5
+        assert np.ptp(x[win]) < 0.05 and np.max(np.abs(u[win])) < 0.01 / 3.6
+        # and it moves off with the trace: 2 s after the trace does, at its speed
+        j = b[-1] + 100
+        assert u[j] == pytest.approx(ref[j], abs=0.5 / 3.6)
+    # the friction brakes took the last of the motion (a few joules), the audit closes
+    audit = infos[-1]["energy_audit"]
+    assert 0.0 < audit["friction_brake"] < 20.0
+    assert abs(audit["residual"]) < 1e-6 * abs(audit["battery"])
+
+
+@pytest.mark.slow
+def test_otd_keeps_the_trace_with_nedc_driven_along_the_rural_road():
+    """NEDC's stops fall on the rural road's hills (up to 5.1 %): without the hill hold otd
+    rolled back at up to 25.8 km/h while the trace stood still and lost the trace."""
+    env = gym.make("otd_gym/EVRoute-v0", route="rural", cycle="nedc").unwrapped
+    rows = []
+    ep = rollout(make_agent("otd", env), env, seed=0,
+                 on_step=lambda k, o, a, r, info: rows.append((info["speed_mps"], info["grade_pct"])))
+    u, grade = np.array(rows).T
+    assert np.max(np.abs(grade)) > 5.0 and u.min() > -0.01 / 3.6
+    assert ep.metrics["trace_valid"]
+    audit = ep.last_info["energy_audit"]
+    assert abs(audit["residual"]) < 0.005 * abs(audit["battery"])
+
+
 def test_wheels_meet_a_friction_change_at_their_own_station():
     s = np.array([0.0, 200.0, 200.01, 400.0])
     road = Route("wet", s, np.zeros(4), mu=np.array([0.8, 0.8, 0.3, 0.3]), speed_limit_kmh=np.full(4, 40.0))
