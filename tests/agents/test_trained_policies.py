@@ -1,5 +1,6 @@
 """The committed policies load from their run files alone (no pickle), reproduce their
-``eval.json`` to the bit, and beat OTD on the two headline metrics.
+``eval.json`` within the drift another install can cause (to the bit twice in one process),
+and beat OTD on the two headline metrics.
 
 A change to the plant, reward or observation that invalidates them fails here until they
 are retrained (and the env's version is bumped).
@@ -40,27 +41,88 @@ def test_thirteen_committed_specialist_runs_and_the_generalists():
     assert {d.parent.name for d in RUNS} <= {*HEADLINE, "generalist"}
 
 
-@pytest.mark.parametrize("run", [pytest.param(d, id=_id(d), marks=[pytest.mark.slow] if "Cycle" in d.parent.name
-                                              else []) for d in RUNS])
-def test_committed_policy_reproduces_its_eval_json(run, monkeypatch):
+# What another install moves a committed figure by. ``python benchmarks/install_drift.py``
+# re-evaluates the runs with one difference forced at a time: the plant and OTD (numba, numpy)
+# give the same bits on a generic x86-64 build, without AVX-512 and on one thread; the
+# policy's matmuls on another MKL/oneDNN code path (another CPU, another torch build) move the
+# figures, and a closed loop carries that on to the episode's end. Relative tolerances below
+# are about 10x the largest drift measured there over every committed run (see
+# docs/reproducing.md); a lock-file install (requirements-lock.txt) reproduces them to the bit.
+REL_TOL = {
+    "energy_kJ": 0.01, "wh_per_km": 0.01, "distance_km": 1e-3, "speed_rmse_kmh": 0.02,
+    "yaw_rate_rmse": 0.02, "max_abs_sideslip_rad": 0.02, "path_rmse_m": 0.02,
+    "max_abs_lateral_accel_mps2": 0.02, "rmsse_kmh": 0.02,
+}
+# The J2951 ratings are differences of two cycle figures in percent, near 0: an absolute
+# tolerance in percentage points (their drift is that of the driven speed, speed_rmse_kmh).
+ABS_TOL = {"er_pct": 0.2, "dr_pct": 0.05, "eer_pct": 0.2, "ascr_pct": 0.5, "iwr_pct": 0.5}
+EXACT = ("trace_valid", "steps", "terminated", "seed")  # a different episode is not drift
+
+
+def assert_figures_match(got: dict, want: dict, where: str) -> None:
+    for k, w in want.items():
+        g = got[k]
+        if k in EXACT or w is None or isinstance(w, bool):
+            assert g == w or (w is None and (g is None or g != g)), f"{where}: {k} = {g!r}, committed {w!r}"
+        elif k in REL_TOL:
+            assert g == pytest.approx(w, rel=REL_TOL[k], abs=1e-9), f"{where}: {k} = {g!r}, committed {w!r}"
+        elif k in ABS_TOL:
+            assert g == pytest.approx(w, abs=ABS_TOL[k]), f"{where}: {k} = {g!r}, committed {w!r}"
+        else:
+            raise AssertionError(f"{where}: {k} has no stated tolerance; add it to REL_TOL or ABS_TOL")
+
+
+def _load_without_unpickling(run: Path, env, monkeypatch):
     def no_unpickling(*a, **k):
         raise AssertionError("loading a run unpickled something")
 
-    ref = json.loads((run / "eval.json").read_text())
-    assert ref["env_kwargs"] == RunConfig.load(run).eval_env_kwargs
-    env = make_env(ref["env"], ref["env_kwargs"])
-    load_policy(run, env)  # once unpatched: numba's cache (OTD's tables) is read with pickle
+    load_policy(run, env)  # once unpatched: numba's cache is read with pickle
     with monkeypatch.context() as m:  # the loader reads config.json, normalization.npz, the zip's weights
         m.setattr(pickle, "load", no_unpickling)
         m.setattr(pickle, "loads", no_unpickling)
         m.setattr(cloudpickle, "loads", no_unpickling)
         m.setattr(cloudpickle, "load", no_unpickling)
-        agent = load_policy(run / "model.zip", env)
+        return load_policy(run / "model.zip", env)
+
+
+@pytest.mark.parametrize("run", [pytest.param(d, id=_id(d), marks=[pytest.mark.slow] if "Cycle" in d.parent.name
+                                              else []) for d in RUNS])
+def test_committed_policy_reproduces_its_eval_json(run, monkeypatch):
+    ref = json.loads((run / "eval.json").read_text())
+    assert ref["env_kwargs"] == RunConfig.load(run).eval_env_kwargs
+    env = make_env(ref["env"], ref["env_kwargs"])
+    agent = _load_without_unpickling(run, env, monkeypatch)
     res = evaluate(agent, ref["env"], ref["env_kwargs"], episodes=len(ref["episodes"]), seed=ref["seed"])
-    # the committed eval.json predates the J2951 ratings: every key it has reproduces to the bit
-    for got, want in zip(res["episodes"] + [res["mean"]], ref["episodes"] + [ref["mean"]]):
-        assert {k: got[k] for k in want} == want
+    for i, (got, want) in enumerate(zip(res["episodes"] + [res["mean"]], ref["episodes"] + [ref["mean"]])):
+        assert_figures_match(got, want, f"{_id(run)} episode {i}" if i < len(ref["episodes"]) else "mean")
         assert set(J2951_KEYS) <= set(got)
+
+
+DETERMINISM_RUNS = [d for d in RUNS if _id(d) in ("EVLaneChange-v0/sac-seed0", "EVLaneChange-v0/ppo-seed0",
+                                                   "generalist/sac_gripnoke-seed0")]
+
+
+@pytest.mark.parametrize("run", DETERMINISM_RUNS, ids=_id)
+def test_the_same_run_twice_in_one_process_is_identical_to_the_bit(run):
+    """Determinism, where it is meaningful: one install, one process, two fresh loads."""
+    ref = json.loads((run / "eval.json").read_text())
+    out = []
+    for _ in range(2):
+        env = make_env(ref["env"], ref["env_kwargs"])
+        res = evaluate(load_policy(run / "model.zip", env), ref["env"], ref["env_kwargs"], episodes=1,
+                       seed=ref["seed"])
+        out.append(json.dumps(res["episodes"], sort_keys=True))
+    assert out[0] == out[1]
+
+
+def test_the_tolerances_fail_a_real_difference():
+    want = {"energy_kJ": 100.0, "trace_valid": True, "er_pct": 1.0, "steps": 250}
+    assert_figures_match({"energy_kJ": 100.5, "trace_valid": True, "er_pct": 1.1, "steps": 250}, want, "x")
+    for bad in ({"energy_kJ": 102.0}, {"trace_valid": False}, {"er_pct": 1.5}, {"steps": 251}):
+        with pytest.raises(AssertionError):
+            assert_figures_match({**want, **bad}, want, "x")
+    with pytest.raises(AssertionError, match="no stated tolerance"):
+        assert_figures_match({"new_metric": 1.0}, {"new_metric": 1.0}, "x")
 
 
 @pytest.mark.parametrize("run", RUNS, ids=_id)
