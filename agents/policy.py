@@ -17,7 +17,17 @@ from typing import Any
 
 import numpy as np
 
-from agents.run_config import CONFIG, MODEL, NORM, VECNORM, NormStats, ResidualSpec, RunConfig, RunFilesError
+from agents.run_config import (
+    CONFIG,
+    MODEL,
+    NORM,
+    VECNORM,
+    NormStats,
+    ResidualSpec,
+    RunConfig,
+    RunFilesError,
+    zoo_params_dir,
+)
 
 
 class EnvMismatchError(ValueError):
@@ -70,10 +80,23 @@ class SB3Agent:
         return self._res.act(obs, a_pol), state
 
 
+def zoo_model(log_dir: Path, params_dir: Path) -> Path:
+    """The model of an RL Zoo log folder: ``ENV.zip`` beside ``ENV/config.yml``."""
+    return log_dir / f"{params_dir.name}.zip"
+
+
 def run_files(path: str | Path) -> tuple[Path, Path]:
-    """``(run_dir, model.zip)`` for a run directory or a model path."""
+    """``(run_dir, model.zip)`` for a run directory or a model path (for an RL Zoo log
+    folder, or the folder of its config.yml: the folder and its ``ENV.zip``)."""
     p = Path(path)
+    if p.is_dir() and not (p / MODEL).is_file() and (p / "config.yml").is_file() \
+            and (p.parent / f"{p.name}.zip").is_file():  # the ENV/ folder of an RL Zoo run
+        return p.parent, p.parent / f"{p.name}.zip"
     if p.is_dir():
+        if not (p / MODEL).is_file() and not (p / CONFIG).is_file():
+            zoo = zoo_params_dir(p)
+            if zoo is not None:
+                return p, zoo_model(p, zoo)
         return p, p / MODEL
     if p.suffix.lower() != ".zip" and p.with_name(p.name + ".zip").is_file():  # sb3 style, no ".zip"
         p = p.with_name(p.name + ".zip")
@@ -131,6 +154,16 @@ def _zip_data(model_zip: Path) -> dict[str, Any]:
     return data
 
 
+def _schedule_start(value: Any) -> float:
+    """A constant or an RL Zoo schedule (``"lin_0.0003"``) as its starting value."""
+    if isinstance(value, str) and value.startswith(("lin_", "linear_")):
+        value = value.split("_", 1)[1]
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise RunFilesError(f"schedule {value!r}: not a number or lin_<number>") from None
+
+
 def _custom_objects(model_zip: Path, cfg: RunConfig, env: Any) -> dict[str, Any]:
     """Values for every cloudpickled entry of the zip's ``data``, so that none is unpickled."""
     import stable_baselines3 as sb3
@@ -141,7 +174,9 @@ def _custom_objects(model_zip: Path, cfg: RunConfig, env: Any) -> dict[str, Any]
         "policy_class": cls.policy_aliases[cfg.policy],
         "observation_space": obs_space, "action_space": act_space,
         "lr_schedule": None,  # rebuilt from learning_rate by _setup_model
-        "clip_range": float(cfg.hyperparams.get("clip_range", 0.2)),
+        # RL Zoo saves these as schedules (pickled functions); evaluation uses neither
+        "learning_rate": _schedule_start(cfg.hyperparams.get("learning_rate", 3e-4)),
+        "clip_range": _schedule_start(cfg.hyperparams.get("clip_range", 0.2)),
         "train_freq": cfg.hyperparams.get("train_freq", 1),
         "rollout_buffer_class": None, "replay_buffer_class": None,
         "_last_obs": None, "_last_episode_starts": None, "_last_original_obs": None,
@@ -174,10 +209,14 @@ def load_model(model_zip: Path, cfg: RunConfig, env: Any, device: str = "cpu") -
                             f"{first[:300]})") from None
 
 
-
 def load_policy(path: str | Path, env: Any, *, allow_env_mismatch: bool = False,
                 device: str = "cpu") -> SB3Agent:
     """The policy of a run (``path``: its ``model.zip`` or its directory) acting on ``env``.
+
+    A run is a train.py run directory (:mod:`agents.run_config`) or an RL Zoo log folder
+    (``ENV.zip``, ``ENV/config.yml``, ``ENV/args.yml``: :meth:`RunConfig.from_zoo`); RL Zoo's
+    ``vecnormalize.pkl`` is a pickle and never read here: ``python -m agents.convert_runs
+    LOG_DIR`` writes the plain ``normalization.npz`` beside it once.
 
     Raises :class:`RunFilesError` naming what is missing (``config.json``, ``model.zip``, the
     normalisation statistics ``normalization.npz`` of a run with normalised observations)
@@ -190,19 +229,32 @@ def load_policy(path: str | Path, env: Any, *, allow_env_mismatch: bool = False,
     import torch
 
     run_dir, model_zip = run_files(path)
-    missing = [n for n, p in ((CONFIG, run_dir / CONFIG), (MODEL, model_zip)) if not p.is_file()]
-    if missing:
-        raise RunFilesError(f"{path}: the run lacks {', '.join(missing)} (in {run_dir}); a policy needs "
-                            f"{CONFIG} and {MODEL} (and {NORM} when its observations were normalised)")
-    cfg = RunConfig.load(run_dir)
+    zoo = zoo_params_dir(run_dir, model_zip) if not (run_dir / CONFIG).is_file() else None
+    if zoo is None:
+        missing = [n for n, p in ((CONFIG, run_dir / CONFIG), (MODEL, model_zip)) if not p.is_file()]
+        if missing:
+            raise RunFilesError(f"{path}: the run lacks {', '.join(missing)} (in {run_dir}); a policy needs "
+                                f"{CONFIG} and {MODEL} (and {NORM} when its observations were normalised), or "
+                                "an RL Zoo log folder ENV.zip with ENV/config.yml and ENV/args.yml")
+        cfg = RunConfig.load(run_dir)
+        stats = run_dir
+    else:  # an RL Zoo log folder: its config.yml and args.yml, the statistics beside them
+        if not model_zip.is_file():
+            raise RunFilesError(f"{path}: the RL Zoo run in {run_dir} lacks its model {model_zip.name}")
+        cfg = RunConfig.from_zoo(zoo, timesteps=_zip_data(model_zip).get("num_timesteps"))
+        stats = zoo
     norm = None
     if cfg.norm_obs:
-        if not (run_dir / NORM).is_file():
-            hint = (f"; {VECNORM} is there: write {NORM} from it once with python -m agents.convert_runs {run_dir}"
-                    if (run_dir / VECNORM).is_file() else "")
-            raise RunFilesError(f"{path}: config.json says the observations were normalised, but {run_dir} "
+        if not (stats / NORM).is_file():
+            if (stats / VECNORM).is_file():
+                hint = (f"; {stats / VECNORM} is a pickle, which evaluation never reads (a pickle can run any "
+                        f"code): write {NORM} from it once with python -m agents.convert_runs {run_dir}")
+            else:
+                hint = ""
+            said = CONFIG if zoo is None else f"{zoo / 'config.yml'}"
+            raise RunFilesError(f"{path}: {said} says the observations were normalised, but {stats} "
                                 f"lacks {NORM} (obs mean, var, epsilon, clip_obs){hint}")
-        norm = NormStats.load(run_dir / NORM)
+        norm = NormStats.load(stats / NORM)
     got = env_id_of(env)
     wants_preview = bool(cfg.env_kwargs.get("preview", False))
     core = getattr(getattr(env, "unwrapped", env), "core", None)

@@ -18,7 +18,8 @@ A run directory (``train.py --out DIR``, ``agents/trained/<env>/<run>/``) holds
 :meth:`RunConfig.from_recipe` builds a configuration from an RL-Zoo hyperparameter file
 entry plus command-line overrides; :meth:`RunConfig.load` is the one reader of
 ``config.json`` (format :data:`FORMAT`); a file in an older format is a named error that
-says how to convert it (``python -m agents.convert_runs``).
+says how to convert it (``python -m agents.convert_runs``). :meth:`RunConfig.from_zoo` reads
+the configuration of an RL Zoo log folder (``config.yml``, ``args.yml``) the same way.
 """
 
 from __future__ import annotations
@@ -65,6 +66,12 @@ class RunFilesError(ValueError):
 class RecipeError(ValueError):
     """A hyperparameter file entry or an override that is not allowed (the message lists
     what is)."""
+
+
+def yaml_safe_loader() -> type:
+    import yaml
+
+    return getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 # -- values --------------------------------------------------------------------------------
@@ -354,6 +361,56 @@ class RunConfig:
             raise RunFilesError(f"{path}: not JSON ({exc})") from None
         return cls.from_json(data, str(path))
 
+    # -- from an RL Zoo log folder -------------------------------------------------------
+    @classmethod
+    def from_zoo(cls, params_dir: str | Path, timesteps: int | None = None) -> RunConfig:
+        """The configuration of a run trained by ``python -m rl_zoo3.train`` from its
+        ``config.yml`` (the hyperparameters it used, env_kwargs included) and ``args.yml``
+        (algorithm, env id, seed, step budget), read as :meth:`from_recipe` reads a yml entry.
+        The ``EvalVsOTD`` callback's ``eval_env_kwargs``, when set, are the run's evaluation
+        kwargs; ``timesteps``: the steps in the saved model."""
+        d = Path(params_dir)
+        missing = [n for n in (ZOO_CONFIG, ZOO_ARGS) if not (d / n).is_file()]
+        if missing:
+            raise RunFilesError(f"{d}: lacks {', '.join(missing)} (an RL Zoo run folder holds "
+                                f"{ZOO_CONFIG} and {ZOO_ARGS})")
+        conf, args = read_zoo_yaml(d / ZOO_CONFIG), read_zoo_yaml(d / ZOO_ARGS)
+        where = f"{d / ZOO_ARGS}"
+        algo, env_id, seed = args.get("algo"), args.get("env"), args.get("seed")
+        if algo not in ALGOS:
+            raise RunFilesError(f"{where}: algo = {algo!r}; allowed: {', '.join(ALGOS)} (the algorithms this "
+                                "project evaluates)")
+        recipe = dict(conf)
+        norm = recipe.get("normalize")
+        if isinstance(norm, str):
+            norm = parse_kwargs_string(norm, "normalize")
+        if isinstance(norm, dict):  # RL Zoo adds the algorithm's gamma, and may carry VecNormalize keywords
+            recipe["normalize"] = {k: bool(norm.get(k, True)) for k in ("norm_obs", "norm_reward")}
+        eval_kw: dict[str, Any] = {}
+        callbacks = recipe.pop("callback", None) or []
+        for item in callbacks if isinstance(callbacks, list) else [callbacks]:
+            if isinstance(item, dict) and CB_EVAL in item:
+                kw = dict(item[CB_EVAL] or {})
+                eval_kw = dict(kw.get("eval_env_kwargs") or {})
+                recipe["callback"] = [{CB_EVAL: {"eval_freq": kw["eval_freq"]}}] if "eval_freq" in kw else []
+        # RL Zoo uses the hyperparameters' env_kwargs where they have them, else the command line's
+        if "env_kwargs" not in recipe:
+            recipe["env_kwargs"] = dict(args.get("env_kwargs") or {})
+        budget = int(args.get("n_timesteps") or 0)
+        command = (d / "command.txt").read_text().strip() if (d / "command.txt").is_file() else ""
+        try:
+            cfg = cls.from_recipe(str(algo), str(env_id), recipe, seed=int(seed if seed is not None else 0),
+                                  timesteps=budget if budget > 0 else None, command=command)
+            if eval_kw:
+                cfg.eval_env_kwargs = typed(eval_kw)
+        except (RecipeError, KeyError, TypeError, ValueError) as exc:
+            raise RunFilesError(f"{d / ZOO_CONFIG}: {exc}") from None
+        cfg.timesteps = int(timesteps if timesteps is not None else cfg.target_timesteps)
+        cfg.status = "done"
+        cfg.history = [{"command": command, "started_utc": None, "steps_from": 0, "steps_to": cfg.timesteps,
+                        "minutes": None, "status": "done", "note": f"trained by rl_zoo3.train ({d})"}]
+        return cfg
+
     # -- from a hyperparameter file ------------------------------------------------------
     @classmethod
     def from_recipe(cls, algo: str, env_id: str, recipe: dict[str, Any], *, seed: int = 0,
@@ -419,6 +476,60 @@ class RunConfig:
                    residual=scale, residual_mode=mode if scale > 0 else None, residual_hold=hold,
                    residual_distance_gain=gain, action_repeat=repeat, ke_shaping=ke, eval_freq=eval_freq,
                    checkpoint_freq=ckpt, checkpoint_minutes=ckpt_min, command=command)
+
+
+# -- RL Zoo log folders ---------------------------------------------------------------------
+ZOO_CONFIG, ZOO_ARGS = "config.yml", "args.yml"
+
+
+def zoo_params_dir(run_dir: str | Path, model_zip: str | Path | None = None) -> Path | None:
+    """The folder of an RL Zoo run's ``config.yml`` and ``args.yml`` (RL Zoo writes
+    ``LOG/ALGO/ENV_N/ENV.zip`` and ``LOG/ALGO/ENV_N/ENV/{config.yml,args.yml,vecnormalize.pkl}``)
+    for the log folder ``run_dir`` (the one holding the model) or ``None``: the folder named
+    like ``model_zip``'s stem, else the only subfolder with a ``config.yml``."""
+    run_dir = Path(run_dir)
+    if model_zip is not None and (run_dir / Path(model_zip).stem / ZOO_CONFIG).is_file():
+        return run_dir / Path(model_zip).stem
+    subs = [d for d in sorted(run_dir.iterdir()) if (d / ZOO_CONFIG).is_file()] if run_dir.is_dir() else []
+    return subs[0] if len(subs) == 1 else None
+
+
+class _ZooLoader(yaml_safe_loader()):  # type: ignore[misc]
+    """PyYAML's safe loader plus the one Python tag RL Zoo writes (``OrderedDict``, as a
+    dict); every other tag stays an error."""
+
+
+def _ordered_dict(loader: Any, node: Any) -> dict[str, Any]:
+    """``!!python/object/apply:collections.OrderedDict [[[k, v], ...]]`` as a plain dict."""
+    import yaml
+
+    if isinstance(node, yaml.MappingNode):  # the long form {args: [[[k, v], ...]]}
+        args = loader.construct_mapping(node, deep=True).get("args") or [[]]
+    else:
+        args = loader.construct_sequence(node, deep=True) or [[]]
+    pairs = args[0]
+    if not (isinstance(pairs, list) and all(isinstance(kv, list) and len(kv) == 2 for kv in pairs)):
+        raise yaml.constructor.ConstructorError(None, None, "an OrderedDict that is not a list of [key, value]",
+                                                node.start_mark)
+    return {k: v for k, v in pairs}
+
+
+_ZooLoader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict", _ordered_dict)
+
+
+def read_zoo_yaml(path: Path) -> dict[str, Any]:
+    """An RL Zoo ``config.yml`` or ``args.yml`` as a dict, read without constructing any
+    Python object but an ``OrderedDict`` (a :class:`RunFilesError` names anything else)."""
+    import yaml
+
+    try:
+        data = yaml.load(path.read_text(), Loader=_ZooLoader)  # noqa: S506 (a safe loader)
+    except (OSError, yaml.YAMLError) as exc:
+        raise RunFilesError(f"{path}: not an RL Zoo {path.name} ({type(exc).__name__}: "
+                            f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+    if not isinstance(data, dict):
+        raise RunFilesError(f"{path}: not a mapping")
+    return data
 
 
 def _named_list(value: Any, key: str, known: dict[str, tuple[str, ...]]) -> dict[str, dict[str, Any]]:

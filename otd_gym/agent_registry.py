@@ -143,6 +143,18 @@ def _check_kwargs(factory: Callable[..., Any], kwargs: Mapping[str, Any], what: 
                          f"allowed: {', '.join(allowed) if allowed else 'none'}")
 
 
+def _zoo_model(path: Path) -> Path | None:
+    """The model of an RL Zoo log folder (``ENV.zip`` beside ``ENV/config.yml``), given the
+    log folder or its ``ENV/`` folder; ``None`` if ``path`` is none."""
+    if (path / "config.yml").is_file():
+        cands = [path.parent / f"{path.name}.{s}" for s in sorted(_LOADERS)]
+    else:
+        cands = [path / f"{d.name}.{s}" for d in sorted(path.iterdir()) if (d / "config.yml").is_file()
+                 for s in sorted(_LOADERS)]
+    found = [c for c in cands if c.is_file()]
+    return found[0] if len(found) == 1 else None
+
+
 def _model_path(path: Path) -> Path | None:
     """The policy file for ``path``: a file with a registered suffix, a run directory
     holding ``model.<suffix>``, or a path given without its suffix (SB3 style)."""
@@ -150,7 +162,7 @@ def _model_path(path: Path) -> Path | None:
         for suffix in sorted(_LOADERS):
             if (path / f"model.{suffix}").is_file():
                 return path / f"model.{suffix}"
-        return None
+        return _zoo_model(path)
     if path.suffix.lower().lstrip(".") in _LOADERS:
         return path
     for suffix in sorted(_LOADERS):
@@ -190,7 +202,8 @@ def make_agent(name_or_path: Any, env: Any, **agent_kwargs: Any) -> Any:
         if path.is_dir():
             files = "/".join(f"model.{s}" for s in sorted(_LOADERS)) or "model file"
             raise AgentError(f"agent {key!r}: the folder exists but is no run: it holds no {files} (a run "
-                             f"directory holds config.json and {files})")
+                             f"directory holds config.json and {files}; an RL Zoo log folder ENV.zip and "
+                             "ENV/config.yml)")
         if path.suffix.lower().lstrip(".") in _LOADERS:
             raise AgentError(f"agent model {key!r} not found; allowed: {allowed_agents()}")
         raise AgentError(f"unknown agent {key!r}; allowed: {allowed_agents()}")

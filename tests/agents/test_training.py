@@ -237,6 +237,16 @@ def test_every_recipe_runs_under_rl_zoo(tmp_path, algo, env):
     m = {"ppo": PPO, "sac": SAC}[algo].load(model, device="cpu")  # our own file, just written
     obs_space, act_space = policy_spaces(cfg, make_env(env, CYCLE_KW if "Cycle" in env else {}))
     assert m.observation_space == obs_space and m.action_space == act_space  # train.py's policy interface
+    # the project's evaluate reads the RL Zoo folder once its statistics are plain arrays
+    from agents.convert_runs import main as convert
+    from otd_gym.evaluate import evaluate
+
+    assert convert([str(model.parent)]) == 0
+    zoo = RunConfig.from_zoo(model.parent / name)
+    assert zoo.residual_spec == cfg.residual_spec and zoo.action_repeat == cfg.action_repeat
+    assert zoo.ke_shaping == cfg.ke_shaping and zoo.n_envs == 2 and zoo.target_timesteps == n
+    res = evaluate(str(model.parent), env, CYCLE_KW if "Cycle" in env else {})
+    assert res["episodes"][0]["steps"] > 0
 
 
 def test_a_run_records_its_training_throughput(finished):
