@@ -17,8 +17,10 @@ wrappers, :mod:`agents.wrappers`). The run directory's files are listed in
 :mod:`agents.run_config`; ``--resume`` continues a killed run from its newest checkpoint
 (saved every ``checkpoint_freq`` steps and every ``checkpoint_minutes`` of wall clock) and
 leaves a finished one alone; a used directory is refused unless ``--replace`` clears it.
-The job ends with one table (policy, otd, even), a verdict against OTD on each metric, the
-run directory and the command that evaluates it.
+The job ends with one table (policy, otd, even), a verdict against OTD on each metric and
+one last line (better than OTD on the task's metrics or not, and why), the run directory and
+the command that evaluates it. Out-of-range flags, a step count below the smallest run that
+learns (:func:`check_timesteps`) and a key given twice are one-line errors.
 """
 
 from __future__ import annotations
