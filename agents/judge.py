@@ -3,10 +3,11 @@
     python -m agents.judge [--runs agents/trained/generalist] [--agents otd,even] [--with-dp]
         [--reuse JSON [--rerun AGENTS]]
 
-Every run folder ``<algo>-seed<k>`` under ``--runs`` (a policy trained on
-``otd_gym/EVMixture-v0``) and the baselines drive, one deterministic episode each (seed
-0, the same env for every agent, the look-ahead option on for all so that every agent
-sees the same observation):
+Every run folder ``<recipe>-seed<k>`` under ``--runs`` (a policy trained on
+``otd_gym/EVMixture-v0``; the committed ones are the reported recipe's seeds,
+``sac_gripnoke-seed0/1/2``, and ``docs/experiments.md`` lists the recipes tried before it)
+and the baselines drive, one deterministic episode each (seed 0, the same env for every
+agent, the look-ahead option on for all so that every agent sees the same observation):
 
 * every row of ``python -m otd_gym scenarios`` (manoeuvres, faults, split-mu, mu steps,
   NEDC, the built-in routes);
@@ -41,6 +42,7 @@ from otd_gym.scenario_table import Scenario, run_one, scenarios
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_CYCLES = ROOT.parent / "shared" / "data" / "cycles"
 LANE_CHANGE = "lane_change_mu055"
+DEFAULT_RUNS = ROOT / "agents" / "trained" / "generalist"
 ROUTE_ROWS = ("route_urban", "route_rural", "route_motorway")
 TRACE_ROWS = ("nedc", "cycle_", "shared_", "route_")  # rows with a speed trace
 
@@ -131,7 +133,7 @@ def _dp_rows(res: dict[str, Any], agents: list[str], old: dict[str, Any] | None 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--runs", default=str(ROOT / "agents" / "trained" / "generalist"))
+    p.add_argument("--runs", default=str(DEFAULT_RUNS))
     p.add_argument("--agents", default="otd,even,planner,planner-coast",
                    help="baselines beside the policies (otd first; planner: OTD on the speed profile "
                         "distilled from dp, agents.planner; planner-coast: the same with its coast head)")
@@ -195,12 +197,14 @@ def main(argv: list[str] | None = None) -> int:
     if "planner" in baselines:
         md += ["", "`planner` is no RL policy: OTD driving the speed profile of `agents.planner` (a network "
                "fitted to the dp oracle's profiles on NEDC windows and synthetic cycles, reading the look-ahead "
-               "only); mode `plan+yaw` learns on top of it."]
+               "only); the residual's plan modes learn on top of it."]
     if "planner-coast" in baselines:
         md += ["", "`planner-coast` is no RL policy either: `planner` with the coast head of "
                "`agents/trained/generalist/planner-coast` (all four motors idle where the dp would coast and the "
-               "coast guard holds); modes `plan+yaw-coast`, `plan+yaw-corridor`, `plan+yaw-gain` and "
-               "`plan+yaw-grip` learn on top of it."]
+               "coast guard holds); mode `plan+yaw-grip`, the reported generalist's, learns on top of it."]
+    if runs_dir.resolve() == DEFAULT_RUNS.resolve():
+        md += ["", "These are the seeds of the reported recipe; the recipes tried before it, their headline "
+               "figures and the commit that holds their runs are in `docs/experiments.md`."]
     md += ["", "## Floors", "", "| policy | floor | rows passed | failed rows |", "|---|---|---|---|"]
     for name, v in verdicts.items():
         for floor in dict.fromkeys(x["floor"] for x in v):

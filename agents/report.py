@@ -180,13 +180,16 @@ def curves(task_dir: Path, task: str, runs: dict[str, list[Path]], otd: dict) ->
 
 def generalist_section(trained: Path) -> list[str]:
     """The generalist's judgement (``python -m agents.judge`` writes ``generalist/JUDGE.md``:
-    every scenario row and shared cycle, the floors per seed, J2951 beside energy), its
-    headings one level down, and the lane-change Pareto figure where it has been drawn."""
+    every scenario row and shared cycle, the floors per seed of the reported recipe, J2951
+    beside energy), its headings one level down, a pointer to the recipes tried before it
+    (``docs/experiments.md``) and the lane-change Pareto figure where it has been drawn."""
     judge = trained / "generalist" / "JUDGE.md"
     if not judge.is_file():
         return []
     lines = [("#" + ln if ln.startswith("#") else ln) for ln in judge.read_text().splitlines()]
     out = [lines[0].replace("## ", "## Generalist: ", 1) if lines else "## Generalist", *lines[1:], ""]
+    out += ["The recipes tried before the reported one, with their headline figures and the commit that "
+            "holds their runs: [`docs/experiments.md`](../../docs/experiments.md).", ""]
     pareto = ROOT / "docs" / "pareto" / "pareto.png"
     if pareto.is_file():
         out += ["Energy against yaw-rate RMSE on the lane change, with OTD's w-front "

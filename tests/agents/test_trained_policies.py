@@ -37,8 +37,16 @@ def _id(d: Path) -> str:
 
 
 def test_thirteen_committed_specialist_runs_and_the_generalists():
+    """The reported runs and nothing else: the 13 specialists, every seed of the reported
+    generalist recipe and the two planners it drives with (docs/experiments.md lists the
+    recipes that left the tree)."""
     assert len([d for d in RUNS if d.parent.name in HEADLINE]) == 13, [_id(d) for d in RUNS]
     assert {d.parent.name for d in RUNS} <= {*HEADLINE, "generalist"}
+    assert [d.name for d in RUNS if d.parent.name == "generalist"] == [f"sac_gripnoke-seed{k}" for k in range(3)]
+    generalist = TRAINED / "generalist"
+    assert sorted(d.name for d in generalist.iterdir() if d.is_dir()) == [
+        "planner", "planner-coast", "sac_gripnoke-seed0", "sac_gripnoke-seed1", "sac_gripnoke-seed2"]
+    assert all((generalist / p / "planner.npz").is_file() for p in ("planner", "planner-coast"))
 
 
 # What another install moves a committed figure by. ``python benchmarks/install_drift.py``
