@@ -5,6 +5,10 @@ vector env of 64 whole-NEDC episodes keeps no per-step traces) and :func:`finali
 turns them into the metrics dict that ``info["episode_metrics"]`` carries::
 
     energy_kJ          net battery energy since reset [kJ], positive = drawn
+    energy_kJ_ke       energy_kJ plus the kinetic energy (translation and wheel spin) the car
+                       is short of the trace's speed at the episode's end, counted at 100 %
+                       (a lower bound on what that speed costs; negative when it ends
+                       faster): the energy of a manoeuvre that cannot be won by ending slower
     wh_per_km          energy per distance [Wh/km]
     distance_km        distance driven [km]
     speed_rmse_kmh     RMS of (v - v_ref) [km/h] over the control steps
@@ -36,7 +40,7 @@ N_ACC = 10
 # SAE J2951 drive-quality ratings against the speed trace (see j2951_ratings; NaN without a trace)
 J2951_KEYS = ("er_pct", "dr_pct", "eer_pct", "ascr_pct", "iwr_pct", "rmsse_kmh")
 METRIC_KEYS = (
-    "energy_kJ", "wh_per_km", "distance_km", "speed_rmse_kmh", "trace_valid",
+    "energy_kJ", "energy_kJ_ke", "wh_per_km", "distance_km", "speed_rmse_kmh", "trace_valid",
     "yaw_rate_rmse", "max_abs_sideslip_rad", "path_rmse_m", "max_abs_lateral_accel_mps2", *J2951_KEYS,
 )
 

@@ -27,8 +27,17 @@ LOGGED = ("energy_kJ", "yaw_rate_rmse", "speed_rmse_kmh", "max_abs_sideslip_rad"
 
 
 def append_row(path: Path, header: list[str], row: list[Any]) -> None:
-    """Append one CSV row (the header first in a new file); flushed at once."""
-    new = not path.exists()
+    """Append one CSV row (the header first in a new file); flushed at once. A file written
+    with another set of columns (a run resumed after a metric was added) gets the row under
+    its own header's names: a column it lacks is left out and one it has but the row lacks
+    is empty, so no value lands under another column's name."""
+    new = not path.exists() or path.stat().st_size == 0
+    if not new:
+        with path.open(newline="") as fh:
+            have = next(csv.reader(fh), header)
+        if have != header:
+            values = dict(zip(header, row))
+            header, row = have, [values.get(name, "") for name in have]
     with path.open("a", newline="") as fh:
         w = csv.writer(fh)
         if new:

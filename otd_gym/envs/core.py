@@ -767,6 +767,19 @@ class EnvCore:
         out["residual"] = out["battery"] - out["kinetic_change"] - out["potential_change"] - losses
         return out
 
+    def kinetic_shortfall(self, k: int) -> float:
+        """Kinetic energy [J] car k is short of the trace's speed now: ``m (v_ref^2 - u^2 -
+        v^2) / 2 + J_w sum_i ((v_ref / r_w)^2 - omega_i^2) / 2`` (translation and the four
+        wheels' spin, each wheel rolling at ``v_ref``); negative when the car is faster. At
+        100 % it is a lower bound on the battery energy that speed would have cost."""
+        st, p = self.state[k], self.p
+        v_ref = float(self.vref[k, int(self.kidx[k])])
+        w_ref = v_ref / p[V.P_RW]
+        short = 0.5 * p[V.P_M] * (v_ref * v_ref - st[V.S_U] ** 2 - st[V.S_V] ** 2)
+        for i in range(4):
+            short += 0.5 * p[V.P_JW] * (w_ref * w_ref - st[V.S_OMEGA + i] ** 2)
+        return float(short)
+
     def episode_metrics(self, k: int) -> dict[str, float | bool]:
         """Car k's metrics (:data:`otd_gym.metrics.METRIC_KEYS`); on a speed trace the SAE
         J2951 ratings of the speed driven so far against the trace, with this car's road
@@ -774,6 +787,8 @@ class EnvCore:
         st = self.state[k]
         out = M.finalize(st[L.C_ACC:L.C_ACC + M.N_ACC], float(st[V.S_E_BATT]))
         n = int(self.kidx[k]) + 1
+        e_kj = out.pop("energy_kJ")
+        out = {"energy_kJ": e_kj, "energy_kJ_ke": e_kj + self.kinetic_shortfall(k) / 1000.0, **out}
         if self.speed_trace and n >= 2:
             veh = self.cfg.vehicle
             out.update(M.j2951_ratings(self.cfg.control_dt, self.speed_hist[k, :n], self.vref[k, :n],
