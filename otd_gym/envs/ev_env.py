@@ -103,7 +103,12 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
         ``make_lane_change``, ``make_double_lane_change`` and ``make_sine_with_dwell``.
 
     Version History
-        v0: first release.
+        v0: first release. Within v0, the hill hold: a car at rest on a grade is held by its
+        friction brakes while the trace stands still (:mod:`otd_gym.physics.vehicle`). It
+        changes only runs in which a car stands still on a grade (a route CSV with a stop on
+        a hill, a cycle driven along a hilly road such as ``rural``); level roads, every
+        other id and the built-in roads with their own traces are unchanged to the bit, so
+        no id was bumped.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
