@@ -49,29 +49,6 @@ otd_gym/EVCycle-v0:
   callback:
     - agents.training.callbacks.EvalVsOTD: {eval_freq: 50000}
 
-otd_gym/EVMixture-v0:
-  # one controller for every task: a task drawn per episode (NEDC windows, synthetic cycles,
-  # random roads, lane changes, ISO double lane changes; never the evaluation cycles or the
-  # built-in roads), the look-ahead observation, a residual on OTD that shifts the driver's
-  # target speed (up to 0.5 m/s) and corrects the four wheel actions (agents/residual.py,
-  # mode speed+action), kinetic-energy shaping of the energy term
-  n_envs: 8
-  n_timesteps: 14000000
-  env_kwargs: {preview: true}
-  env_wrapper:
-    - agents.wrappers.ResidualOnOTD: {scale: 0.5, mode: speed+action}
-    - agents.wrappers.KineticEnergyShaping: {gamma: 0.99}
-  policy: MlpPolicy
-  n_steps: 512
-  batch_size: 512
-  n_epochs: 5
-  gamma: 0.99
-  gae_lambda: 0.95
-  learning_rate: 0.0003
-  ent_coef: 0.0
-  clip_range: 0.2
-  max_grad_norm: 0.5
-  policy_kwargs: "dict(net_arch=[128, 128], log_std_init=-2.0)"
-  normalize: {norm_obs: true, norm_reward: true}
-  callback:
-    - agents.training.callbacks.EvalVsOTD: {eval_freq: 1000000}
+# No otd_gym/EVMixture-v0 entry: no PPO generalist is reported (the reported one is SAC, in
+# sac.yml). The PPO recipes tried on the mixture, their figures and the commit that holds their
+# runs are in docs/experiments.md.

@@ -46,13 +46,17 @@ otd_gym/EVCycle-v0:
     - agents.training.callbacks.EvalVsOTD: {eval_freq: 25000}
 
 otd_gym/EVMixture-v0:
-  # the PPO recipe's task mixture, look-ahead, speed+action residual and shaping (see ppo.yml)
+  # the reported generalist (docs/generalist.md; agents/trained/generalist/sac_gripnoke-seed0/1/2):
+  # the task mixture with the look-ahead and a 3x sideslip weight, a residual on OTD in mode
+  # plan+yaw-grip (agents/residual.py: a correction of the distilled eco planner's target speed,
+  # up to 0.5 m/s, and a gain on OTD's yaw correction; the distance keeper at 0.005 1/s) and no
+  # kinetic-energy shaping. `python train.py --algo sac --env otd_gym/EVMixture-v0 --seed K` trains
+  # exactly it; the recipes tried before it are in docs/experiments.md
   n_envs: 4
   n_timesteps: 2000000
-  env_kwargs: {preview: true}
+  env_kwargs: {preview: true, w_sideslip: 3.0}
   env_wrapper:
-    - agents.wrappers.ResidualOnOTD: {scale: 0.5, mode: speed+action}
-    - agents.wrappers.KineticEnergyShaping: {gamma: 0.99}
+    - agents.wrappers.ResidualOnOTD: {scale: 0.5, mode: plan+yaw-grip, distance_gain: 0.005}
   policy: MlpPolicy
   buffer_size: 1000000
   learning_starts: 5000
