@@ -332,7 +332,10 @@ def _rural(rng: np.random.Generator | None = None) -> Route:
         limit = float(r.choice([70.0, 80.0, 100.0]))
         b.straight(float(r.uniform(200, 500)), limit, mu=mu, grade=grade)
         radius = float(r.uniform(80, 400)) * (1.0 if r.random() < 0.5 else -1.0)
-        b.arc(radius, float(r.uniform(20, 70)), limit, mu=mu, grade=grade, transition=30.0)
+        angle = float(r.uniform(20, 70))
+        # 30 m clothoids, or half the curve where it is shorter than that (a tight, short bend)
+        length = abs(radius) * math.radians(angle)
+        b.arc(radius, angle, limit, mu=mu, grade=grade, transition=30.0 if length > 31.0 else 0.5 * length)
     b.straight(300.0, limit)
     return b.build("rural")
 

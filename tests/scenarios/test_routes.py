@@ -116,3 +116,15 @@ def test_random_routes_are_seeded_and_new():
 def test_unknown_route_lists_what_is_allowed():
     with pytest.raises(ValueError, match=r"route = 'nowhere'; allowed: \['motorway', 'rural', 'urban'\], 'random'"):
         load_route("nowhere")
+
+
+def test_random_roads_build_for_every_seed():
+    """Every seed gives a road (a rural bend shorter than its 30 m clothoids, e.g. seed 279:
+    81.6 m radius over 20.8 degrees, takes half its length as transitions instead of
+    raising at reset)."""
+    from otd_gym.scenarios.routes import random_route
+
+    for seed in range(1000):
+        r = random_route(np.random.default_rng(seed))
+        assert np.all(np.diff(r.distance_m) > 0) and np.all(np.abs(r.curvature_1pm) <= 0.2)
+    assert random_route(np.random.default_rng(279)).name == "random_rural"
