@@ -53,9 +53,11 @@ def test_thirteen_committed_specialist_runs_and_the_generalists():
 # re-evaluates the runs with one difference forced at a time: the plant and OTD (numba, numpy)
 # give the same bits on a generic x86-64 build, without AVX-512 and on one thread; the
 # policy's matmuls on another MKL/oneDNN code path (another CPU, another torch build) move the
-# figures, and a closed loop carries that on to the episode's end. Relative tolerances below
-# are about 10x the largest drift measured there over every committed run (see
-# docs/reproducing.md); a lock-file install (requirements-lock.txt) reproduces them to the bit.
+# figures, and a closed loop carries that on to the episode's end: up to 2.9e-4 relative on
+# energy (a generalist, whose residual switches on thresholds), 1.6e-4 on speed RMSE, < 1e-6 on
+# yaw and sideslip. Another machine's fresh install has been seen 0.5 % off on a generalist's
+# energy. The tolerances are twice that and over 30x the measured drift (docs/reproducing.md);
+# a lock-file install (requirements-lock.txt) reproduces the figures to the bit.
 REL_TOL = {
     "energy_kJ": 0.01, "wh_per_km": 0.01, "distance_km": 1e-3, "speed_rmse_kmh": 0.02,
     "yaw_rate_rmse": 0.02, "max_abs_sideslip_rad": 0.02, "path_rmse_m": 0.02,
