@@ -73,7 +73,7 @@ class EVEnv(gym.Env[np.ndarray, np.ndarray]):
     Observation Space
         ``Box(-10, 10, (48,), float32)``: SI quantities over documented scales, clipped to
         the bounds; the table is ``otd_gym.envs.layout.OBS_FIELDS`` (also
-        ``otd_gym.envs.spaces.OBS_FIELDS``, README), ``env.obs_scales`` its scales.
+        ``otd_gym.envs.spaces.OBS_FIELDS``, docs/envs.md), ``env.obs_scales`` its scales.
 
     Rewards
         ``sum_j w_j term_j`` over the seven terms of ``REWARD_TERMS`` (``info["reward_terms"]``):

@@ -106,7 +106,7 @@ def make_cycle(
         (split-mu, a mu step); overrides ``mu``
     preview : True adds the look-ahead fields to the observation (the trace and its band 5,
         10, 20 s ahead; curvature, mu and grade 25-200 m ahead: ``layout.PREVIEW_FIELDS``,
-        README), as a navigation system's electronic horizon gives them; default False
+        docs/envs.md), as a navigation system's electronic horizon gives them; default False
     """
     w = _weights(w_energy, w_speed, w_yaw, w_sideslip, w_termination, w_trace, w_progress)
     task, cfg, mu_arr = _cycle_parts(cycle, window_s, mu, regen, control_dt, physics_dt,

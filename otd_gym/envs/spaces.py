@@ -41,7 +41,7 @@ def decode(obs: np.ndarray, obs_scales: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def markdown_table() -> str:
-    """The observation table as Markdown (README)."""
+    """The observation table as Markdown (docs/envs.md)."""
     lines = ["| # | name | unit | scale | description |", "|---|---|---|---|---|"]
     for j, (n, s, u, d) in enumerate(OBS_FIELDS):
         lines.append(f"| {j} | `{n}` | {u} | {s} | {d} |")
