@@ -4,11 +4,11 @@ Run from the repository root::
 
     python benchmarks/residual_ablation.py RUN_DIR [RUN_DIR ...] [--env ID] [--env-kwargs K=V ...]
 
-For each run (a residual on OTD, e.g. mode ``plan+yaw`` or ``speed+yaw``) one deterministic
+For each run (a residual on OTD, e.g. mode ``plan+yaw-grip``, the generalist's) one deterministic
 episode (seed 0) on the env (default: whole NEDC with the look-ahead), with the policy as
 trained and with each output forced to 0 in turn (output 0: the target-speed correction,
-output 1: the yaw-moment shift in the yaw modes). A forced output is no longer the policy
-that was trained: these are diagnostics, not results. Prints energy, Wh/km, speed RMSE,
+output 1: the yaw-moment shift in the yaw modes, the yaw gain in ``plan+yaw-grip``). A forced
+output is no longer the policy that was trained: these are diagnostics, not results. Prints energy, Wh/km, speed RMSE,
 yaw-rate RMSE and trace validity per variant.
 """
 
