@@ -39,12 +39,17 @@ class SB3Agent:
     deterministic) -> (action, state)``, with its normalisation and its residual."""
 
     def __init__(self, model: Any, norm: NormStats | None, residual: ResidualSpec, env: Any,
-                 name: str = "policy", n_obs: int | None = None) -> None:
+                 name: str = "policy", n_obs: int | None = None, constant: np.ndarray | None = None) -> None:
         self.model = model
         self.norm = norm
         self.residual = residual
         self.name = name
         self.n_obs = n_obs  # the policy reads the first n_obs entries (None: all)
+        # the ablation: the policy's output replaced by this constant, the rest of the
+        # structure (residual, planner, normalisation) kept; see check_constant
+        self.constant = constant
+        if constant is not None:
+            self.name = f"{name} constant=({','.join(f'{c:g}' for c in constant)}) (no learning)"
         self._res = None
         if residual.active:
             from agents.residual import Residual
@@ -72,12 +77,43 @@ class SB3Agent:
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         if self.n_obs is not None:  # the base fields of a look-ahead observation
             obs = np.asarray(obs)[..., :self.n_obs]
+        pol_obs = np.asarray(obs) if self._res is None else self._res.observe(np.asarray(obs))
+        if self.constant is not None:
+            batch = pol_obs.shape[:-1]
+            a_pol = np.broadcast_to(self.constant.astype(np.float32), (*batch, self.constant.size)).copy()
+        else:
+            a_pol, state = self.model.predict(self.normalize_obs(pol_obs), state=state,
+                                              episode_start=episode_start, deterministic=deterministic)
         if self._res is None:
-            return self.model.predict(self.normalize_obs(obs), state=state, episode_start=episode_start,
-                                      deterministic=deterministic)
-        a_pol, state = self.model.predict(self.normalize_obs(self._res.observe(np.asarray(obs))), state=state,
-                                          episode_start=episode_start, deterministic=deterministic)
+            return a_pol, state
         return self._res.act(obs, a_pol), state
+
+
+def check_constant(constant: Any, action_space: Any, where: str) -> np.ndarray:
+    """The constant of the ablation as an array: ``"A0,A1,..."`` (the command line's
+    ``--agent-kwargs constant=-1,1``), a list or a number, one value per policy output, each
+    inside the policy's action box. Raises ValueError naming the value and what is allowed."""
+    low, high = np.asarray(action_space.low, float), np.asarray(action_space.high, float)
+    n = int(np.prod(action_space.shape))
+    box = ", ".join(f"[{lo:g}, {hi:g}]" for lo, hi in zip(low.ravel(), high.ravel()))
+    try:
+        if isinstance(constant, str):
+            vals = [float(x) for x in constant.replace("(", "").replace(")", "").split(",") if x.strip()]
+        else:
+            vals = [float(x) for x in np.atleast_1d(np.asarray(constant, dtype=float)).ravel()]
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: constant = {constant!r} is not a list of numbers; allowed: {n} numbers "
+                         f"A0,...,A{n - 1} in {box}") from None
+    c = np.asarray(vals, float)
+    if c.size != n:
+        raise ValueError(f"{where}: constant = {constant!r} has {c.size} value(s); allowed: exactly {n} (the "
+                         f"policy's outputs), each in {box}")
+    bad = ~np.isfinite(c) | (c < low.ravel()) | (c > high.ravel())
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{where}: constant output {i} = {float(c[i])!r} is outside the action box; allowed: "
+                         f"[{low.ravel()[i]:g}, {high.ravel()[i]:g}]")
+    return c
 
 
 def zoo_model(log_dir: Path, params_dir: Path) -> Path:
@@ -210,8 +246,13 @@ def load_model(model_zip: Path, cfg: RunConfig, env: Any, device: str = "cpu") -
 
 
 def load_policy(path: str | Path, env: Any, *, allow_env_mismatch: bool = False,
-                device: str = "cpu") -> SB3Agent:
+                device: str = "cpu", constant: Any = None) -> SB3Agent:
     """The policy of a run (``path``: its ``model.zip`` or its directory) acting on ``env``.
+
+    ``constant``: the ablation of the run's learning. The policy's output is replaced by
+    this constant (one value per output, inside its action box: :func:`check_constant`) and
+    the run's own structure (its residual on OTD, planner, wrappers) acts on it; the agent is
+    named "... (no learning)".
 
     A run is a train.py run directory (:mod:`agents.run_config`) or an RL Zoo log folder
     (``ENV.zip``, ``ENV/config.yml``, ``ENV/args.yml``: :meth:`RunConfig.from_zoo`); RL Zoo's
@@ -280,7 +321,9 @@ def load_policy(path: str | Path, env: Any, *, allow_env_mismatch: bool = False,
     if norm is not None and norm.mean.shape != want:
         raise RunFilesError(f"{run_dir / NORM}: statistics for {norm.mean.shape} observations, the policy "
                             f"sees {want}")
-    return SB3Agent(model, norm, cfg.residual_spec, env, name=f"{cfg.algo}:{run_dir.name}", n_obs=n_obs)
+    const = None if constant is None else check_constant(constant, model.action_space, f"{path}")
+    return SB3Agent(model, norm, cfg.residual_spec, env, name=f"{cfg.algo}:{run_dir.name}", n_obs=n_obs,
+                    constant=const)
 
 
-__all__ = ["EnvMismatchError", "RunFilesError", "SB3Agent", "load_model", "load_policy"]
+__all__ = ["EnvMismatchError", "RunFilesError", "SB3Agent", "check_constant", "load_model", "load_policy"]

@@ -378,6 +378,9 @@ def evaluate(agent_name: Any, env_id: str, env_kwargs: Mapping[str, Any] | None 
             writer.discard()
     name = agent_name if isinstance(agent_name, (str, Path)) else getattr(agent_name, "name",
                                                                            type(agent_name).__name__)
+    constant = getattr(agent, "constant", None)
+    if constant is not None and isinstance(agent_name, (str, Path)):  # the ablation: say it in every table
+        name = f"{name} constant=({','.join(f'{float(c):g}' for c in constant)}) (no learning)"
     result: dict[str, Any] = {
         "agent": str(name),
         # an oracle (e.g. ``dp``) knows the future: a bound, never a peer (labelled in every table)
@@ -397,7 +400,7 @@ def evaluate(agent_name: Any, env_id: str, env_kwargs: Mapping[str, Any] | None 
 
 # -- reporting -----------------------------------------------------------------------------
 _COLUMNS = (
-    ("energy_kJ", "energy_kJ", "{:.2f}"), ("wh_per_km", "wh_per_km", "{:.2f}"),
+    ("energy_kJ", "energy_kJ", "{:.2f}"), ("energy_kJ_ke", "energy_kJ_ke", "{:.2f}"), ("wh_per_km", "wh_per_km", "{:.2f}"),
     ("distance_km", "distance_km", "{:.4f}"), ("speed_rmse_kmh", "speed_rmse_kmh", "{:.4f}"),
     ("trace_valid", "trace_valid", None), ("yaw_rate_rmse", "yaw_rate_rmse", "{:.5f}"),
     ("max_abs_sideslip_rad", "max_abs_sideslip_rad", "{:.5f}"), ("path_rmse_m", "path_rmse_m", "{:.4f}"),

@@ -73,3 +73,38 @@ def test_from_model_acts_like_load_policy(run):
         a2, _ = live.predict(obs)
         assert np.array_equal(a1, a2) and np.array_equal(v1, env.unwrapped.core.v_offset)
         obs, *_ = env.step(a1)
+
+
+GENERALIST = Path(__file__).resolve().parents[2] / "agents" / "trained" / "generalist" / "sac_gripnoke-seed0"
+
+
+def test_a_constant_replaces_the_policy_output_and_keeps_the_structure(monkeypatch):
+    """The ablation drives the run's own residual with the constant: the network is never
+    asked, the residual gets exactly the constant, and the agent says it learned nothing."""
+    env = make_env("otd_gym/EVLaneChange-v0", {"mu": 0.55, "preview": True})
+    agent = load_policy(GENERALIST / "model.zip", env, constant="-1,1")
+    assert "constant=(-1,1) (no learning)" in agent.name
+    monkeypatch.setattr(agent.model, "predict", lambda *a, **k: pytest.fail("the network was asked"))
+    seen = []
+    act = agent._res.act
+    monkeypatch.setattr(agent._res, "act", lambda obs, a: (seen.append(np.array(a)), act(obs, a))[1])
+    obs, _ = env.reset(seed=0)
+    a, _ = agent.predict(obs)
+    assert a.shape == (4,) and np.all(np.abs(a) <= 1.0)
+    np.testing.assert_array_equal(seen[0], [-1.0, 1.0])
+
+
+@pytest.mark.parametrize("constant,match", [("-1,1,0", "has 3 value.*exactly 2"), ("0,2", "output 1 = 2.0 is outside"),
+                                            ("a,b", "not a list of numbers"), ([0.5], "has 1 value")])
+def test_a_wrong_constant_is_a_named_error(constant, match):
+    env = make_env("otd_gym/EVLaneChange-v0", {"mu": 0.55, "preview": True})
+    with pytest.raises(ValueError, match=match):
+        load_policy(GENERALIST / "model.zip", env, constant=constant)
+
+
+def test_a_raw_torque_policy_takes_four_constants():
+    env = make_env("otd_gym/EVLaneChange-v0", {})
+    run = Path(__file__).resolve().parents[2] / "agents" / "trained" / "EVLaneChange-v0" / "sac-seed0"
+    agent = load_policy(run / "model.zip", env, constant=[0.1, 0.1, 0.1, 0.1])
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_allclose(agent.predict(obs)[0], 0.1, rtol=1e-6)
