@@ -40,6 +40,8 @@ motor limits (all from the observation).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 
@@ -171,6 +173,43 @@ def otd_allocate(
     return w
 
 
+@njit(cache=True)
+def otd_allocate_batch(
+    td: np.ndarray, myaw: np.ndarray, fz: np.ndarray, mu: np.ndarray, beta: np.ndarray, ay: np.ndarray,
+    u: np.ndarray, omega: np.ndarray, tmax: np.ndarray, tgen: np.ndarray, regen: np.ndarray, mass: float,
+    a: float, b: float, track: float, rw: float, gear: float, eta_g: float, fuzzy: np.ndarray,
+    p_table: np.ndarray, envelope: np.ndarray, loss: np.ndarray, speed_max: float, torque_max: float,
+    out: np.ndarray, w_out: np.ndarray, w_fixed: float = -1.0,
+) -> None:
+    """:func:`otd_allocate` for every car of a batch in one compiled call: car ``k``'s inputs
+    are row ``k`` of the per-wheel arrays (``(n, 4)``) and entry ``k`` of the scalar ones
+    (``(n,)``); its wheel torques [N m] go to ``out[k]`` and its weight to ``w_out[k]``. The
+    same arithmetic as one call per car (the loop runs inside numba)."""
+    for k in range(td.shape[0]):
+        w_out[k] = otd_allocate(td[k], myaw[k], fz[k], mu[k], beta[k], ay[k], u[k], omega[k], tmax[k], tgen[k],
+                                regen[k], mass, a, b, track, rw, gear, eta_g, fuzzy, p_table, envelope, loss,
+                                speed_max, torque_max, out[k], w_fixed)
+
+
+_WHEEL_COLS = {f: np.array([S.index(f"{f}_{w}") for w in S.WHEELS]) for f in
+               ("load", "mu", "wheel_speed", "motor_torque_max", "motor_regen_max")}
+_SCALAR_COLS = {f: S.index(f) for f in ("driver_torque_demand", "yaw_moment_demand", "sideslip", "accel_y",
+                                        "speed", "regen")}
+
+
+def decode_rows(obs: np.ndarray, obs_scales: np.ndarray) -> dict[str, np.ndarray]:
+    """OTD's inputs for a batch of observations ``(n, n_obs)``, in SI: the scalar ones as
+    ``(n,)`` (``regen`` as booleans) and the per-wheel ones as C-contiguous ``(n, 4)`` (FL,
+    FR, RL, RR). Each entry equals, to the bit, what :meth:`OTD.inputs` gives for that row
+    (:func:`otd_gym.envs.spaces.decode`: the observation times its scale, in float64)."""
+    obs = np.asarray(obs, dtype=float)
+    x = obs * np.asarray(obs_scales)[:obs.shape[-1]]
+    o = {f: np.ascontiguousarray(x[:, j]) for f, j in _WHEEL_COLS.items()}
+    o.update({f: np.ascontiguousarray(x[:, j]) for f, j in _SCALAR_COLS.items()})
+    o["regen"] = o["regen"] > 0.5
+    return o
+
+
 def check_weight(w: object) -> float | None:
     """``w`` as a float in [0, 1], or None; anything else raises ValueError naming it."""
     if w is None:
@@ -231,6 +270,43 @@ class OTD(Baseline):
                                    t.speed_max, t.torque_max, self._out, self._w_arg)
         return self._out.copy()
 
+    def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """The action(s) for observation(s) ``(n_obs,)`` or ``(n, n_obs)``: every car in one
+        compiled call (:func:`otd_allocate_batch` on :func:`decode_rows`), bit-identical to
+        one :meth:`wheel_torques` call per car (:meth:`predict_per_car`). A subclass that
+        redefines :meth:`wheel_torques` (``otd-exact``) keeps the per-car loop."""
+        if type(self).wheel_torques is not OTD.wheel_torques:
+            return self.predict_per_car(obs, state, episode_start, deterministic)
+        obs = np.asarray(obs, dtype=float)
+        rows = obs if obs.ndim == 2 else obs[None]
+        o = decode_rows(rows, self.obs_scales)
+        n = rows.shape[0]
+        torques = np.zeros((n, 4))
+        w = np.zeros(n)
+        t = self.table
+        otd_allocate_batch(o["driver_torque_demand"], o["yaw_moment_demand"], o["load"], o["mu"], o["sideslip"],
+                           o["accel_y"], o["speed"], o["wheel_speed"] / self.consts[4], o["motor_torque_max"],
+                           o["motor_regen_max"], o["regen"], *self.consts, self.fuzzy, t.p, t.envelope, t.loss,
+                           t.speed_max, t.torque_max, torques, w, self._w_arg)
+        if n:
+            self.last_w = float(w[-1])
+        out = self.to_action_rows(torques, o["motor_torque_max"], o["motor_regen_max"])
+        return (out if obs.ndim == 2 else out[0]), state
+
+    def predict_per_car(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
+                        deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """One :meth:`wheel_torques` call per car (:meth:`Baseline.predict`): the reference
+        the batched :meth:`predict` equals, and the path of ``otd-exact``."""
+        return Baseline.predict(self, obs, state, episode_start, deterministic)
+
+    def to_action_rows(self, t_wheel: np.ndarray, tmax: np.ndarray, tgen: np.ndarray) -> np.ndarray:
+        """:meth:`Baseline.to_action` for ``(n, 4)`` wheel torques [N m] and motor limits, as float32."""
+        drive = tmax * self.gear * self.eta_g
+        brake = tgen * self.gear / self.eta_g
+        a = np.where(t_wheel >= 0, t_wheel / np.maximum(drive, 1e-9), t_wheel / np.maximum(brake, 1e-9))
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
 
 class OTDExact(OTD):
     """OTD with SLSQP on the true blended objective every step (slow, for reference)."""
@@ -270,5 +346,6 @@ class OTDExact(OTD):
         return np.asarray(best_t, float)
 
 
-__all__ = ["OTD", "OTDExact", "battery_power", "check_weight", "otd_allocate", "otd_problem"]
+__all__ = ["OTD", "OTDExact", "battery_power", "check_weight", "decode_rows", "otd_allocate", "otd_allocate_batch",
+           "otd_problem"]
 
