@@ -1,7 +1,7 @@
 """Judge the generalist: one learned controller against OTD on every env the project has.
 
     python -m agents.judge [--runs agents/trained/generalist] [--agents otd,even] [--with-dp]
-        [--reuse JSON [--rerun AGENTS]]
+        [--only ROWS] [--reuse JSON [--rerun AGENTS] [--skip-missing]] [--jobs N]
 
 Every run folder ``<recipe>-seed<k>`` under ``--runs`` (a policy trained on
 ``otd_gym/EVMixture-v0``; the committed ones are the reported recipe's seeds,
@@ -13,31 +13,56 @@ agent, the look-ahead option on for all so that every agent sees the same observ
   NEDC, the built-in routes);
 * every cycle in ``../shared/data/cycles/`` (``EVCycle-v0``, mu 0.8, regen on).
 
+The ablation of the learning (issue 24): for every recipe, its own structure (residual,
+planner, wrappers) drives with the policy's output replaced by constants of its action box
+(``python -m otd_gym evaluate --agent RUN/model.zip --agent-kwargs constant=A0,A1``): every
+corner and the centre on every row, and a 5-point grid per axis (recipes with at most 2
+outputs) on the floor rows (:data:`FLOOR_ROWS`, each built-in route). Per row the best of
+them by the row's own criterion (:func:`best_constant`) stands beside the seeds, labelled
+"constant (no learning)". The seeds' own outputs are recorded: per row, the share of steps at
+which each output is within 0.05 of a bound of the box (:func:`bound_share`).
+
 It then checks the issue's floors for each seed and writes ``JUDGE.md`` and
-``judge.json`` into ``--runs``:
+``judge.json`` into ``--runs`` (after every cell, so that a stopped run resumes with
+``--reuse``):
 
 1. wherever ``otd`` keeps control (and, with a trace, the trace) the policy does too;
 2. whole NEDC at least 2 % below ``otd``'s energy, trace valid, distance within 0.5 % of
    the trace's; Wh/km below ``otd`` on every shared cycle and every built-in route;
 3. lane change mu 0.55 / 40 km/h: yaw-rate RMSE <= 0.75 x ``otd``'s, energy <= ``otd``'s,
    speed RMSE <= 1 km/h, peak sideslip <= ``otd``'s; on every built-in route yaw-rate RMSE
-   and Wh/km both below ``otd``'s.
+   and Wh/km both below ``otd``'s;
+4. against the best constant of its own structure (issue 24 item 4): whole NEDC and WLTC
+   Wh/km <= 0.99 x its; lane change yaw-rate RMSE <= 0.9 x its; each route Wh/km <= its.
 
 ``--with-dp`` adds the ``dp`` oracle (it knows the whole trace: labelled as such) on NEDC
 and WLTC and the share of its saving each policy reaches.
+
+``--reuse JSON`` takes the cells of an earlier judge.json as they are (row, agent; row,
+recipe, constant) and runs only the missing ones; with ``--only`` the rows of that file
+outside the selection are kept as they are. A policy's cell without its recorded outputs, or
+a manoeuvre cell without ``energy_kJ_ke``, runs again (the runs are deterministic: the same
+figures, now complete). ``--skip-missing`` runs nothing and lists the missing cells.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import itertools
 import json
+import math
+import sys
 import time
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from otd_gym.metrics import J2951_KEYS
-from otd_gym.scenario_table import Scenario, run_one, scenarios
+from otd_gym.scenario_table import Scenario, scenarios
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_CYCLES = ROOT.parent / "shared" / "data" / "cycles"
@@ -45,6 +70,14 @@ LANE_CHANGE = "lane_change_mu055"
 DEFAULT_RUNS = ROOT / "agents" / "trained" / "generalist"
 ROUTE_ROWS = ("route_urban", "route_rural", "route_motorway")
 TRACE_ROWS = ("nedc", "cycle_", "shared_", "route_")  # rows with a speed trace
+#: the rows of the floors of issue 24 item 4 (and every built-in route, ``route_*``): the
+#: constants of the action box run there on a grid, elsewhere at the corners and the centre
+FLOOR_ROWS = ("nedc", "shared_wltc_3b", LANE_CHANGE)
+CYCLE_FLOOR_ROWS = ("nedc", "shared_wltc_3b")
+GRID = 5  # points per axis of the constants' grid on the floor rows
+GRID_MAX_OUTPUTS = 2  # the grid only for recipes with at most this many outputs
+BOUND_TOL = 0.05  # an output within this of a bound of its box "sits at the bound"
+CONST_LABEL = "constant (no learning)"
 
 
 def rows(cycle_dir: Path = SHARED_CYCLES) -> list[Scenario]:
@@ -57,14 +90,174 @@ def rows(cycle_dir: Path = SHARED_CYCLES) -> list[Scenario]:
     return out
 
 
-def _num(m: dict[str, Any], key: str) -> float:
-    v = m.get(key)
+def is_floor_row(row: str) -> bool:
+    return row in FLOOR_ROWS or row.startswith("route_")
+
+
+def is_trace_row(row: str) -> bool:
+    return row.startswith(TRACE_ROWS)
+
+
+def _num(m: dict[str, Any] | None, key: str) -> float:
+    v = (m or {}).get(key)
     return float("nan") if v is None else float(v)
 
 
-def floors(res: dict[str, dict[str, dict[str, Any]]], policy: str, trace_km: dict[str, float]) -> list[dict[str, Any]]:
-    """The floors of the issue for one policy: a list of ``{floor, row, ok, detail}``."""
+def _key(v: float) -> float:
+    """A figure as a sort key: NaN last."""
+    return v if math.isfinite(v) else math.inf
+
+
+# ---------------------------------------------------------------- the constants of the box
+
+def recipe_of(policy: str) -> str:
+    """``sac_gripnoke-seed0`` -> ``sac_gripnoke``."""
+    return policy.rsplit("-seed", 1)[0]
+
+
+def constant_set(low: Sequence[float], high: Sequence[float], floor_row: bool,
+                 grid: int = GRID) -> list[tuple[float, ...]]:
+    """The constants a recipe with the action box ``[low, high]`` drives on a row: every corner
+    and the centre; on a floor row (``floor_row``) also the ``grid``-point grid per axis when
+    the box has at most :data:`GRID_MAX_OUTPUTS` outputs. Corners and centre first, no repeats."""
+    lo, hi = np.asarray(low, float).ravel(), np.asarray(high, float).ravel()
+    pts: list[Sequence[float]] = [list(c) for c in itertools.product(*zip(lo, hi))] + [list((lo + hi) / 2)]
+    if floor_row and lo.size <= GRID_MAX_OUTPUTS:
+        pts += [list(c) for c in itertools.product(*(np.linspace(a, b, grid) for a, b in zip(lo, hi)))]
+    # rounded (a grid point is the corner it lands on) and -0.0 as 0.0
+    return list(dict.fromkeys(tuple(round(float(v), 6) + 0.0 for v in c) for c in pts))
+
+
+def constant_key(c: Sequence[float]) -> str:
+    """The constant as its cell's name: ``(-1,0.5)`` (what ``--agent-kwargs constant=`` takes)."""
+    return "(" + ",".join(f"{float(v) + 0.0:g}" for v in c) + ")"
+
+
+def recipe_box(model_zip: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """The bounds of a run's policy output (its action box), read from its config."""
+    from agents.policy import policy_spaces, run_files
+    from agents.run_config import RunConfig
+
+    run_dir, _ = run_files(model_zip)
+    cfg = RunConfig.load(run_dir)
+    env = None
+    if not cfg.residual_spec.active:  # raw torques: the env's own action box
+        import gymnasium as gym
+
+        import otd_gym  # noqa: F401 (registers the envs)
+
+        env = gym.make(cfg.env, **cfg.env_kwargs)
+    try:
+        box = policy_spaces(cfg, env)[1]
+    finally:
+        if env is not None:
+            env.close()
+    return np.asarray(box.low, float).ravel(), np.asarray(box.high, float).ravel()
+
+
+def criterion(row: str) -> str:
+    if is_trace_row(row):
+        return "lowest Wh/km among the constants that keep control and the trace"
+    return "lowest yaw-rate RMSE among the constants that keep control with energy_kJ_ke <= otd's"
+
+
+def best_constant(row: str, cells: dict[str, dict[str, Any]], otd: dict[str, Any] | None) -> dict[str, Any]:
+    """The best of a recipe's constants on ``row`` by the row's own criterion.
+
+    ``cells``: constant key -> metrics. Cycles and routes (a speed trace): the lowest Wh/km
+    among those that keep control and the trace. Manoeuvres: the lowest yaw-rate RMSE among
+    those that keep control with ``energy_kJ_ke`` <= ``otd``'s (any, where otd's is unknown);
+    ``lowest_energy`` names the constant of the lowest ``energy_kJ_ke`` beside it. ``best`` is
+    None where no constant qualifies."""
+    alive = {k: m for k, m in cells.items() if not m.get("terminated")}
+    out: dict[str, Any] = {"criterion": criterion(row), "run": len(cells)}
+    if is_trace_row(row):
+        ok = {k: m for k, m in alive.items() if m.get("trace_valid") is True}
+        out["best"] = min(ok, key=lambda k: _key(_num(ok[k], "wh_per_km")), default=None)
+    else:
+        ref = _num(otd, "energy_kJ_ke")
+        ok = {k: m for k, m in alive.items() if not math.isfinite(ref) or _num(m, "energy_kJ_ke") <= ref}
+        out["best"] = min(ok, key=lambda k: _key(_num(ok[k], "yaw_rate_rmse")), default=None)
+        out["lowest_energy"] = min(alive, key=lambda k: _key(_num(alive[k], "energy_kJ_ke")), default=None)
+    out["eligible"] = len(ok)
+    return out
+
+
+def bound_share(outputs: Any, low: Sequence[float], high: Sequence[float], tol: float = BOUND_TOL) -> dict[str, Any]:
+    """Per output of a policy, the share of steps within ``tol`` of the low and of the high bound
+    of its box (``outputs``: one row per step)."""
+    lo, hi = np.asarray(low, float).ravel(), np.asarray(high, float).ravel()
+    a = np.asarray(outputs, float).reshape(-1, lo.size)
+    if not len(a):
+        return {"steps": 0, "low": [None] * lo.size, "high": [None] * lo.size, "tol": tol}
+    return {"steps": int(len(a)), "low": [float(x) for x in (a <= lo + tol).mean(axis=0)],
+            "high": [float(x) for x in (a >= hi - tol).mean(axis=0)], "tol": tol}
+
+
+# ---------------------------------------------------------------- one cell
+
+@functools.lru_cache(maxsize=1)
+def _scenarios() -> dict[str, Scenario]:
+    return {sc.name: sc for sc in rows()}
+
+
+def run_cell(row: str, agent: str, constant: Sequence[float] | None = None, record: bool = False) -> dict[str, Any]:
+    """One deterministic episode (seed 0) of ``agent`` on ``row`` (the scenario table's
+    ``run_one`` without its series): its metrics (JSON-ready). ``constant``: the ablation of a
+    policy's learning; ``record``: add ``bound_share`` from the policy's own outputs."""
+    import gymnasium as gym
+
+    from otd_gym.agent_registry import make_agent
+    from otd_gym.evaluate import to_jsonable
+    from otd_gym.rollout import rollout
+
+    sc = _scenarios()[row]
+    env = gym.make(sc.env_id, **sc.env_kwargs)
+    if sc.wrapper is not None:
+        env = sc.wrapper(env)
+    try:
+        pol = make_agent(agent, env, **({} if constant is None else {"constant": [float(c) for c in constant]}))
+        outs: list[np.ndarray] = []
+        if record:
+            pol.on_output = outs.append
+        episode = rollout(pol, env, seed=0)
+        metrics: dict[str, Any] = dict(episode.metrics)
+        metrics.update(episode.manoeuvre_metrics)
+        metrics["terminated"] = episode.terminated
+        if record:
+            box = pol.model.action_space
+            metrics["bound_share"] = bound_share(outs, box.low, box.high)
+    finally:
+        env.close()
+    return to_jsonable(metrics)
+
+
+def run_dp(row: str) -> dict[str, Any]:
+    from otd_gym.evaluate import evaluate, to_jsonable
+
+    kw = {"cycle": "nedc"} if row == "nedc" else {"cycle": str(SHARED_CYCLES / "wltc_3b.csv")}
+    return to_jsonable({**evaluate("dp", "otd_gym/EVCycle-v0", {**kw, "preview": True})["mean"], "oracle": True})
+
+
+def _do(job: tuple) -> dict[str, Any]:
+    """A job of the judge (a pickled tuple, for a worker process)."""
+    kind, row = job[0], job[1]
+    if kind == "dp":
+        return run_dp(row)
+    if kind == "cell":
+        return run_cell(row, job[3], record=job[4])
+    return run_cell(row, job[3], constant=job[4])  # "const"
+
+
+# ---------------------------------------------------------------- the floors
+
+def floors(res: dict[str, dict[str, dict[str, Any]]], policy: str, trace_km: dict[str, float],
+           best: dict[str, dict[str, Any]] | None = None) -> list[dict[str, Any]]:
+    """The floors of the issue for one policy: a list of ``{floor, row, ok, detail}``.
+    ``best``: row -> metrics of the best constant of the policy's recipe (floor 4). Rows
+    without otd's or the policy's cell are left out."""
     out: list[dict[str, Any]] = []
+    res = {row: runs for row, runs in res.items() if "otd" in runs and policy in runs}
 
     def add(floor: str, row: str, ok: bool, detail: str) -> None:
         out.append({"floor": floor, "row": row, "ok": bool(ok), "detail": detail})
@@ -106,86 +299,101 @@ def floors(res: dict[str, dict[str, dict[str, Any]]], policy: str, trace_km: dic
                   and _num(pol, "wh_per_km") < _num(otd, "wh_per_km"))
             add("3 route yaw and Wh/km", row, ok, f"yaw RMSE {_num(pol, 'yaw_rate_rmse'):.5f} vs "
                 f"{_num(otd, 'yaw_rate_rmse'):.5f}, Wh/km {_num(pol, 'wh_per_km'):.2f} vs {_num(otd, 'wh_per_km'):.2f}")
+    for row, c in (best or {}).items():
+        if row not in res or c is None:
+            continue
+        pol = res[row][policy]
+        if row in CYCLE_FLOOR_ROWS or row.startswith("route_"):
+            factor = 0.99 if row in CYCLE_FLOOR_ROWS else 1.0
+            r = _num(pol, "wh_per_km") / _num(c, "wh_per_km")
+            add("4 beats the best constant", row, r <= factor,
+                f"Wh/km {_num(pol, 'wh_per_km'):.2f} vs the constant's {_num(c, 'wh_per_km'):.2f} (x{r:.4f}, "
+                f"needs <= {factor:g})")
+        elif row == LANE_CHANGE:
+            r = _num(pol, "yaw_rate_rmse") / _num(c, "yaw_rate_rmse")
+            add("4 beats the best constant", row, r <= 0.9,
+                f"yaw RMSE {_num(pol, 'yaw_rate_rmse'):.5f} vs the constant's {_num(c, 'yaw_rate_rmse'):.5f} "
+                f"(x{r:.3f}, needs <= 0.9)")
     return out
 
 
-def _dp_rows(res: dict[str, Any], agents: list[str], old: dict[str, Any] | None = None) -> list[str]:
-    """The oracle's NEDC and WLTC figures and the share of its saving each agent reaches."""
-    from otd_gym.evaluate import evaluate
+# ---------------------------------------------------------------- the report
 
+def _dp_rows(res: dict[str, Any], agents: list[str], best: dict[str, dict[str, Any]]) -> list[str]:
+    """The oracle's NEDC and WLTC figures and the share of its saving each agent reaches."""
+    consts = sorted({r for cells in best.values() for r in cells})
+    cols = [*(f"{r} {CONST_LABEL}" for r in consts), *agents]
     lines = ["", "## Against the `dp` energy limit [ORACLE: knows the whole trace]", "",
-             "| cycle | dp [kJ] | otd [kJ] | " + " | ".join(f"{a} [kJ] (share of dp's saving)" for a in agents) + " |",
-             "|---|---|---|" + "---|" * len(agents)]
-    for row, kw in (("nedc", {"cycle": "nedc"}), ("shared_wltc_3b", {"cycle": str(SHARED_CYCLES / "wltc_3b.csv")})):
-        if row not in res:
+             "| cycle | dp [kJ] | otd [kJ] | " + " | ".join(f"{a} [kJ] (share of dp's saving)" for a in cols) + " |",
+             "|---|---|---|" + "---|" * len(cols)]
+    for row in CYCLE_FLOOR_ROWS:
+        if row not in res or "dp" not in res[row] or "otd" not in res[row]:
             continue
-        dp = (old or {}).get(row, {}).get("dp") or evaluate("dp", "otd_gym/EVCycle-v0", {**kw, "preview": True})["mean"]
-        res[row]["dp"] = {**dp, "oracle": True}
-        e_otd = float(res[row]["otd"]["energy_kJ"])
+        dp = res[row]["dp"]
+        e_otd = _num(res[row]["otd"], "energy_kJ")
         cells = []
-        for a in agents:
-            e = float(res[row][a]["energy_kJ"])
-            share = (e_otd - e) / (e_otd - float(dp["energy_kJ"]))
+        for a in cols:
+            m = best.get(row, {}).get(a[: -len(CONST_LABEL) - 1]) if a.endswith(CONST_LABEL) else res[row].get(a)
+            if m is None:
+                cells.append("pending")
+                continue
+            e = _num(m, "energy_kJ")
+            share = (e_otd - e) / (e_otd - _num(dp, "energy_kJ"))
             cells.append(f"{e:.2f} ({100 * share:.0f} %)")
-        lines.append(f"| {row} | {float(dp['energy_kJ']):.2f} | {e_otd:.2f} | " + " | ".join(cells) + " |")
+        lines.append(f"| {row} | {_num(dp, 'energy_kJ'):.2f} | {e_otd:.2f} | " + " | ".join(cells) + " |")
     return lines
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--runs", default=str(DEFAULT_RUNS))
-    p.add_argument("--agents", default="otd,even,planner,planner-coast",
-                   help="baselines beside the policies (otd first; planner: OTD on the speed profile "
-                        "distilled from dp, agents.planner; planner-coast: the same with its coast head)")
-    p.add_argument("--only", default=None, help="comma-separated row names (default: all)")
-    p.add_argument("--with-dp", action="store_true", help="add the dp oracle on NEDC and WLTC")
-    p.add_argument("--reuse", default=None, metavar="JSON",
-                   help="a judge.json of an earlier run: its cells (row, agent) are taken as they are and "
-                        "only the missing ones run (the runs are deterministic)")
-    p.add_argument("--rerun", default="", metavar="AGENTS",
-                   help="comma-separated agents or policies whose cells run again despite --reuse "
-                        "(one whose code or defaults changed)")
-    args = p.parse_args(argv)
-    old: dict[str, dict[str, Any]] = {}
-    if args.reuse:
-        old = json.loads(Path(args.reuse).read_text())["results"]
-        again = {a for a in args.rerun.split(",") if a}
-        old = {row: {a: m for a, m in cells.items() if a not in again} for row, cells in old.items()}
-    runs_dir = Path(args.runs)
-    policies = {d.name: str(d / "model.zip") for d in sorted(runs_dir.glob("*-seed*")) if (d / "model.zip").is_file()}
-    if not policies:
-        p.error(f"--runs {runs_dir}: no <algo>-seed<k>/model.zip there")
-    baselines = [a for a in args.agents.split(",") if a]
-    if baselines[:1] != ["otd"]:
-        p.error(f"--agents {args.agents!r}: the first agent must be otd (the floors are against it)")
-    scs = rows()
-    if args.only:
-        want = set(args.only.split(","))
-        scs = [s for s in scs if s.name in want]
+def _fig(row: str, m: dict[str, Any] | None) -> str:
+    """A row's own figures: Wh/km / km / yaw RMSE on a trace, energy_kJ_ke / yaw RMSE / peak
+    sideslip / energy_kJ on a manoeuvre."""
+    if m is None:
+        return "pending"
+    dag = " †" if m.get("terminated") else ""
+    if is_trace_row(row):
+        tv = " ✓" if m.get("trace_valid") else " ✗"
+        return (f"{_num(m, 'wh_per_km'):.2f} / {_num(m, 'distance_km'):.4f} / {_num(m, 'yaw_rate_rmse'):.5f}"
+                + tv + dag)
+    return (f"{_num(m, 'energy_kJ_ke'):.2f} / {_num(m, 'yaw_rate_rmse'):.5f} / {_num(m, 'max_abs_sideslip_rad'):.4f}"
+            f" / {_num(m, 'energy_kJ'):.2f}" + dag)
+
+
+def _share_cell(bs: dict[str, Any] | None) -> str:
+    if not bs:
+        return "pending"
+    if not bs.get("steps"):
+        return "no steps"
+    return ", ".join(f"a{i} {100 * lo:.1f} / {100 * hi:.1f}" for i, (lo, hi) in enumerate(zip(bs["low"], bs["high"])))
+
+
+def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str, Any]]], *,
+           baselines: list[str], policies: dict[str, str], recipes: dict[str, Any], runs_dir: Path,
+           cmd: str, seconds: float, pending: list[tuple], with_dp: bool, argv_note: str = "") -> tuple[str, dict]:
+    """JUDGE.md's text and judge.json's object from the cells there are (``pending``: the jobs
+    not run yet)."""
     from otd_gym.scenarios.cycles import load_cycle
 
-    res: dict[str, dict[str, dict[str, Any]]] = {}
-    t0 = time.time()
-    for sc in scs:
-        res[sc.name] = {}
-        for label, agent in [(b, b) for b in baselines] + list(policies.items()):
-            if label in old.get(sc.name, {}):
-                res[sc.name][label] = old[sc.name][label]
+    choice: dict[str, dict[str, dict[str, Any]]] = {}  # row -> recipe -> best_constant(...)
+    best: dict[str, dict[str, Any]] = {}  # row -> recipe -> metrics of its best constant
+    for row, by_recipe in consts.items():
+        for recipe, cells in by_recipe.items():
+            if not cells:
                 continue
-            metrics, _ = run_one(sc, agent)
-            res[sc.name][label] = metrics
-        print(f"  {sc.name:28s} " + " ".join(f"{a}:{_num(m, 'energy_kJ'):.2f}kJ/{_num(m, 'yaw_rate_rmse'):.4f}"
-                                             + ("†" if m.get("terminated") else "")
-                                             for a, m in res[sc.name].items()), flush=True)
+            ch = best_constant(row, cells, res.get(row, {}).get("otd"))
+            choice.setdefault(row, {})[recipe] = ch
+            if ch["best"] is not None:
+                best.setdefault(row, {})[recipe] = {**cells[ch["best"]], "constant": ch["best"]}
     trace_km = {"nedc": load_cycle("nedc").distance_km}
     planners = [b for b in baselines if b.startswith("planner")]  # no RL, judged as the policies are
-    verdicts = {name: floors(res, name, trace_km) for name in [*planners, *policies]}
-    cmd = "python -m agents.judge " + " ".join(argv if argv is not None else __import__("sys").argv[1:])
+    verdicts = {name: floors(res, name, trace_km,
+                             {r: b.get(recipe_of(name)) for r, b in best.items()} if name in policies else None)
+                for name in [*planners, *policies]}
     md = ["# The generalist against OTD", "",
-          f"Generated by `{cmd.strip()}` ({time.time() - t0:.0f} s). One deterministic episode per cell "
+          f"Generated by `{cmd.strip()}` ({seconds:.0f} s). One deterministic episode per cell "
           "(seed 0), the same env and the look-ahead observation (`preview=True`) for every agent; a "
           "terminated run (loss of control) is marked †. Each cell is the one `python -m otd_gym evaluate "
-          "--agent AGENT --env ENV --env-kwargs ... preview=true` prints.", "",
+          "--agent AGENT --env ENV --env-kwargs ... preview=true` prints; a constant's is the one "
+          "`--agent RUN/model.zip --agent-kwargs constant=A0,A1` prints." + argv_note, "",
           "## Policies", "", "| policy | algo | acts as | steps | training [min] |", "|---|---|---|---|---|"]
     for name, zip_path in policies.items():
         cfg = json.loads((Path(zip_path).parent / "config.json").read_text())
@@ -205,42 +413,240 @@ def main(argv: list[str] | None = None) -> int:
     if runs_dir.resolve() == DEFAULT_RUNS.resolve():
         md += ["", "These are the seeds of the reported recipe; the recipes tried before it, their headline "
                "figures and the commit that holds their runs are in `docs/experiments.md`."]
-    md += ["", "## Floors", "", "| policy | floor | rows passed | failed rows |", "|---|---|---|---|"]
+    md += ["", "## Floors", "", "Floor 4 compares each seed with the best constant of its own structure "
+           "(next section) on the rows where that constant has run.", "",
+           "| policy | floor | rows passed | failed rows |", "|---|---|---|---|"]
     for name, v in verdicts.items():
         for floor in dict.fromkeys(x["floor"] for x in v):
             items = [x for x in v if x["floor"] == floor]
             bad = [f"{x['row']} ({x['detail']})" for x in items if not x["ok"]]
             md.append(f"| {name} | {floor} | {sum(x['ok'] for x in items)}/{len(items)} | "
                       f"{'; '.join(bad) if bad else '–'} |")
-    labels = baselines + list(policies)
-    md += ["", "## Every row", "", "Energy [kJ] / Wh/km / yaw-rate RMSE [rad/s] / trace valid (cycles and roads).",
-           "", "| row | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
+    for recipe, (zip_path, low, high) in recipes.items():
+        seeds = [p for p in policies if recipe_of(p) == recipe]
+        box = " × ".join(f"[{a:g}, {b:g}]" for a, b in zip(low, high))
+        md += ["", f"## {recipe}: {CONST_LABEL} beside the seeds", "",
+               f"The recipe's own structure with the policy's output replaced by a constant of its action box "
+               f"{box} (`python -m otd_gym evaluate --agent {_rel(Path(zip_path))} "
+               f"--env ENV --env-kwargs ... preview=true --agent-kwargs constant=A0,A1`): the corners and the centre "
+               f"on every row, the {GRID}-point grid per axis on the floor rows. The best by the row's own criterion: "
+               "on a cycle or a route the lowest Wh/km among the constants that keep control and the trace; on a "
+               "manoeuvre the lowest yaw-rate RMSE among those that keep control with `energy_kJ_ke` (battery energy "
+               "plus the kinetic energy short of the trace's end speed) <= otd's, and beside it the constant of the "
+               "lowest `energy_kJ_ke`.", "",
+               "Cycles and routes: Wh/km / distance [km] / yaw-rate RMSE [rad/s] / trace valid. Manoeuvres: "
+               "energy_kJ_ke [kJ] / yaw-rate RMSE [rad/s] / peak sideslip [rad] / energy [kJ].", "",
+               "| row | constants run (eligible) | best constant (no learning) | lowest energy_kJ_ke constant | "
+               + " | ".join(seeds) + " | otd |", "|---|---|---|---|" + "---|" * len(seeds) + "---|"]
+        for row, runs in res.items():
+            ch = choice.get(row, {}).get(recipe)
+            if ch is None:
+                continue
+            cells = consts[row][recipe]
+            b = "none qualifies" if ch["best"] is None else f"{ch['best']}: {_fig(row, cells[ch['best']])}"
+            le = ch.get("lowest_energy")
+            low_e = "–" if le is None else f"{le}: {_fig(row, cells[le])}"
+            md.append(f"| {row} | {ch['run']} ({ch['eligible']}) | {b} | {low_e} | "
+                      + " | ".join(_fig(row, runs.get(s)) for s in seeds) + f" | {_fig(row, runs.get('otd'))} |")
+        md += ["", f"### {recipe}: the seeds' outputs at the bounds of the action box", "",
+               f"Per seed and output a*i*, the share of steps [%] at which the policy's own output (before the "
+               f"residual maps it onto the car) is within {BOUND_TOL:g} of the low / the high bound of its box.", "",
+               "| row | " + " | ".join(seeds) + " |", "|---|" + "---|" * len(seeds)]
+        for row, runs in res.items():
+            md.append(f"| {row} | " + " | ".join(_share_cell((runs.get(s) or {}).get("bound_share"))
+                                                for s in seeds) + " |")
+    labels = [*baselines, *(f"{r} {CONST_LABEL}" for r in recipes), *policies]
+    md += ["", "## Every row", "", "Energy [kJ] / Wh/km (cycles and roads) or energy_kJ_ke [kJ] (manoeuvres: "
+           "`ke` plus the kinetic energy short of the trace's end speed) / yaw-rate RMSE [rad/s] / trace valid "
+           f"(cycles and roads). The {CONST_LABEL} column is each recipe's best constant on the row (named in "
+           "brackets).", "", "| row | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
     for row, runs in res.items():
         cells = []
         for a in labels:
-            m = runs[a]
-            tv = "" if not row.startswith(TRACE_ROWS) else \
-                (" ✓" if m.get("trace_valid") else " ✗")
-            cells.append(f"{_num(m, 'energy_kJ'):.2f} / {_num(m, 'wh_per_km'):.1f} / {_num(m, 'yaw_rate_rmse'):.4f}{tv}"
-                         + (" †" if m.get("terminated") else ""))
+            if a.endswith(CONST_LABEL):
+                m = best.get(row, {}).get(a[: -len(CONST_LABEL) - 1])
+            else:
+                m = runs.get(a)
+            if m is None:
+                cells.append("pending")
+                continue
+            mid = f"{_num(m, 'wh_per_km'):.1f}" if is_trace_row(row) else f"ke {_num(m, 'energy_kJ_ke'):.2f}"
+            tv = "" if not is_trace_row(row) else (" ✓" if m.get("trace_valid") else " ✗")
+            cells.append(f"{_num(m, 'energy_kJ'):.2f} / {mid} / {_num(m, 'yaw_rate_rmse'):.4f}{tv}"
+                         + (" †" if m.get("terminated") else "") + (f" {m['constant']}" if "constant" in m else ""))
         md.append(f"| {row} | " + " | ".join(cells) + " |")
     md += ["", "## Drive quality (SAE J2951) beside energy, whole NEDC", "",
            "| agent | energy [kJ] | er_pct | dr_pct | eer_pct | ascr_pct | iwr_pct | rmsse_kmh |",
            "|---|---|---|---|---|---|---|---|"]
     if "nedc" in res:
         for a in labels:
-            m = res["nedc"][a]
-            md.append(f"| {a} | {_num(m, 'energy_kJ'):.2f} | "
-                      + " | ".join(f"{_num(m, k):+.2f}" for k in J2951_KEYS) + " |")
-    if args.with_dp:
-        md += _dp_rows(res, planners + list(policies), old)
+            m = best.get("nedc", {}).get(a[: -len(CONST_LABEL) - 1]) if a.endswith(CONST_LABEL) \
+                else res["nedc"].get(a)
+            if m is not None:
+                md.append(f"| {a} | {_num(m, 'energy_kJ'):.2f} | "
+                          + " | ".join(f"{_num(m, k):+.2f}" for k in J2951_KEYS) + " |")
+    if with_dp:
+        md += _dp_rows(res, planners + list(policies), best)
+    if pending:
+        count: dict[str, dict[str, int]] = {}
+        for job in pending:
+            kind = "constants" if job[0] == "const" else ("dp" if job[0] == "dp" else job[2])
+            count.setdefault(job[1], {}).setdefault(kind, 0)
+            count[job[1]][kind] += 1
+        md += ["", "## Pending cells", "", f"{len(pending)} cells have not run yet (the figures above leave them "
+               "out); `python -m agents.judge --reuse " + _rel(runs_dir / "judge.json")
+               + (" --with-dp" if with_dp else "") + "` runs them (and only them).", "",
+               "| row | pending |", "|---|---|"]
+        for row, c in count.items():
+            md.append(f"| {row} | " + ", ".join(f"{k} ×{n}" for k, n in c.items()) + " |")
     md.append("")
-    (runs_dir / "JUDGE.md").write_text("\n".join(md))
-    from otd_gym.evaluate import to_jsonable
+    obj = {"command": cmd, "results": res, "constants": consts,
+           "best_constants": choice, "floors": verdicts,
+           "pending": [[j[0], j[1], j[2], constant_key(j[4]) if j[0] == "const" else None] for j in pending]}
+    return "\n".join(md), obj
 
-    (runs_dir / "judge.json").write_text(json.dumps(to_jsonable({"command": cmd, "results": res, "floors": verdicts}),
-                                                    indent=1) + "\n")
-    print("\n".join(md))
+
+def _rel(p: Path) -> str:
+    try:
+        return str(p.resolve().relative_to(ROOT))
+    except ValueError:
+        return str(p)
+
+
+# ---------------------------------------------------------------- the command
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--runs", default=str(DEFAULT_RUNS))
+    p.add_argument("--agents", default="otd,even,planner,planner-coast",
+                   help="baselines beside the policies (otd first; planner: OTD on the speed profile "
+                        "distilled from dp, agents.planner; planner-coast: the same with its coast head)")
+    p.add_argument("--only", default=None, help="comma-separated row names (default: all); with --reuse the "
+                                                "file's other rows are kept as they are")
+    p.add_argument("--with-dp", action="store_true", help="add the dp oracle on NEDC and WLTC")
+    p.add_argument("--no-constants", action="store_true",
+                   help="run no constant of the recipes' action boxes (reused ones are still shown)")
+    p.add_argument("--reuse", default=None, metavar="JSON",
+                   help="a judge.json of an earlier run: its cells (row, agent; row, recipe, constant) are taken "
+                        "as they are and only the missing ones run (the runs are deterministic)")
+    p.add_argument("--rerun", default="", metavar="AGENTS",
+                   help="comma-separated agents or policies whose cells run again despite --reuse "
+                        "(one whose code or defaults changed); 'constants' for every constant's cell")
+    p.add_argument("--skip-missing", action="store_true",
+                   help="run nothing: write JUDGE.md/judge.json from the --reuse cells, listing the missing ones")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="worker processes for the cells (default 1: the cells run one after another here)")
+    args = p.parse_args(argv)
+    if args.jobs < 1:
+        p.error(f"--jobs {args.jobs}: at least 1")
+    old: dict[str, dict[str, Any]] = {}
+    old_consts: dict[str, dict[str, dict[str, Any]]] = {}
+    again = {a for a in args.rerun.split(",") if a}
+    if args.reuse:
+        data = json.loads(Path(args.reuse).read_text())
+        old, old_consts = data["results"], data.get("constants", {})
+    runs_dir = Path(args.runs)
+    policies = {d.name: str(d / "model.zip") for d in sorted(runs_dir.glob("*-seed*")) if (d / "model.zip").is_file()}
+    if not policies:
+        p.error(f"--runs {runs_dir}: no <algo>-seed<k>/model.zip there")
+    baselines = [a for a in args.agents.split(",") if a]
+    if baselines[:1] != ["otd"]:
+        p.error(f"--agents {args.agents!r}: the first agent must be otd (the floors are against it)")
+    # one set of constants per recipe, on its first seed's run (the weights are not used)
+    recipes: dict[str, tuple[str, np.ndarray, np.ndarray]] = {}
+    for name, zip_path in policies.items():
+        if recipe_of(name) not in recipes:
+            recipes[recipe_of(name)] = (zip_path, *recipe_box(zip_path))
+    scs = rows()
+    known = [s.name for s in scs]
+    if args.only:
+        want = set(args.only.split(","))
+        unknown = sorted(want - set(known))
+        if unknown:
+            p.error(f"--only: unknown rows {unknown}; allowed: {','.join(known)}")
+        scs = [s for s in scs if s.name in want]
+    selected = {s.name for s in scs}
+    kept = [r for r in old if r not in selected] if args.only else []  # --only with --reuse: the others stay
+    order = [r for r in known if r in selected or r in kept] + [r for r in kept if r not in known]
+    res: dict[str, dict[str, Any]] = {r: dict(old[r]) if r in kept else {} for r in order}
+    consts: dict[str, dict[str, dict[str, Any]]] = {r: {k: dict(v) for k, v in old_consts.get(r, {}).items()}
+                                                    if r in kept else {} for r in order}
+    jobs: list[tuple] = []
+    for sc in scs:
+        row, have = sc.name, old.get(sc.name, {})
+        for label, agent in [(b, b) for b in baselines] + list(policies.items()):
+            cell = have.get(label)
+            # a cell of an older judge: the same figures, but without what the judge now records
+            stale = cell is not None and ((label in policies and "bound_share" not in cell)
+                                          or (not is_trace_row(row) and "energy_kJ_ke" not in cell))
+            if cell is not None and label not in again:
+                res[row][label] = cell  # shown until its rerun replaces it
+            if cell is None or label in again or stale:
+                jobs.append(("cell", row, label, agent, label in policies))
+        if "dp" in have:
+            res[row]["dp"] = have["dp"]
+        elif args.with_dp and row in CYCLE_FLOOR_ROWS:
+            jobs.append(("dp", row, "dp", "dp", None))
+        for recipe, (zip_path, low, high) in recipes.items():
+            got = old_consts.get(row, {}).get(recipe, {})
+            redo = "constants" in again or recipe in again
+            for c in constant_set(low, high, is_floor_row(row)):
+                k = constant_key(c)
+                if k in got and not redo:
+                    consts[row].setdefault(recipe, {})[k] = got[k]
+                elif not args.no_constants:
+                    jobs.append(("const", row, recipe, zip_path, c))
+    cmd = "python -m agents.judge " + " ".join(argv if argv is not None else sys.argv[1:])
+    t0 = time.time()
+
+    def write(pending: list[tuple]) -> str:
+        note = "" if not kept else (f" Rows outside `--only` are the cells of `{_rel(Path(args.reuse))}` as they were.")
+        md, obj = report(res, consts, baselines=baselines, policies=policies, recipes=recipes, runs_dir=runs_dir,
+                         cmd=cmd, seconds=time.time() - t0, pending=pending, with_dp=args.with_dp, argv_note=note)
+        from otd_gym.evaluate import to_jsonable
+
+        (runs_dir / "JUDGE.md").write_text(md)
+        tmp = runs_dir / "judge.json.tmp"
+        tmp.write_text(json.dumps(to_jsonable(obj), indent=1) + "\n")
+        tmp.replace(runs_dir / "judge.json")
+        return md
+
+    def store(job: tuple, m: dict[str, Any], dt: float) -> None:
+        kind, row, label = job[0], job[1], job[2]
+        if kind == "const":
+            consts[row].setdefault(label, {})[constant_key(job[4])] = m
+            label = f"{label} constant={constant_key(job[4])}"
+        else:
+            res[row][label] = m
+        print(f"  {row:24s} {label:40s} {dt:7.1f} s  energy {_num(m, 'energy_kJ'):.2f} kJ, ke "
+              f"{_num(m, 'energy_kJ_ke'):.2f}, Wh/km {_num(m, 'wh_per_km'):.2f}, yaw {_num(m, 'yaw_rate_rmse'):.5f}"
+              + (" †" if m.get("terminated") else "") + ("" if m.get("trace_valid", True) else " trace ✗"), flush=True)
+
+    todo = [] if args.skip_missing else list(jobs)
+    print(f"judge: {len(todo)} cells to run ({sum(j[0] == 'const' for j in todo)} constants), "
+          f"{len(jobs) - len(todo)} left pending, {args.jobs} process(es)", flush=True)
+    left = list(todo)
+    if args.jobs == 1:
+        for job in todo:
+            t = time.time()
+            m = _do(job)
+            left.remove(job)
+            store(job, m, time.time() - t)
+            write(left)
+    elif todo:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=args.jobs, mp_context=mp.get_context("spawn")) as pool:
+            t = time.time()
+            futs = {pool.submit(_do, job): job for job in todo}
+            for f in as_completed(futs):
+                job = futs[f]
+                left.remove(job)
+                store(job, f.result(), time.time() - t)
+                write(left)
+    md = write(jobs if args.skip_missing else left)
+    print(md)
     return 0
 
 

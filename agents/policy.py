@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import warnings
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +51,10 @@ class SB3Agent:
         self.constant = constant
         if constant is not None:
             self.name = f"{name} constant=({','.join(f'{c:g}' for c in constant)}) (no learning)"
+        # an optional observer of the policy's own output (before the residual maps it onto
+        # the car): called with ``a_pol`` at every predict; it changes nothing (agents.judge
+        # records the share of steps at the bounds of the action box with it)
+        self.on_output: Callable[[np.ndarray], None] | None = None
         self._res = None
         if residual.active:
             from agents.residual import Residual
@@ -84,6 +89,8 @@ class SB3Agent:
         else:
             a_pol, state = self.model.predict(self.normalize_obs(pol_obs), state=state,
                                               episode_start=episode_start, deterministic=deterministic)
+        if self.on_output is not None:
+            self.on_output(np.array(a_pol, dtype=float))
         if self._res is None:
             return a_pol, state
         return self._res.act(obs, a_pol), state

@@ -54,3 +54,180 @@ def test_report_rewrites_only_the_generalist_section(tmp_path):
     text = (tmp_path / "REPORT.md").read_text()
     assert text.startswith("# Trained policies against OTD\n\n## EVCycle-v0\n\nrows\n\n## Generalist: ")
     assert text.count("## Generalist: ") == 1 and "### Floors" in text
+
+
+# ---------------------------------------------------------------- the constant ablation (issue 24)
+
+import json  # noqa: E402
+import shutil  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from agents import judge as J  # noqa: E402
+
+RUN = Path(__file__).resolve().parents[2] / "agents" / "trained" / "generalist" / "sac_gripnoke-seed0"
+CORNERS_CENTRE = {(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0), (0.0, 0.0)}
+
+
+def test_constants_are_the_corners_and_the_centre_and_the_grid_on_floor_rows():
+    low, high = [-1.0, -1.0], [1.0, 1.0]
+    assert J.constant_set(low, high, floor_row=False) == [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0),
+                                                          (0.0, 0.0)]
+    grid = J.constant_set(low, high, floor_row=True)
+    axis = (-1.0, -0.5, 0.0, 0.5, 1.0)
+    assert set(grid) == {(a, b) for a in axis for b in axis} and len(grid) == 25
+    assert set(grid[:5]) == CORNERS_CENTRE  # the corners and the centre run first
+    assert J.constant_key((0.0, -0.5)) == "(0,-0.5)" and J.constant_key((-0.0, 1.0)) == "(0,1)"
+    # more than two outputs: no grid, 2**n corners and the centre
+    assert len(J.constant_set([-1] * 3, [1] * 3, floor_row=True)) == 9
+    assert [r for r in ("nedc", "shared_wltc_3b", "lane_change_mu055", "route_urban", "route_rural",
+                        "route_motorway", "lane_change_mu08", "shared_nedc", "dlc_iso3888_1_60")
+            if J.is_floor_row(r)] == ["nedc", "shared_wltc_3b", "lane_change_mu055", "route_urban", "route_rural",
+                                      "route_motorway"]
+
+
+def test_the_committed_recipe_has_a_two_output_box():
+    low, high = J.recipe_box(RUN / "model.zip")
+    assert low.tolist() == [-1.0, -1.0] and high.tolist() == [1.0, 1.0]
+
+
+def c(whkm=100.0, yaw=0.01, ke=25.0, valid=True, term=False):
+    return {"wh_per_km": whkm, "yaw_rate_rmse": yaw, "energy_kJ_ke": ke, "trace_valid": valid, "terminated": term,
+            "energy_kJ": ke - 1.0}
+
+
+def test_the_best_constant_is_the_best_by_the_rows_own_criterion():
+    cells = {"(-1,-1)": c(whkm=95, valid=False), "(-1,1)": c(whkm=96, term=True), "(0,-1)": c(whkm=101, yaw=0.001),
+             "(0,0)": c(whkm=100, yaw=0.02)}
+    b = J.best_constant("nedc", cells, c(whkm=104))  # Wh/km among those that keep control and the trace
+    assert b["best"] == "(0,0)" and b["eligible"] == 2 and b["run"] == 4 and "lowest_energy" not in b
+    assert J.best_constant("route_urban", cells, None)["best"] == "(0,0)"
+    assert J.best_constant("shared_wltc_3b", {"(1,1)": c(valid=False)}, None)["best"] is None
+    # a manoeuvre: the lowest yaw RMSE among those with energy_kJ_ke <= otd's; the lowest energy beside it
+    cells = {"(-1,1)": c(yaw=0.005, ke=26.4), "(-1,-0.5)": c(yaw=0.009, ke=25.2), "(-1,-1)": c(yaw=0.0125, ke=24.3),
+             "(0,1)": c(yaw=0.001, ke=20.0, term=True), "(-0.5,-0.5)": c(yaw=0.0092, ke=25.6)}
+    b = J.best_constant("lane_change_mu055", cells, c(ke=25.67, yaw=0.0126))
+    assert b["best"] == "(-1,-0.5)" and b["lowest_energy"] == "(-1,-1)" and b["eligible"] == 3
+    assert J.best_constant("lane_change_mu055", cells, c(ke=20.0))["best"] is None
+    assert J.best_constant("lane_change_mu055", cells, None)["best"] == "(-1,1)"  # otd's unknown: every one
+
+
+def test_bound_share_per_output():
+    out = np.array([[-1.0, 1.0], [-0.96, 0.2], [-0.94, 0.951], [0.0, -1.0]])
+    s = J.bound_share(out, [-1, -1], [1, 1])
+    assert s["steps"] == 4 and s["low"] == [0.5, 0.25] and s["high"] == [0.0, 0.5]
+    s = J.bound_share([np.array([[1.0, -1.0]])] * 3, [-1, -1], [1, 1])  # one (1, n) array per step
+    assert s["low"] == [0.0, 1.0] and s["high"] == [1.0, 0.0]
+    assert J.bound_share(np.zeros((0, 2)), [-1, -1], [1, 1])["steps"] == 0
+
+
+def test_floor_4_compares_with_the_best_constant():
+    res = {"nedc": {"otd": m(4000, whkm=104), "pol": m(3900, whkm=101, dist=11.0)},
+           "lane_change_mu055": {"otd": m(26, yaw=0.0126), "pol": m(25.9, yaw=0.0085, speed=0.5)},
+           "route_urban": {"otd": m(whkm=113, yaw=0.0012), "pol": m(whkm=109, yaw=0.0010)}}
+    best = {"nedc": m(whkm=102), "lane_change_mu055": m(yaw=0.009), "route_urban": m(whkm=108.5)}
+    v = {(x["floor"], x["row"]): x["ok"] for x in floors(res, "pol", {"nedc": 11.0}, best)}
+    assert v[("4 beats the best constant", "nedc")] is False  # 101 > 0.99 x 102
+    assert v[("4 beats the best constant", "lane_change_mu055")] is False  # 0.0085 > 0.9 x 0.009
+    assert v[("4 beats the best constant", "route_urban")] is False
+    best = {"nedc": m(whkm=103), "lane_change_mu055": m(yaw=0.0095), "route_urban": m(whkm=109)}
+    v = {(x["floor"], x["row"]): x["ok"] for x in floors(res, "pol", {"nedc": 11.0}, best)}
+    assert all(ok for (f, _), ok in v.items() if f.startswith("4"))
+    assert len([f for f, _ in v if f.startswith("4")]) == 3
+
+
+def _runs(tmp_path: Path, seeds=(0, 1)) -> Path:
+    runs = tmp_path / "runs"
+    for k in seeds:
+        d = runs / f"sac_gripnoke-seed{k}"
+        d.mkdir(parents=True)
+        shutil.copy(RUN / "config.json", d / "config.json")
+        (d / "model.zip").write_bytes(b"")  # the episodes are faked: no model is read
+    return runs
+
+
+def test_the_judge_runs_the_constants_of_each_row_once_and_reuses_them(tmp_path, monkeypatch):
+    ran: list[tuple] = []
+
+    def fake(job):
+        ran.append(job)
+        if job[0] == "const":
+            a0, a1 = job[4]
+            return {"energy_kJ": 20.0 + a0, "energy_kJ_ke": 25.0 + a0 - a1, "wh_per_km": 100.0 + a0 + a1 ** 2,
+                    "yaw_rate_rmse": 0.01 - 0.002 * a1, "trace_valid": True, "terminated": False, "distance_km": 11.0}
+        out = {"energy_kJ": 21.0, "energy_kJ_ke": 25.5, "wh_per_km": 101.0, "yaw_rate_rmse": 0.006,
+               "trace_valid": True, "terminated": False, "distance_km": 11.0, "speed_rmse_kmh": 0.5,
+               "max_abs_sideslip_rad": 0.01}
+        if job[4] is True:  # a policy: its outputs recorded
+            out["bound_share"] = J.bound_share([[-1.0, 1.0]] * 3 + [[0.0, 0.0]], [-1, -1], [1, 1])
+        return out
+
+    monkeypatch.setattr(J, "_do", fake)
+    runs = _runs(tmp_path)
+    only = "lane_change_mu08,lane_change_mu055,nedc"
+    assert J.main(["--runs", str(runs), "--agents", "otd", "--only", only]) == 0
+    const = [j for j in ran if j[0] == "const"]
+    per_row = {r: {j[4] for j in const if j[1] == r} for r in only.split(",")}
+    assert per_row["lane_change_mu08"] == CORNERS_CENTRE  # one recipe: its constants once, not per seed
+    assert len(per_row["lane_change_mu055"]) == 25 and len(per_row["nedc"]) == 25
+    assert {j[2] for j in ran if j[0] == "cell"} == {"otd", "sac_gripnoke-seed0", "sac_gripnoke-seed1"}
+    assert len(ran) == 5 + 25 + 25 + 3 * 3
+    data = json.loads((runs / "judge.json").read_text())
+    b = data["best_constants"]
+    assert b["nedc"]["sac_gripnoke"]["best"] == "(-1,0)"  # the lowest Wh/km: 100 - 1 + 0
+    assert b["lane_change_mu055"]["sac_gripnoke"]["best"] == "(-1,1)"  # ke 23 <= 25.5, the lowest yaw
+    assert data["pending"] == []
+    md = (runs / "JUDGE.md").read_text()
+    assert "sac_gripnoke constant (no learning)" in md and "a0 75.0 / 0.0, a1 0.0 / 75.0" in md
+    assert "4 beats the best constant" in md
+    # a rerun pays only the new cells: a row added, the others' cells (constants too) reused and kept
+    ran.clear()
+    reuse = tmp_path / "old.json"
+    shutil.copy(runs / "judge.json", reuse)
+    assert J.main(["--runs", str(runs), "--agents", "otd", "--only", "route_urban", "--reuse", str(reuse)]) == 0
+    assert {j[1] for j in ran} == {"route_urban"} and len(ran) == 3 + 25
+    data = json.loads((runs / "judge.json").read_text())
+    assert set(data["results"]) == {*only.split(","), "route_urban"}
+    assert len(data["constants"]["nedc"]["sac_gripnoke"]) == 25
+    ran.clear()
+    shutil.copy(runs / "judge.json", reuse)
+    assert J.main(["--runs", str(runs), "--agents", "otd", "--only", only + ",route_urban", "--reuse",
+                   str(reuse)]) == 0
+    assert ran == []
+    # an older judge's policy cell (no recorded outputs) runs again; --skip-missing only lists it
+    old = json.loads(reuse.read_text())
+    del old["results"]["nedc"]["sac_gripnoke-seed1"]["bound_share"]
+    del old["constants"]["nedc"]["sac_gripnoke"]["(0.5,0.5)"]
+    reuse.write_text(json.dumps(old))
+    assert J.main(["--runs", str(runs), "--agents", "otd", "--only", "nedc", "--reuse", str(reuse),
+                   "--skip-missing"]) == 0
+    assert ran == []
+    data = json.loads((runs / "judge.json").read_text())
+    assert sorted(map(tuple, data["pending"])) == [("cell", "nedc", "sac_gripnoke-seed1", None),
+                                                   ("const", "nedc", "sac_gripnoke", "(0.5,0.5)")]
+    assert "## Pending cells" in (runs / "JUDGE.md").read_text()
+    assert J.main(["--runs", str(runs), "--agents", "otd", "--only", "nedc", "--reuse", str(reuse)]) == 0
+    assert sorted((j[0], j[2]) for j in ran) == [("cell", "sac_gripnoke-seed1"), ("const", "sac_gripnoke")]
+
+
+def test_the_judge_end_to_end_on_one_cheap_row(tmp_path):
+    """About 20 s on a loaded 2-core machine: 7 episodes of a 5 s manoeuvre, most of it loading."""
+    runs = tmp_path / "runs"
+    (runs / RUN.name).mkdir(parents=True)
+    for f in ("config.json", "model.zip", "normalization.npz"):
+        shutil.copy(RUN / f, runs / RUN.name / f)
+    assert J.main(["--runs", str(runs), "--agents", "otd", "--only", "lane_change_mu08"]) == 0
+    data = json.loads((runs / "judge.json").read_text())
+    row = data["results"]["lane_change_mu08"]
+    assert set(data["constants"]["lane_change_mu08"]["sac_gripnoke"]) == {J.constant_key(x) for x in CORNERS_CENTRE}
+    share = row[RUN.name]["bound_share"]
+    assert share["steps"] == 250 and len(share["low"]) == 2  # one output per step of the 5 s manoeuvre
+    # recording changes nothing: the policy's figures are those of a plain episode
+    from otd_gym.scenario_table import run_one
+
+    plain, _ = run_one(J._scenarios()["lane_change_mu08"], str(runs / RUN.name / "model.zip"))
+    assert row[RUN.name]["energy_kJ"] == pytest.approx(plain["energy_kJ"], rel=1e-12)
+    assert row[RUN.name]["yaw_rate_rmse"] == pytest.approx(plain["yaw_rate_rmse"], rel=1e-12)
+    assert data["best_constants"]["lane_change_mu08"]["sac_gripnoke"]["best"] is not None
