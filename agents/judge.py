@@ -515,6 +515,14 @@ def _rel(p: Path) -> str:
 
 # ---------------------------------------------------------------- the command
 
+def _executor(jobs: int) -> Any:
+    """The worker processes of ``--jobs`` (spawned: each imports the project afresh)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--runs", default=str(DEFAULT_RUNS))
@@ -634,10 +642,9 @@ def main(argv: list[str] | None = None) -> int:
             store(job, m, time.time() - t)
             write(left)
     elif todo:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import as_completed
 
-        with ProcessPoolExecutor(max_workers=args.jobs, mp_context=mp.get_context("spawn")) as pool:
+        with _executor(args.jobs) as pool:
             t = time.time()
             futs = {pool.submit(_do, job): job for job in todo}
             for f in as_completed(futs):

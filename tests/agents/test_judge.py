@@ -210,6 +210,16 @@ def test_the_judge_runs_the_constants_of_each_row_once_and_reuses_them(tmp_path,
     assert "## Pending cells" in (runs / "JUDGE.md").read_text()
     assert J.main(["--runs", str(runs), "--agents", "otd", "--only", "nedc", "--reuse", str(reuse)]) == 0
     assert sorted((j[0], j[2]) for j in ran) == [("cell", "sac_gripnoke-seed1"), ("const", "sac_gripnoke")]
+    # --jobs N: the same cells through a pool (threads here, worker processes in use)
+    from concurrent.futures import ThreadPoolExecutor
+
+    monkeypatch.setattr(J, "_executor", lambda n: ThreadPoolExecutor(max_workers=n))
+    ran.clear()
+    assert J.main(["--runs", str(runs), "--agents", "otd", "--only", "lane_change_mu08,route_urban",
+                   "--jobs", "2"]) == 0
+    assert len(ran) == 3 + 5 + 3 + 25
+    data = json.loads((runs / "judge.json").read_text())
+    assert data["pending"] == [] and len(data["constants"]["route_urban"]["sac_gripnoke"]) == 25
 
 
 def test_the_judge_end_to_end_on_one_cheap_row(tmp_path):
