@@ -7,22 +7,38 @@ T_RL, T_RR)`` [N m] (at the wheel, after the reducer) with move blocking; the fi
 block is applied (receding horizon). It reads only the observation, decoded to SI with
 the env's scales (:func:`otd_gym.envs.spaces.decode`), like every baseline.
 
-Prediction model (re-linearised each step)
-------------------------------------------
-Lateral velocity ``v`` [m/s] and yaw rate ``r`` [rad/s] at the measured speed ``u`` [m/s],
-with effective axle cornering stiffnesses ``Cf``, ``Cr`` [N/rad]::
+Prediction model (re-linearised each step along a nonlinear nominal)
+--------------------------------------------------------------------
+Lateral velocity ``v`` [m/s] and yaw rate ``r`` [rad/s] at the measured speed ``u`` [m/s]
+(single track, the axle forces ``Ff``, ``Fr`` [N] the sums of their two tyres')::
 
-    m v' = -(Cf + Cr)/u v + ((b Cr - a Cf)/u - m u) r + Cf delta
-    Iz r' = (b Cr - a Cf)/u v - (a^2 Cf + b^2 Cr)/u r + a Cf delta + M_z
+    m v'  = Ff + Fr - m u r,        Iz r' = a Ff - b Fr + M_z
+    alpha_f = delta - (v + a r) / u,  alpha_r = -(v - b r) / u
     M_z  = B / (2 r_w) (-T_FL + T_FR - T_RL + T_RR)                      (paper eq. 18)
 
-``Cf``, ``Cr`` are the secant stiffnesses ``sum_i Fy_i(alpha_i) / alpha_i`` of the Magic
-Formula (paper eq. 15, ``D = mu Fz``, ``B = B_y0 / mu``) at the observed slip angles and
-loads (the small-angle slope ``B C D`` when ``alpha ~ 0``): they fall as the tyres near
-their peak, which is what the linearisation must see on a low-mu road. Each step of the
-horizon is discretised exactly (zero-order hold, matrix exponential); the steer ``delta``
-over the horizon is the observation's preview (now, 0.25 s, 0.5 s ahead, linear between,
-held after), taken at each prediction step's midpoint.
+Each tyre's lateral force is the plant's own: the combined-slip Magic Formula (paper eq.
+15, :func:`otd_gym.physics.tyre.combined_forces`) with the road's friction under that
+wheel as the car reads it (``mu_FL..RR``: ``D = mu Fz``, ``B = B_0 / mu``), its observed
+load and slip ratio, and its axle's slip angle plus the offset between its observed slip
+angle and the axle's single-track angle now (track width, the atan), held over the
+horizon. The small-angle stiffness ``B C D = B_0 C Fz`` does not depend on mu; the road
+sets where the force stops growing (a peak at about ``0.4 x`` the dry slip angle on mu
+0.4). A model linearised once at the measured slip angles (the secant or tangent there,
+held over the horizon) does not see that: entering a lane change on mu 0.4 it predicts the
+linear car's yaw-rate gain, far beyond the ``mu g / u`` the reference saturates at, and
+answers with a counter-moment the tyres never need (yaw-rate RMSE 0.0460 rad/s against
+OTD's 0.0321 at 50 km/h).
+
+So each step first integrates the nonlinear model over the horizon (Heun, substeps of
+at most 5 ms) under the steer preview and the previous plan's yaw moment
+(:meth:`MPC.nominal_moment`, one control step on; zero before the first solution), and
+then linearises it about that nominal trajectory, at the midpoint of each prediction
+step ``k``: tangent stiffnesses ``Cf,k = dFf/dalpha_f``, ``Cr,k`` (central difference,
+floored at 0 beyond the peak) and the affine rest, so that ``(v, r)' = A_k (v, r) +
+b_M M_z + g_k`` reproduces the nonlinear rates at the nominal point. Each step is
+discretised exactly (zero-order hold of ``M_z`` and of the constant ``g_k``, matrix
+exponential). The steer ``delta`` over the horizon is the observation's preview (now,
+0.25 s, 0.5 s ahead, linear between, held after).
 
 Longitudinal balance (rotating wheels in ``m_eq = m + 4 J_w / r_w^2``)::
 
@@ -76,16 +92,21 @@ Hard limits, every block:
 * the motor envelope at the observed wheel speed, converted to wheel torque as
   :meth:`baselines.base.Baseline.to_action` applies it:
   ``-T_gen beta_g / eta_g <= T_i <= T_max beta_g eta_g``;
-* each wheel's friction circle ``Fx^2 + Fy^2 <= (mu Fz)^2`` (paper eq. 21), as the inner
-  regular ``n_facets``-gon with vertices at ``(+-mu Fz, 0)``:
+* each wheel's friction circle ``Fx^2 + Fy^2 <= (mu Fz)^2`` (paper eq. 21). In the applied
+  block (block 0) the lateral force is the OTD estimate ``Fy`` (measured ``a_y`` split over
+  the axles by the static moment balance, over an axle's wheels by load;
+  :func:`baselines.otd.otd_problem`), so the circle itself is the bound there:
+  ``|Fx| <= sqrt((mu Fz)^2 - Fy^2) + s_i``, ``Fx = T_i / r_w`` (as OTD bounds it). In the
+  later blocks ``Fy`` is the estimate plus the model's predicted change of the axle
+  force (the affine tyre model of the step before the block, at its end, less the
+  forces now), affine in the torques of earlier blocks, and the circle is the inner
+  regular ``n_facets``-gon with vertices at ``(+-mu Fz, 0)`` and ``(0, +-mu Fz)``:
   ``cos(th_j) Fx + sin(th_j) Fy <= mu Fz cos(pi / n_facets) + s_i``,
-  ``th_j = pi/n_facets + 2 pi j / n_facets``, ``Fx = T_i / r_w``. ``Fy`` is the OTD
-  estimate (measured ``a_y`` split over the axles by the static moment balance, over an
-  axle's wheels by load; :func:`baselines.otd.otd_problem`) plus the model's predicted
-  change of the axle force, ``dFy_f = Cf (d delta - (dv + a dr) / u)``,
-  ``dFy_r = -Cr (dv - b dr) / u``, affine in the torques of earlier blocks. The slack
+  ``th_j = pi/n_facets + 2 pi j / n_facets``. Its default of 16 sides matters on low mu,
+  where the tyres work near the lateral vertex: at ``Fy = 0.95 mu Fz`` the circle leaves
+  ``|Fx| <= 0.31 mu Fz``, the 8-gon 0.12 and the 16-gon 0.25. The slack
   ``s_i >= 0`` (priced ``rho`` per N) keeps the QP feasible when the lateral force alone
-  already exceeds the polygon. The applied block is then clipped to the polygon without
+  already exceeds the limit. The applied block is then clipped to the circle without
   slack at the estimated ``Fy`` and to the envelope (:meth:`MPC.applied_bounds`), so the
   hard limits hold whatever the solver's accuracy.
 
@@ -117,6 +138,7 @@ from otd_gym.control.economy import economy_split, economy_torques_nb
 from otd_gym.control.reference import U_MIN_CONTROL, desired_motion, reference_vector
 from otd_gym.envs import spaces as S
 from otd_gym.params import G
+from otd_gym.physics.tyre import combined_forces
 
 T_SCALE = 100.0  # [N m] torque unit of the QP's variables (conditioning)
 P_SCALE = 1000.0  # [W] power unit of the epigraph variables
@@ -128,12 +150,13 @@ HADAMARD = 0.5 * np.array([[1.0, -1.0, 1.0, -1.0], [1.0, 1.0, 1.0, 1.0], [1.0, -
 # layout of the kernel's input vector ``x`` (what the observation gives, SI)
 X_U, X_BETA, X_R, X_AY, X_TD, X_REGEN, X_FDIST, X_HASPREV = range(8)
 X_TPREV, X_FZ, X_MU, X_OMEGA, X_TMAX, X_TGEN, X_ALPHA = 8, 12, 16, 20, 24, 28, 32
-X_STEER, X_SREF = 36, 39
-N_X = 43
+X_STEER, X_SREF, X_KAPPA = 36, 39, 43
+N_X = 47
 # layout of the constants vector ``c``
 (K_M, K_IZ, K_A, K_B, K_RW, K_MEQ, K_CDA, K_FROLL, K_GEAR, K_ETA, K_BY, K_CY, K_EY, K_KCU,
- K_HCURV, K_TRACK, K_QR, K_QB, K_QU, K_QTD, K_LAM, K_QDT, K_RHO, K_UMIN) = range(24)
-N_K = 24
+ K_HCURV, K_TRACK, K_QR, K_QB, K_QU, K_QTD, K_LAM, K_QDT, K_RHO, K_UMIN, K_BX, K_CX,
+ K_EX) = range(27)
+N_K = 27
 # layout of the kernel's ``info`` output
 I_LO, I_HI, I_TE, I_CAP, I_FY, I_CF, I_CR, I_FRES = 0, 4, 8, 12, 16, 20, 21, 22
 N_INFO = 23
@@ -163,6 +186,53 @@ def _expm4(a: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def _interp(t: float, xs: np.ndarray, ys: np.ndarray) -> float:
+    """``ys`` at ``t``, linear between the ``xs``, held outside."""
+    if t <= xs[0]:
+        return ys[0]
+    for j in range(1, xs.size):
+        if t <= xs[j]:
+            w = (t - xs[j - 1]) / (xs[j] - xs[j - 1])
+            return ys[j - 1] + w * (ys[j] - ys[j - 1])
+    return ys[-1]
+
+
+@njit(cache=True)
+def _tyre_fy(c: np.ndarray, kappa: float, alpha: float, fz: float, mu: float) -> float:
+    """Lateral force [N] of one tyre (the plant's combined-slip Magic Formula, eq. 15)."""
+    return combined_forces(kappa, math.tan(alpha), max(fz, 0.0), max(mu, 1e-3), c[K_BX], c[K_CX], c[K_EX],
+                           c[K_BY], c[K_CY], c[K_EY])[1]
+
+
+@njit(cache=True)
+def _axle_forces(c: np.ndarray, fz: np.ndarray, mu: np.ndarray, kap: np.ndarray, off: np.ndarray,
+                 af: float, ar: float, out: np.ndarray) -> None:
+    """``out = (Ff, Fr, Cf, Cr)``: the axle lateral forces [N] at the axle slip angles ``af``,
+    ``ar`` [rad] (wheel ``i`` at its axle's angle plus ``off[i]``) and their tangent
+    stiffnesses d F / d alpha [N/rad] (central difference over 1e-4 rad)."""
+    hd = 1e-4
+    out[:] = 0.0
+    for i in range(4):
+        al = (af if i < 2 else ar) + off[i]
+        f = _tyre_fy(c, kap[i], al, fz[i], mu[i])
+        s = (_tyre_fy(c, kap[i], al + hd, fz[i], mu[i]) - _tyre_fy(c, kap[i], al - hd, fz[i], mu[i])) / (2.0 * hd)
+        j = 0 if i < 2 else 1
+        out[j] += f
+        out[2 + j] += max(s, 0.0)
+
+
+@njit(cache=True)
+def _lateral_rates(c: np.ndarray, u: float, fz: np.ndarray, mu: np.ndarray, kap: np.ndarray, off: np.ndarray,
+                   v: float, r: float, delta: float, mz: float, work: np.ndarray) -> tuple[float, float]:
+    """``(v', r')`` of the nonlinear single-track model at lateral velocity ``v`` [m/s], yaw
+    rate ``r`` [rad/s], steer ``delta`` [rad] and direct yaw moment ``mz`` [N m]."""
+    a, b = c[K_A], c[K_B]
+    _axle_forces(c, fz, mu, kap, off, delta - (v + a * r) / u, -(v - b * r) / u, work)
+    ff, fr = work[0], work[1]
+    return (ff + fr) / c[K_M] - u * r, (a * ff - b * fr + mz) / c[K_IZ]
+
+
+@njit(cache=True)
 def _wheel_power(loss: np.ndarray, speed_max: float, torque_max: float, t: float, om: float,
                  gear: float, eta_g: float, regen: bool) -> float:
     """Battery power [W] of one wheel at wheel torque ``t`` [N m], wheel speed ``om`` [rad/s]."""
@@ -173,7 +243,8 @@ def _wheel_power(loss: np.ndarray, speed_max: float, torque_max: float, t: float
 
 
 @njit(cache=True)
-def qp_kernel(x: np.ndarray, c: np.ndarray, refv: np.ndarray, h: np.ndarray, t_mid: np.ndarray,
+def qp_kernel(x: np.ndarray, c: np.ndarray, m_nom: np.ndarray, refv: np.ndarray, h: np.ndarray,
+              t_mid: np.ndarray,
               t_end: np.ndarray, blk: np.ndarray, block_start: np.ndarray, block_dur: np.ndarray,
               fc: np.ndarray, fs: np.ndarray, p_tab: np.ndarray, env_tab: np.ndarray,
               loss: np.ndarray, speed_max: float, torque_max: float,
@@ -182,7 +253,9 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, refv: np.ndarray, h: np.ndarray, t_m
     """Linearise at the measured state ``x`` and write the QP of the module docstring into
     the dense ``P`` (nz x nz, symmetric), ``q``, ``A`` (n_con x nz), ``lo_c``, ``up_c``, in
     the QP's variables ``z = (T / T_SCALE, s, p / P_SCALE)`` (all overwritten). ``info``
-    receives ``lo, hi, te, cap, fy_est`` (4 each) [N m, N], ``Cf, Cr`` [N/rad], ``F_res`` [N]."""
+    receives ``lo, hi, te, cap, fy_est`` (4 each) [N m, N], ``Cf, Cr`` [N/rad] (the tangent
+    axle stiffnesses of the first prediction step), ``F_res`` [N]. ``m_nom`` [N m]: the
+    nominal yaw moment of each prediction step (:meth:`MPC.nominal_moment`)."""
     n = h.size
     nb = block_dur.size
     nf = fc.size
@@ -206,29 +279,6 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, refv: np.ndarray, h: np.ndarray, t_m
     mu_mean = 0.25 * (mu[0] + mu[1] + mu[2] + mu[3])
     v0 = u_meas * math.tan(x[X_BETA])
     r0 = x[X_R]
-    # secant cornering stiffness of each tyre at its slip angle (eq. 15)
-    cw = np.empty(4)
-    for i in range(4):
-        al = x[X_ALPHA + i]
-        d = mu[i] * max(fz[i], 0.0)
-        bb = c[K_BY] / max(mu[i], 1e-3)
-        c0 = bb * c[K_CY] * d
-        xx = bb * math.tan(al)
-        if abs(xx) < 1e-4:
-            cw[i] = c0
-        else:
-            fy = d * math.sin(c[K_CY] * math.atan(xx - c[K_EY] * (xx - math.atan(xx))))
-            cw[i] = max(fy / math.tan(al), 0.05 * c0)
-    cf, cr = cw[0] + cw[1], cw[2] + cw[3]
-    # lateral model; augmented with the inputs (M_z, delta) for the zero-order hold
-    E = np.zeros((4, 4))
-    E[0, 0] = -(cf + cr) / (m * u)
-    E[0, 1] = (b * cr - a * cf) / (m * u) - u
-    E[1, 0] = (b * cr - a * cf) / (iz * u)
-    E[1, 1] = -(a * a * cf + b * b * cr) / (iz * u)
-    E[1, 2] = 1.0 / iz
-    E[0, 3] = cf / m
-    E[1, 3] = a * cf / iz
     # previews (linear between the given times, held after)
     st_t = np.array([0.0, 0.25, 0.5])
     st_v = x[X_STEER:X_STEER + 3].copy()
@@ -237,20 +287,67 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, refv: np.ndarray, h: np.ndarray, t_m
     d_mid = np.interp(t_mid, st_t, st_v)
     d_end = np.interp(t_end, st_t, st_v)
     u_ref = np.interp(t_end, sp_t, sp_v)
-    # free response Y0 and sensitivities L (per unit M_z of each block) at the step ends
+    # the tyres (eq. 15 with the road's mu under each wheel, combined with the observed
+    # slip ratio): each wheel's slip angle is its axle's single-track angle plus the
+    # offset observed now (track width, the atan), held over the horizon
+    kap = x[X_KAPPA:X_KAPPA + 4]
+    off = np.empty(4)
+    af0, ar0 = st_v[0] - (v0 + a * r0) / u, -(v0 - b * r0) / u
+    for i in range(4):
+        off[i] = x[X_ALPHA + i] - (af0 if i < 2 else ar0)
+    frc = np.empty(4)  # Ff, Fr, Cf, Cr
+    _axle_forces(c, fz, mu, kap, off, af0, ar0, frc)
+    ff_now, fr_now = frc[0], frc[1]
+    # nominal trajectory: the nonlinear single-track model under the previous plan's yaw
+    # moment, then the affine (tangent) model about its midpoint in each step
+    vn = np.empty(n + 1)
+    rn = np.empty(n + 1)
+    vn[0], rn[0] = v0, r0
+    t0 = 0.0
+    for k in range(n):
+        ns = max(1, int(math.ceil(h[k] / 0.005)))
+        hs = h[k] / ns
+        yv, yr = vn[k], rn[k]
+        for js in range(ns):
+            ts = t0 + js * hs
+            k1v, k1r = _lateral_rates(c, u, fz, mu, kap, off, yv, yr, _interp(ts, st_t, st_v), m_nom[k], frc)
+            k2v, k2r = _lateral_rates(c, u, fz, mu, kap, off, yv + hs * k1v, yr + hs * k1r,
+                                      _interp(ts + hs, st_t, st_v), m_nom[k], frc)
+            yv += 0.5 * hs * (k1v + k2v)
+            yr += 0.5 * hs * (k1r + k2r)
+        vn[k + 1], rn[k + 1] = yv, yr
+        t0 += h[k]
+    # free response Y0 and sensitivities L (per unit M_z of each block) at the step ends,
+    # from the affine model of each step; lin[k] = (Ff, Fr, Cf, Cr, alpha_f, alpha_r) there
     yv, yr = v0, r0
     Lv = np.zeros(nb)
     Lr = np.zeros(nb)
     Y0 = np.empty((n, 2))
     L = np.empty((n, 2, nb))
-    h_last = -1.0
-    Ed = np.eye(4)
+    lin = np.empty((n, 6))
+    E = np.zeros((4, 4))
+    cf, cr = 0.0, 0.0
     for k in range(n):
-        if h[k] != h_last:
-            Ed = _expm4(E * h[k])
-            h_last = h[k]
-        nv = Ed[0, 0] * yv + Ed[0, 1] * yr + Ed[0, 3] * d_mid[k]
-        nr = Ed[1, 0] * yv + Ed[1, 1] * yr + Ed[1, 3] * d_mid[k]
+        vb, rb = 0.5 * (vn[k] + vn[k + 1]), 0.5 * (rn[k] + rn[k + 1])
+        afb, arb = d_mid[k] - (vb + a * rb) / u, -(vb - b * rb) / u
+        _axle_forces(c, fz, mu, kap, off, afb, arb, frc)
+        fyf, fyr, ctf, ctr = frc[0], frc[1], frc[2], frc[3]
+        lin[k, 0], lin[k, 1], lin[k, 2], lin[k, 3], lin[k, 4], lin[k, 5] = fyf, fyr, ctf, ctr, afb, arb
+        if k == 0:
+            cf, cr = ctf, ctr
+        E[0, 0] = -(ctf + ctr) / (m * u)
+        E[0, 1] = (b * ctr - a * ctf) / (m * u) - u
+        E[1, 0] = (b * ctr - a * ctf) / (iz * u)
+        E[1, 1] = -(a * a * ctf + b * b * ctr) / (iz * u)
+        E[1, 2] = 1.0 / iz
+        # the affine part: the rates at the nominal point less their linear part
+        fv = (fyf + fyr) / m - u * rb
+        fr_ = (a * fyf - b * fyr + m_nom[k]) / iz
+        E[0, 3] = fv - E[0, 0] * vb - E[0, 1] * rb
+        E[1, 3] = fr_ - E[1, 0] * vb - E[1, 1] * rb - m_nom[k] / iz
+        Ed = _expm4(E * h[k])
+        nv = Ed[0, 0] * yv + Ed[0, 1] * yr + Ed[0, 3]
+        nr = Ed[1, 0] * yv + Ed[1, 1] * yr + Ed[1, 3]
         yv, yr = nv, nr
         for j in range(nb):
             lv = Ed[0, 0] * Lv[j] + Ed[0, 1] * Lr[j]
@@ -393,20 +490,25 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, refv: np.ndarray, h: np.ndarray, t_m
         dfy_c[:] = 0.0
         dfy_m[:, :] = 0.0
         if sb > 0 and lateral:
-            dv, dr = Y0[sb - 1, 0] - v0, Y0[sb - 1, 1] - r0
-            dd = d_end[sb - 1] - st_v[0]
-            dff = cf * (dd - (dv + a * dr) / u)
-            dfr = -cr * (dv - b * dr) / u
+            # the affine tyre model of step sb - 1 at its end, less the forces now
+            kl = sb - 1
+            ctf, ctr = lin[kl, 2], lin[kl, 3]
+            yv, yr = Y0[kl, 0], Y0[kl, 1]
+            dff = lin[kl, 0] + ctf * (d_end[kl] - (yv + a * yr) / u - lin[kl, 4]) - ff_now
+            dfr = lin[kl, 1] + ctr * (-(yv - b * yr) / u - lin[kl, 5]) - fr_now
             dfy_c[0], dfy_c[1] = share[0] * dff, share[1] * dff
             dfy_c[2], dfy_c[3] = share[2] * dfr, share[3] * dfr
             for j in range(nb):
-                smf = -cf * (L[sb - 1, 0, j] + a * L[sb - 1, 1, j]) / u
-                smr = -cr * (L[sb - 1, 0, j] - b * L[sb - 1, 1, j]) / u
+                smf = -ctf * (L[kl, 0, j] + a * L[kl, 1, j]) / u
+                smr = -ctr * (L[kl, 0, j] - b * L[kl, 1, j]) / u
                 dfy_m[0, j], dfy_m[1, j] = share[0] * smf, share[1] * smf
                 dfy_m[2, j], dfy_m[3, j] = share[2] * smr, share[3] * smr
         for i in range(4):
             cap = mu[i] * max(fz[i], 0.0)
             fy0 = fy_est[i] + dfy_c[i]
+            # the applied block: its lateral force is the estimate, so the circle itself
+            # bounds Fx (|Fx| <= sqrt((mu Fz)^2 - Fy^2), eq. 21); later blocks: the polygon
+            room = math.sqrt(max(cap * cap - fy0 * fy0, 0.0))
             for jf in range(nf):
                 row = r0w + (bi * 4 + i) * nf + jf
                 for bj in range(bi):
@@ -415,7 +517,7 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, refv: np.ndarray, h: np.ndarray, t_m
                 A[row, 4 * bi + i] = fc[jf] / rw * T_SCALE
                 A[row, nt + i] = -1.0
                 lo_c[row] = -np.inf
-                up_c[row] = cap * cosn - fs[jf] * fy0
+                up_c[row] = abs(fc[jf]) * room if bi == 0 else cap * cosn - fs[jf] * fy0
             info[I_CAP + i] = cap
     # epigraph of each wheel's battery power: p >= s_+ T, p >= s_- T
     r1 = r0w + nb * 4 * nf
@@ -481,7 +583,7 @@ class MPC(Baseline):
     n_blocks : torque blocks (move blocking; block 0 is the first step), integer in
         [1, n_steps]
     q_r, q_beta, q_u, q_td, lam_e, q_dT : cost weights (module docstring), >= 0 (q_r > 0)
-    n_facets : sides of the friction polygon, even integer in [4, 32]
+    n_facets : sides of the friction polygon of the later blocks, even integer in [4, 32]
     rho_slack : price of the friction slack per N of violation [1/N] (the quadratic part
         is ``rho_slack / 100`` [1/N^2]), > 0
     """
@@ -492,7 +594,7 @@ class MPC(Baseline):
                  q_r: float = 1.0e6, q_beta: float = 1.0 / 0.05**2,
                  q_u: float = 1.0 / 0.5**2, q_td: float = 1.0 / 100.0**2,
                  lam_e: float = 1.0e-2, q_dT: float = 1.0 / 200.0**2,
-                 n_facets: int = 8, rho_slack: float = 10.0) -> None:
+                 n_facets: int = 16, rho_slack: float = 10.0) -> None:
         for name, val, lo, hi in (("n_steps", n_steps, 2, 50), ("n_facets", n_facets, 4, 32)):
             if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or not lo <= val <= hi:
                 raise ValueError(f"MPC {name} = {val!r}; allowed: an integer in [{lo}, {hi}]")
@@ -560,6 +662,7 @@ class MPC(Baseline):
         k[K_KCU], k[K_HCURV], k[K_TRACK] = self.k_copper_w, self.h_curv, v.track
         k[K_QR], k[K_QB], k[K_QU], k[K_QTD] = self.q_r, self.q_beta, self.q_u, self.q_td
         k[K_LAM], k[K_QDT], k[K_RHO], k[K_UMIN] = self.lam_e, self.q_dT, self.rho_slack, U_MIN_CONTROL
+        k[K_BX], k[K_CX], k[K_EX] = cfg.tyre.bx, cfg.tyre.cx, cfg.tyre.ex
         self._consts = k
         self._setup_qp()
         self.reset()
@@ -666,7 +769,21 @@ class MPC(Baseline):
         x[X_STEER:X_STEER + 3] = (o["steer"], o["steer_0.25s"], o["steer_0.5s"])
         x[X_SREF:X_SREF + 4] = (o["speed_ref"], o["speed_ref_0.5s"], o["speed_ref_1s"],
                                 o["speed_ref_2s"])
+        for i, w in enumerate(W):
+            x[X_KAPPA + i] = o[f"slip_ratio_{w}"]
         return x
+
+    def nominal_moment(self) -> np.ndarray:
+        """The direct yaw moment [N m] of each prediction step along which the tyre model is
+        linearised: the previous plan's, one control step on (its last block held; zero
+        before the first solution)."""
+        out = np.zeros(self.n_steps)
+        if self.last_z is None:
+            return out
+        m_blk = self.qp_torques(self.last_z) @ self.kM
+        edges = np.concatenate([[0.0], np.cumsum(self.block_dur)])
+        b = np.searchsorted(edges, self.t_mid + self.dt, side="right") - 1
+        return m_blk[np.clip(b, 0, self.n_blocks - 1)]
 
     def qp_data(self, o: dict[str, np.ndarray]) -> dict[str, Any]:
         """Linearise at the observed state and build the QP (:func:`qp_kernel`).
@@ -674,10 +791,11 @@ class MPC(Baseline):
         Returns ``P`` (dense, symmetric), ``q``, ``A`` (dense), ``l``, ``u`` in the QP's
         variables ``z = (T / T_SCALE, s, p / P_SCALE)``, and ``lo``, ``hi`` (torque bounds),
         ``te`` (economy split) [N m], ``cap`` (mu Fz), ``fy_est`` [N], ``cf``, ``cr``
-        [N/rad], ``f_res`` [N].
+        [N/rad] (tangent axle stiffnesses, first prediction step), ``f_res`` [N].
         """
         tb = self.table
-        qp_kernel(self.kernel_input(o), self._consts, self.refv, self.h, self.t_mid, self.t_end,
+        qp_kernel(self.kernel_input(o), self._consts, self.nominal_moment(), self.refv, self.h,
+                  self.t_mid, self.t_end,
                   self.blk, self.block_start, self.block_dur, self.fc, self.fs, tb.p, tb.envelope,
                   tb.loss, tb.speed_max, tb.torque_max, self._P, self._q, self._A, self._l,
                   self._u, self._info)
@@ -724,18 +842,11 @@ class MPC(Baseline):
         return z[:self.nt].reshape(self.n_blocks, 4) @ HADAMARD.T * T_SCALE
 
     def applied_bounds(self, d: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds [N m] of the applied block: the motor envelope and the friction polygon at
-        the estimated lateral force, ``cos(th_j) T / r_w <= mu Fz cos(pi/n) - sin(th_j) Fy``
-        for every facet (no slack: a wheel whose lateral force alone is outside the
-        polygon gets no torque)."""
-        nf = self.n_facets
-        rhs = d["cap"][:, None] * math.cos(math.pi / nf) - self.fs[None, :] * d["fy_est"][:, None]
-        pos, neg = self.fc > 1e-12, self.fc < -1e-12
-        fx_hi = np.min(rhs[:, pos] / self.fc[pos], axis=1)
-        fx_lo = np.max(rhs[:, neg] / self.fc[neg], axis=1)
-        hi = np.minimum(d["hi"], np.maximum(fx_hi, 0.0) * self.rw)
-        lo = np.maximum(d["lo"], np.minimum(fx_lo, 0.0) * self.rw)
-        return lo, hi
+        """Bounds [N m] of the applied block: the motor envelope and the friction circle at
+        the estimated lateral force, ``|T| / r_w <= sqrt((mu Fz)^2 - Fy^2)`` (eq. 21; no
+        slack: a wheel whose lateral force alone is beyond the circle gets no torque)."""
+        room = np.sqrt(np.maximum(d["cap"] ** 2 - d["fy_est"] ** 2, 0.0)) * self.rw
+        return np.maximum(d["lo"], -room), np.minimum(d["hi"], room)
 
     def wheel_torques(self, o: dict[str, np.ndarray]) -> np.ndarray:
         # disturbance estimate from the last step's torques and the measured u' = a_x + v r

@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def compare() -> None:
     """MPC vs OTD on the lane change (mu 0.55) and ISO 3888-1 at 80 km/h."""
-    from baselines import make_agent
+    from otd_gym.agent_registry import make_agent
     from otd_gym.evaluate import evaluate
 
     keys = ("energy_kJ", "yaw_rate_rmse", "max_abs_sideslip_rad", "speed_rmse_kmh")

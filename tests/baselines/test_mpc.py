@@ -64,7 +64,7 @@ def random_state(o: dict, rng: np.random.Generator) -> dict:
 def test_qp_respects_motor_envelope_and_friction_polygon(env, base_obs):
     agent = MPC(env)
     rng = np.random.default_rng(1)
-    nf, rw = agent.n_facets, agent.rw
+    rw = agent.rw
     binding = 0
     statuses: dict[str, int] = {}
     for trial in range(60):
@@ -84,21 +84,17 @@ def test_qp_respects_motor_envelope_and_friction_polygon(env, base_obs):
         assert np.all(t[0] <= tmax + 1e-9) and np.all(t[0] >= -tgen - 1e-9)  # applied: exact
         if solved:  # the QP itself, every block
             assert np.all(raw <= tmax + tol) and np.all(raw >= -tgen - tol)
-        # friction polygon of the applied block: the lateral force is the OTD estimate
+        # the applied block: its lateral force is the OTD estimate, so the friction circle
+        # itself (eq. 21) bounds it, in the QP and in the clip
         fx, fy, cap = t[0] / rw, d["fy_est"], d["cap"]
-        th = np.pi / nf + 2 * np.pi * np.arange(nf) / nf
         for i in range(4):
-            lhs = np.cos(th) * fx[i] + np.sin(th) * fy[i]
-            if abs(fy[i]) >= cap[i]:  # the polygon's vertices (0, +-mu Fz) are its Fy extremes
-                assert fx[i] == 0.0  # lateral force alone beyond the polygon: no torque
+            if abs(fy[i]) >= cap[i]:
+                assert fx[i] == 0.0  # lateral force alone beyond the circle: no torque
                 continue
-            assert np.all(lhs <= cap[i] * math.cos(math.pi / nf) + 1e-6 * cap[i])
-            # hence inside the friction circle (the polygon is inscribed)
             assert fx[i] ** 2 + fy[i] ** 2 <= (cap[i] * (1 + 1e-6)) ** 2
             if solved and slack[i] < 1e-3:
                 fxr = raw[0, i] / rw
-                assert np.all(np.cos(th) * fxr + np.sin(th) * fy[i]
-                              <= cap[i] * math.cos(math.pi / nf) + 5e-3 * cap[i])
+                assert fxr ** 2 + fy[i] ** 2 <= (cap[i] * (1 + 5e-3)) ** 2
             grip = math.sqrt(max(cap[i] ** 2 - fy[i] ** 2, 0.0)) * rw
             binding += grip < min(tmax[i], tgen[i])
         a = agent.to_action(t[0], o)
@@ -192,6 +188,54 @@ def test_lane_change_beats_otd_yaw_rate_tracking():
     assert mpc["max_abs_sideslip_rad"] <= otd["max_abs_sideslip_rad"]
     assert mpc["speed_rmse_kmh"] <= otd["speed_rmse_kmh"] + 1.0
     assert mpc["trace_valid"]
+
+
+def lane_change_figures(mu: float, speed_kmh: float) -> tuple[dict, dict]:
+    kw = {"mu": mu, "speed_kmh": speed_kmh}
+    return evaluate("mpc", LC, kw)["mean"], evaluate("otd", LC, kw)["mean"]
+
+
+def test_low_mu_lane_change_yaw_rate_at_least_otd():
+    """mu 0.4, 50 km/h: the tyres saturate (the reference at mu g / u); the prediction
+    follows the friction the car reads, so the yaw rate is tracked at least as well as
+    OTD's (it was 0.0460 rad/s against OTD's 0.0321 with a model linearised once)."""
+    mpc, otd = lane_change_figures(0.4, 50.0)
+    assert mpc["yaw_rate_rmse"] <= otd["yaw_rate_rmse"]
+    assert mpc["trace_valid"] and mpc["speed_rmse_kmh"] <= otd["speed_rmse_kmh"] + 1.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mu", [0.3, 0.4, 0.55])
+@pytest.mark.parametrize("speed_kmh", [40.0, 50.0, 60.0])
+def test_low_mu_lane_changes_yaw_rate_at_least_otd(mu, speed_kmh):
+    mpc, otd = lane_change_figures(mu, speed_kmh)
+    assert mpc["yaw_rate_rmse"] <= otd["yaw_rate_rmse"]
+    assert mpc["max_abs_sideslip_rad"] < 0.05  # kept control
+
+
+def test_prediction_stiffness_follows_the_road_friction(env, base_obs):
+    """The small-angle cornering stiffness ``B_0 C Fz`` is the tyre's (the same on every
+    road); at a slip angle of 0.04 rad the tyres of a mu 0.3 road are past their peak
+    (no stiffness left) while dry ones are still nearly linear."""
+    agent = MPC(env)
+    o = straight(agent, S.decode(np.asarray(base_obs[0], float), agent.obs_scales), 11.1)
+    for w in S.WHEELS:
+        o[f"slip_ratio_{w}"] = 0.0
+    fz = np.array([o[f"load_{w}"] for w in S.WHEELS])
+    c0 = agent.cfg.tyre.by * agent.cfg.tyre.cy * fz
+    cf = {}
+    for mu, alpha in ((0.3, 0.0), (1.0, 0.0), (0.3, 0.04), (1.0, 0.04)):
+        agent.reset()
+        oo = dict(o)
+        for w in S.WHEELS:
+            oo[f"mu_{w}"] = mu
+            oo[f"slip_angle_{w}"] = alpha
+        oo["steer"] = oo["steer_0.25s"] = oo["steer_0.5s"] = alpha  # the car holds it
+        cf[mu, alpha] = agent.qp_data(oo)["cf"]
+    assert cf[0.3, 0.0] == pytest.approx(c0[:2].sum(), rel=0.02)
+    assert cf[1.0, 0.0] == pytest.approx(c0[:2].sum(), rel=0.02)
+    assert cf[1.0, 0.04] > 0.6 * c0[:2].sum()
+    assert cf[0.3, 0.04] < 0.05 * c0[:2].sum()
 
 
 @pytest.mark.parametrize("kwargs, name", [
