@@ -25,9 +25,9 @@ At run time (:class:`Planner`):
   both limits move inside by the excess: the driver then aims that far beyond the range's
   edge on the other side, which doubles its proportional pull-back. Without it the driver's
   overshoot at the end of a hard acceleration (0.8-1.5 m/s^2 on UDDS, WLTC, ARTEMIS urban)
-  left the band by 0.02-0.04 km/h. Documented clipping, applied by the plan modes
-  (:mod:`agents.residual`) to the sum of the planner's offset, the learned correction and
-  the distance keeper.
+  left the band by 0.02-0.04 km/h. Documented clipping, applied by a residual on a planner
+  target (:class:`agents.residual.PlannerTarget`) to the sum of the planner's offset, the
+  learned correction and the distance keeper.
 
 ``--coast`` fits a second head, a classifier of the dp's coast arcs (all four motors idle,
 no battery power) on the same 13 inputs; it is saved in the same file and
@@ -44,10 +44,15 @@ preview=true``). A car
 coasts (:meth:`Planner.coast`) where the head says so and the coast guard holds: the car at
 least :data:`COAST_MARGIN` above the guard's lower limit and below its upper one, the trace
 moving now and 1 s ahead, a straight road (``|r_ref|`` and ``|r - r_ref|`` below
-:data:`COAST_YAW_RATE`, where no yaw moment is asked of the wheels) and, in the plan modes,
+:data:`COAST_YAW_RATE`, where no yaw moment is asked of the wheels) and, for a residual on the planner,
 a target shift not above the car's speed by more than :data:`COAST_MARGIN` (the speed plan
 does not ask for more speed). A coasting car's target is its own speed, so that the
 driver's integral does not wind up over the coast.
+
+The agents ``planner`` and ``planner-coast`` (OTD driving this profile, nothing learned) are
+:class:`agents.residual.PlannerAgent` and :class:`agents.residual.CoastPlannerAgent`: the
+residual's composition with no learned output. This module imports no residual (the
+residual reads the planner, never the other way round).
 
 ``--distance-input`` fits a 14th input, the distance lead on the trace (the dp profile's when
 fitting, the car's when driving). It fitted better (held-out RMSE 0.333 m/s against the
@@ -88,7 +93,7 @@ _SCALE_R, _SCALE_RREF = (float(L.OBS_FIELDS_PREVIEW[j][1]) for j in (_R, _RREF))
 SHIFT_MAX = 1.5  # [m/s] largest offset the network gives
 DP_MARGIN_KMH = 0.7  # the dp's band shrink for the training profiles
 GUARD_MARGIN_KMH = 0.7  # the run-time guard's distance to the band's edge
-DISTANCE_GAIN = 0.02  # [1/s] distance keeper of the plan modes in runs that record no gain
+DISTANCE_GAIN = 0.02  # [1/s] distance keeper of a residual on the planner in runs that record no gain
 AGENT_DISTANCE_GAIN = DISTANCE_GAIN  # [1/s] the agent ``planner``'s distance keeper
 HIDDEN = (64, 64)
 DEFAULT_DIR = Path(__file__).resolve().parent / "trained" / "generalist" / "planner"
@@ -235,63 +240,6 @@ class Planner:
         excess = speed_excess(obs)
         back = np.minimum(0.0, excess - lo) + np.maximum(0.0, excess - hi)  # < 0 below, > 0 above
         return np.clip(shift, lo - back, hi - back)
-
-
-class PlannerAgent:
-    """The agent ``planner``: OTD driving the planner's guarded speed profile, nothing learned
-    by RL on top (the residual mode ``"plan+yaw"`` with both outputs 0). It reads the env's
-    observation only and needs the look-ahead (``preview=True``).
-
-        python -m otd_gym evaluate --agent planner --env otd_gym/EVCycle-v0 --env-kwargs preview=true
-
-    ``distance_gain`` [1/s]: the distance keeper's gain (:data:`AGENT_DISTANCE_GAIN`, the one
-    of the plan-mode runs). A weaker keeper saves energy on NEDC: with 0.005 whole NEDC takes
-    4059.83 kJ (-1.66 % vs otd, -0.09 % distance) against 4072.86 kJ with 0.02. Before the
-    guard pulled an overshooting car back, 0.005 lost the trace on route_urban and ARTEMIS
-    motorway 130 and 150 as well as ARTEMIS rural; with the pull-back it keeps ARTEMIS
-    motorway 130 (``python -m otd_gym evaluate --agent planner --agent-kwargs
-    distance_gain=0.005 --env otd_gym/EVCycle-v0 --env-kwargs
-    cycle=../shared/data/cycles/artemis_motorway_130.csv preview=true``), not yet judged on
-    every row, so 0.02 stays the default.
-    """
-
-    name = "planner"
-
-    def __init__(self, env: Any, path: str | Path = DEFAULT_DIR,
-                 distance_gain: float = AGENT_DISTANCE_GAIN) -> None:
-        from agents.residual import Residual
-
-        if not (isinstance(distance_gain, (int, float)) and 0.0 <= distance_gain <= 1.0):
-            raise ValueError(f"planner distance_gain = {distance_gain!r}; allowed: [0, 1] 1/s (0: no keeper)")
-        self.path = Path(path)
-        self._res = Residual(env, 0.5, "plan+yaw", planner=Planner.load(self.path))
-        self._res.plan_gain = float(distance_gain)
-
-    def bind(self, env: Any) -> None:
-        self._res.bind(env)
-
-    def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        obs = np.asarray(obs, np.float32)
-        return self._res.act(obs, np.zeros(obs.shape[:-1] + (2,))), state
-
-
-class CoastPlannerAgent(PlannerAgent):
-    """The agent ``planner-coast``: :class:`PlannerAgent` on the planner with a coast head
-    (:data:`COAST_DIR`): OTD on the distilled speed profile, all motors idle where the head
-    and the coast guard say coast (module docstring). Nothing learned by RL.
-
-        python -m otd_gym evaluate --agent planner-coast --env otd_gym/EVCycle-v0 --env-kwargs preview=true
-    """
-
-    name = "planner-coast"
-
-    def __init__(self, env: Any, path: str | Path = COAST_DIR,
-                 distance_gain: float = AGENT_DISTANCE_GAIN) -> None:
-        super().__init__(env, path, distance_gain)
-        if not self._res.planner.has_coast:
-            raise ValueError(f"planner-coast: the planner in {str(self.path)!r} has no coast head; allowed: "
-                             "one built with `python -m agents.planner --coast`")
 
 
 def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH, log: Any = None,

@@ -1,117 +1,101 @@
-"""Residual policies on top of OTD (a documented option, labelled "residual" in reports).
+"""Residual policies on top of OTD: a policy's structure as a frozen spec of named parts.
 
-The policy sees the env's observation with the OTD action appended (52 entries). Three
-ways to correct OTD (``mode``):
+The policy sees the env's observation with the OTD action appended (and the extra entries
+its parts add) and its outputs correct what OTD is asked to do; OTD (the baseline ``otd``,
+reading the same observation, nothing else) still allocates the wheel torques. A policy's
+structure is a :class:`PolicySpec`, a frozen dataclass of named parts:
 
-* ``"action"``: a per-wheel correction, ``a = clip(a_otd + scale * a_policy, -1, 1)``;
-* ``"axle"``: the same, averaged over each axle's two wheels (FL with FR, RL with RR), so
-  the correction carries no yaw moment (on a drive cycle an asymmetric correction yaws the
-  car and OTD's yaw controller then spends the torque fighting it);
-* ``"demand"``: a one-number policy offsets the driver's torque demand,
-  ``Td' = Td + scale * a_policy * Td_scale`` (``Td_scale = 4 T_peak beta_g``), and OTD
-  distributes ``Td'``: the policy shapes the speed profile, OTD keeps the allocation;
-* ``"speed"``: a one-number policy shifts the driver's target speed by ``scale * a_policy``
-  [m/s] (``EnvCore.v_offset``; the trace, its band and the metrics keep the reference): the
-  policy chooses where in the tolerance band to drive, the driver (with its integrator)
-  follows, and OTD distributes. A shift in ``Td`` alone is undone by the driver's integral
-  action; a shift of its target is not. The shift takes effect from the driver's next
-  demand (one control step later) and is never applied at a standstill. With ``hold = k``
-  the policy decides every k control steps (at step indices 0, k, 2k, ... of the episode;
-  the shift is held in between while OTD still acts every step): a speed target needs no
-  50 Hz decisions, and a k times shorter horizon in decisions lets the learner see what
-  slowing down costs later (training repeats each decision k times, agents.sb3_vec).
-  With ``distance_gain = g > 0`` [1/s] a fixed distance keeper is added to the policy's
-  shift, ``- g e`` with ``e`` the distance driven minus the trace's so far [m] (the trace's
-  schedule, as a driver keeps it), the sum limited to ``+-scale``; the policy sees
-  ``e / 10 m`` as a 53rd entry. The distance criterion (within 0.5 % of the trace's) is a
-  constraint over the whole cycle, which a policy that cannot see its position cannot hold;
-* ``"speed+action"``: both at once, for one controller of every task: the first of five
-  outputs shifts the driver's target speed by ``scale * a_0`` [m/s] (as ``"speed"``, decided
-  every step), the other four correct OTD's wheel actions by ``ACTION_SCALE * a_i`` (as
-  ``"action"``): the policy chooses the speed inside the band and reshapes the torques
-  for yaw, OTD still allocates the driver's demand;
-* ``"speed+yaw"``: two outputs, the target-speed shift ``scale * a_0`` [m/s] and a shift of
-  the yaw-moment demand OTD allocates, ``YAW_SCALE * a_1`` [N m]: the torques stay OTD's
-  optimal allocation of the (driver's, corrected) demands, so the policy cannot spend
-  energy on wheel torques that fight each other;
-* ``"plan+yaw"``: ``"speed+yaw"`` on top of the eco speed planner distilled from the dp
-  oracle (:mod:`agents.planner`, read from ``agents/trained/generalist/planner``; it needs
-  the look-ahead observation, ``preview=True``): the driver's target shift is
-  ``guard(p + scale * a_0 - g e)`` with ``p`` the planner's offset [m/s], ``g`` its distance
-  keeper (``distance_gain`` when it is set, else :data:`agents.planner.DISTANCE_GAIN`, the
-  gain of the runs recorded without one; ``e`` as above) and the guard the band part
-  the look-ahead shows (:meth:`agents.planner.Planner.guard`, documented clipping); output 1
-  shifts the yaw-moment demand as in ``"speed+yaw"``. The policy sees ``p`` as an extra
-  (last) entry. With both outputs 0 this is OTD driving the planner's speed profile;
-* ``"plan+yaw-gated"``: ``"plan+yaw"`` with the yaw-moment shift scaled by
-  ``min(1, |r_ref| / YAW_GATE)`` (``r_ref`` the desired yaw rate of the observation,
-  :data:`YAW_GATE` [rad/s]): on a straight road the policy cannot yaw the car (a shift there
-  makes the driver steer against it, which costs energy), in a manoeuvre it acts in full;
-* ``"plan+yaw-errgated"``: ``"plan+yaw-gated"`` with the yaw-moment shift further scaled by
-  ``min(1, |r - r_ref| / YAW_ERROR_GATE)`` (``r`` the yaw rate): where OTD already tracks
-  the desired yaw rate (a steady curve of a road, errors of 0.0004-0.0012 rad/s) the shift
-  shrinks with the error, so the output acts as a gain on it; in a manoeuvre's transients
-  (errors of 0.01-0.03 rad/s) it acts in full;
-* ``"plan+yaw-coast"``: ``"plan+yaw-errgated"`` on the planner with a coast head
-  (``agents/trained/generalist/planner-coast``, :data:`agents.planner.COAST_DIR`): where the
-  head and its guard say coast (:meth:`agents.planner.Planner.coast`: a straight road, the
-  car inside the guarded band, the target shift not above the car's speed) the wheels get
-  the zero action, all four motors idle, as the ``dp``'s coast arcs do; meanwhile the
-  driver's target is the car's own speed, so that its integral does not wind up over the
-  coast;
-* ``"plan+yaw-corridor"``: ``"plan+yaw-coast"`` with the distance kept in a corridor: outside
-  ``|e| <= CORRIDOR_FRAC * d_ref + CORRIDOR_M`` (``d_ref`` the trace's distance so far [m])
-  the keeper adds ``CORRIDOR_GAIN`` [1/s] times the excess to the proportional pull ``g e``,
-  and the policy sees ``e / 10 m`` as a last entry, after the planner's offset. The plan
-  modes' proportional keeper alone lets a policy whose speed output sits below the trace
-  settle where the pull balances it (0.7-0.8 % short on NEDC for some seeds); the distance
-  criterion (within 0.5 % of the trace's) is relative, and so is the corridor;
-* ``"plan+yaw-gain"``: ``"plan+yaw-corridor"`` with output 1 a gain on the signed yaw-rate
-  error instead of a shift the policy signs: the yaw-moment demand OTD allocates is raised by
-  ``YAW_GAIN_MOMENT * (1 + a_1) / 2 * clip((r_ref - r) / YAW_ERROR_GATE, -1, 1)`` [N m], so
-  the policy chooses how much stronger than OTD's the yaw correction is (0 at ``a_1 = -1``),
-  never its sign, in a curve and on a straight road alike. And in a turn (``|r_ref| >=
-  TURN_YAW_RATE``) the target shift is held at the last step's (then guarded again): a car
-  that slows in a turn sideslips more (load moves off the rear axle, and below the speed
-  where the steady-state sideslip changes sign a slower car has more of it), and a target
-  that only may not fall would keep every upward spike of the policy's output to the turn's end;
-* ``"plan+yaw-grip"``: ``"plan+yaw-gain"`` with two changes. Near the friction limit (``|u r_ref|
-  >= GRIP_FRAC g mu_min``, ``mu_min`` the lowest friction under the four wheels) the target shift
-  is at least 0, the trace's own speed (then guarded): in the gain mode the car still slowed
-  in a turn toward a lower target set just before it, and on the mu 0.55 lane change that
-  slowing, not the yaw gain, raised the peak sideslip (``benchmarks/yaw_gain.py`` prints both);
-  the policy may slow before and after such a turn, not in it. And the distance corridor's
-  half-width is ``CORRIDOR_FRAC_GRIP`` per metre of the trace so far, still inside the distance
-  criterion (within 0.5 % of the trace's).
+==============  ============================================================================
+part            what it does (each a small class below, with its rule and units)
+==============  ============================================================================
+``target``      where the driver's target speed comes from: :class:`TraceTarget` (the
+                trace, the shift limited to the output's range) or :class:`PlannerTarget`
+                (the trace plus the distilled eco planner's offset, limited by the
+                planner's guard; with ``coast`` its coast head idles the motors)
+``outputs``     what each policy output drives and its range, in order:
+                :class:`TargetShift` (the driver's target-speed shift, +-scale m/s) and
+                :class:`YawGain` (a gain in [0, 1] on the signed yaw-rate error, added to
+                the yaw-moment demand OTD allocates: the yaw path)
+``keeper``      :class:`DistanceKeeper`: a pull on the target against the distance error,
+                optionally with a :class:`Corridor`, and whether the policy sees the error
+``hold``        :class:`DecisionHold`: the target is decided every k control steps
+``turn_hold``   :class:`TurnHold`: in a turn the last target stays (then limited again)
+``grip_floor``  :class:`GripFloor`: near the friction limit the target is not below the trace
+==============  ============================================================================
 
-In every plan mode a planner with a coast head coasts so (the committed ``planner`` has
-none; :class:`agents.planner.PlannerAgent` with ``path=`` the coast planner drives it alone).
+:meth:`Residual.act` applies them in one fixed order, every step, per car:
 
-With ``scale = 0`` every mode is OTD exactly. The OTD is the baseline ``otd`` reading the
-same observation (nothing else).
+1. ``s = TargetShift(a_0)`` [m/s] (0 without the output);
+2. plus the source's offset ``p`` [m/s] (the planner's; none for the trace);
+3. minus the keeper's pull ``g e`` (plus the corridor's) [m/s], ``e`` the distance driven
+   minus the trace's so far [m];
+4. limited by the source (:meth:`TraceTarget.limit`: ``+-scale``; :meth:`PlannerTarget.limit`:
+   the guard, :meth:`agents.planner.Planner.guard`);
+5. in a turn, the last step's target (limited again) instead (:class:`TurnHold`);
+6. near the friction limit, at least 0 (limited again) (:class:`GripFloor`);
+7. where the coast head and its guard say coast, the car's own speed (the driver's integral
+   does not wind up; :meth:`agents.planner.Planner.coast`);
+8. written as the driver's target shift (``EnvCore.v_offset``; the trace, its band and the
+   metrics keep the reference) on the decision steps (:class:`DecisionHold`); it takes effect
+   from the driver's next demand and never at a standstill;
+9. the yaw-moment demand OTD reads shifted by the yaw gain (:class:`YawGain`);
+10. OTD's allocation of the (shifted) demands; a coasting car gets the zero action (all four
+    motors idle).
+
+The presets (:data:`PRESETS`, a run's ``config.json`` ``residual_mode``) are the recipes that
+are committed and reported:
+
+* ``"speed"`` (the ``EVCycle-v0`` specialists): the trace, one output shifting the target by
+  ``+-scale`` m/s, held ``hold`` steps (training repeats each decision, :mod:`agents.sb3_vec`):
+  a speed target needs no 50 Hz decisions, and a k times shorter horizon in decisions lets the
+  learner see what slowing down costs later. A shift in ``Td`` alone is undone by the driver's
+  integral action; a shift of its target is not. With ``distance_gain = g > 0`` [1/s] a
+  proportional keeper ``- g e`` is added (the sum limited to ``+-scale``) and the policy sees
+  ``e / 10 m``: the distance criterion (within 0.5 % of the trace's) is a constraint over the
+  whole cycle, which a policy that cannot see its position cannot hold;
+* ``"plan+yaw-grip"`` (the generalist, ``agents/trained/generalist/sac_gripnoke-seed*``): the
+  coast planner (``agents/trained/generalist/planner-coast``, needs ``preview=True``), output 0
+  the target shift ``+-scale`` on top of the planner's offset, output 1 the yaw gain; the
+  keeper ``g = distance_gain`` (:data:`agents.planner.DISTANCE_GAIN` where a run records none)
+  with a corridor of :data:`CORRIDOR_FRAC_GRIP` per metre of the trace so far plus
+  :data:`CORRIDOR_M`; the turn hold and the grip floor. The policy sees the planner's offset
+  and ``e / 10 m`` as its last two entries. The turn hold: a car that slows in a turn
+  sideslips more (load moves off the rear axle, and below the speed where the steady-state
+  sideslip changes sign a slower car has more of it), and a target that only may not fall
+  would keep every upward spike of the policy's output to the turn's end. The grip floor: on
+  the mu 0.55 lane change the slowing toward a target set just before the turn, not the yaw
+  gain, raised the peak sideslip (``benchmarks/yaw_gain.py`` prints both); the policy may slow
+  before and after such a turn, not in it.
+
+:func:`planner_spec` is the agents ``planner`` and ``planner-coast`` (:class:`PlannerAgent`):
+the planner's target with its keeper and no learned output, OTD driving the planner's profile.
+With every output 0 a preset is OTD on its target; the residual modes that no kept run uses
+left the code (``docs/experiments.md`` lists them with the commit that holds them).
+
+OTD acts on every car of a vector env in one call (:meth:`baselines.otd.OTD.predict`, one
+compiled loop over the batch), bit-identical to one call per car.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
-from agents.planner import COAST_DIR, DISTANCE_GAIN, Planner, speed_excess
+from agents.planner import AGENT_DISTANCE_GAIN, COAST_DIR, DEFAULT_DIR, DISTANCE_GAIN, Planner, speed_excess
 from otd_gym.envs import spaces as S
 from otd_gym.params import G
 
-MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw", "plan+yaw-gated",
-         "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor", "plan+yaw-gain", "plan+yaw-grip")
-ACTION_SCALE = 0.25  # wheel-action correction per unit output in mode "speed+action"
-YAW_SCALE = 1000.0  # [N m] yaw-moment demand shift per unit output in mode "speed+yaw"
-YAW_GATE = 0.05  # [rad/s] desired yaw rate at which the gated yaw shift acts in full
-YAW_ERROR_GATE = 0.02  # [rad/s] yaw-rate error at which the "errgated" yaw shift acts in full
-YAW_GAIN_MOMENT = 4000.0  # [N m] the "gain" mode's yaw-moment shift at full output and error YAW_ERROR_GATE
-TURN_YAW_RATE = 0.05  # [rad/s] desired yaw rate from which the "gain" mode holds the target shift
-GRIP_FRAC = 0.3  # lateral acceleration / (g mu_min) from which the "grip" mode keeps the target at the trace's
-_TD = S.index("driver_torque_demand")
+YAW_GAIN_MOMENT = 4000.0  # [N m] the yaw gain's moment at full output and error YAW_ERROR_GATE
+YAW_ERROR_GATE = 0.02  # [rad/s] yaw-rate error at which the yaw gain acts in full
+TURN_YAW_RATE = 0.05  # [rad/s] desired yaw rate from which the turn hold holds the target
+GRIP_FRAC = 0.3  # lateral acceleration / (g mu_min) from which the grip floor keeps the trace's speed
+CORRIDOR_FRAC_GRIP = 0.004  # the "plan+yaw-grip" corridor's half-width per metre of the trace so far
+CORRIDOR_M = 2.0  # [m] and its half-width at the start
+CORRIDOR_GAIN = 0.05  # [1/s] the keeper's pull per metre outside the corridor
 _MYAW = S.index("yaw_moment_demand")
 _MYAW_SCALE = float(S.OBS_FIELDS[_MYAW][1])  # [N m] per observation unit
 _RREF = S.index("yaw_rate_ref")
@@ -122,32 +106,267 @@ _U = S.index("speed")
 _U_SCALE = float(S.OBS_FIELDS[_U][1])  # [m/s] per observation unit
 _MU = [S.index(f"mu_{w}") for w in S.WHEELS]
 _MU_SCALE = float(S.OBS_FIELDS[_MU[0]][1])  # [-] per observation unit
-PLAN_MODES = ("plan+yaw", "plan+yaw-gated", "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor",
-              "plan+yaw-gain", "plan+yaw-grip")
-ERRGATED_MODES = ("plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor")
-GAIN_MODES = ("plan+yaw-gain", "plan+yaw-grip")  # the modes whose yaw output is a gain
-COAST_MODES = ("plan+yaw-coast", "plan+yaw-corridor", *GAIN_MODES)  # the modes that load the coast planner
-CORRIDOR_MODES = ("plan+yaw-corridor", *GAIN_MODES)  # the modes with the distance corridor
-CORRIDOR_FRAC = 0.003  # the distance corridor's half-width per metre of the trace so far
-CORRIDOR_FRAC_GRIP = 0.004  # and in mode "plan+yaw-grip"
-CORRIDOR_M = 2.0  # [m] and its half-width at the start
-CORRIDOR_GAIN = 0.05  # [1/s] the keeper's pull per metre outside the corridor
+
+
+def _yaw_rate_error(obs: np.ndarray) -> np.ndarray:
+    """``r_ref - r`` [rad/s], per observation (in the observation's own precision)."""
+    return obs[..., _RREF] * _RREF_SCALE - obs[..., _R] * _R_SCALE
+
+
+def near_grip_limit(obs: np.ndarray, frac: float = GRIP_FRAC) -> np.ndarray:
+    """Whether the desired lateral acceleration ``|u r_ref|`` is at least ``frac g mu_min``
+    (``mu_min`` the lowest friction under the four wheels), per observation."""
+    mu = np.min(obs[..., _MU], axis=-1) * _MU_SCALE
+    return np.abs(obs[..., _U] * _U_SCALE * obs[..., _RREF] * _RREF_SCALE) >= frac * G * mu
+
+
+# -- the parts -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TraceTarget:
+    """The driver's target is the trace's speed plus the shift; the shift is limited to
+    ``+-limit`` [m/s] (the target-shift output's range, also after the distance keeper)."""
+
+    limit: float
+
+    def limit_shift(self, obs: np.ndarray, shift: np.ndarray) -> np.ndarray:
+        """``shift`` [m/s] clipped to ``+-limit``."""
+        return np.clip(shift, -self.limit, self.limit)
+
+
+@dataclass(frozen=True)
+class PlannerTarget:
+    """The driver's target is the trace's speed plus the eco planner's offset ``p`` [m/s]
+    (:class:`agents.planner.Planner`, loaded from ``path``; it reads the look-ahead
+    observation, ``preview=True``) plus the shift, limited to the band the look-ahead shows
+    (:meth:`agents.planner.Planner.guard`). With ``coast`` the planner must have a coast head,
+    and where the head and its guard say coast (:meth:`agents.planner.Planner.coast`) the car
+    coasts: all four motors idle, its target its own speed. A planner with a head coasts in
+    any case (``coast`` only demands the head)."""
+
+    path: str = str(COAST_DIR)
+    coast: bool = True
+
+    def load(self) -> Planner:
+        """The planner, checked for the coast head ``coast`` demands."""
+        planner = Planner.load(self.path)
+        self.check(planner)
+        return planner
+
+    def check(self, planner: Planner) -> None:
+        if self.coast and not planner.has_coast:
+            raise ValueError(f"residual: the planner has no coast head; allowed: one built with "
+                             f"`python -m agents.planner --coast` (default {COAST_DIR})")
+
+    @staticmethod
+    def limit_shift(obs: np.ndarray, shift: np.ndarray) -> np.ndarray:
+        """``shift`` [m/s] limited to the guard."""
+        return Planner.guard(obs, shift)
+
+
+@dataclass(frozen=True)
+class TargetShift:
+    """Policy output -> the driver's target-speed shift ``scale * clip(a, -1, 1)`` [m/s]."""
+
+    scale: float
+
+    def __call__(self, a: np.ndarray) -> np.ndarray:
+        return self.scale * np.clip(a, -1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class YawGain:
+    """Policy output -> a gain ``k = (1 + clip(a, -1, 1)) / 2`` in [0, 1] on the signed yaw-rate
+    error: the yaw-moment demand OTD allocates is raised by ``moment * k * clip((r_ref - r) /
+    error_gate, -1, 1)`` [N m]. The policy chooses how much stronger than OTD's own (LQR) yaw
+    correction is (none at ``a = -1``), never its sign; where the car tracks the desired yaw
+    rate (error 0) the demand stays OTD's."""
+
+    moment: float = YAW_GAIN_MOMENT
+    error_gate: float = YAW_ERROR_GATE
+
+    @staticmethod
+    def gain(a: np.ndarray) -> np.ndarray:
+        return 0.5 * (1.0 + np.clip(a, -1.0, 1.0))
+
+    def shifted(self, obs: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """A copy of ``obs`` with the yaw-moment demand raised for output ``a``."""
+        out = obs.copy()
+        err = _yaw_rate_error(obs)
+        out[..., _MYAW] = out[..., _MYAW] + self.moment / _MYAW_SCALE * self.gain(a) * np.clip(
+            err / self.error_gate, -1.0, 1.0)
+        return out
+
+
+Output = TargetShift | YawGain  # a policy output and what it drives
+
+
+@dataclass(frozen=True)
+class Corridor:
+    """Distances within ``|e| <= frac d_ref + m`` [m] (``d_ref`` the trace's distance so far)
+    draw no extra pull; outside, the keeper adds ``gain`` [1/s] times the excess, with ``e``'s
+    sign. The distance criterion (within 0.5 % of the trace's) is relative, and so is the
+    corridor; a proportional keeper alone lets a policy whose speed output sits below the trace
+    settle where the pull balances it."""
+
+    frac: float = CORRIDOR_FRAC_GRIP
+    m: float = CORRIDOR_M
+    gain: float = CORRIDOR_GAIN
+
+    def pull(self, e: np.ndarray, d_ref: np.ndarray) -> np.ndarray:
+        """The corridor's pull [m/s] for distance errors ``e`` and trace distances ``d_ref`` [m]."""
+        excess = np.maximum(0.0, np.abs(e) - (self.frac * d_ref + self.m))
+        return self.gain * np.sign(e) * excess
+
+
+@dataclass(frozen=True)
+class DistanceKeeper:
+    """A pull ``gain * e`` [m/s] subtracted from the target shift, ``e`` the distance driven
+    minus the trace's so far [m] (the trace's schedule, as a driver keeps it), plus the
+    :class:`Corridor`'s; ``observed``: the policy sees ``e / 10 m`` (clipped to the
+    observation's range) as its last entry."""
+
+    gain: float
+    corridor: Corridor | None = None
+    observed: bool = True
+
+    def pull(self, e: np.ndarray, d_ref: np.ndarray) -> np.ndarray:
+        pull = self.gain * e
+        if self.corridor is not None:
+            pull = pull + self.corridor.pull(e, d_ref)
+        return pull
+
+
+@dataclass(frozen=True)
+class DecisionHold:
+    """The target is decided every ``k`` control steps (at step indices 0, k, 2k, ... of the
+    episode) and held in between, while OTD still acts every step."""
+
+    k: int = 1
+
+    def decides(self, kidx: np.ndarray) -> np.ndarray:
+        """Whether each car decides at its step index ``kidx``."""
+        return np.asarray(kidx) % self.k == 0
+
+
+@dataclass(frozen=True)
+class TurnHold:
+    """In a turn (``|r_ref| >= yaw_rate`` [rad/s]) the target shift stays the last step's
+    (limited again by the target source)."""
+
+    yaw_rate: float = TURN_YAW_RATE
+
+    def turning(self, obs: np.ndarray) -> np.ndarray:
+        return np.abs(obs[..., _RREF] * _RREF_SCALE) >= self.yaw_rate
+
+
+@dataclass(frozen=True)
+class GripFloor:
+    """Near the friction limit (``|u r_ref| >= frac g mu_min``, :func:`near_grip_limit`) the
+    target shift is at least 0, the trace's own speed (limited again by the target source)."""
+
+    frac: float = GRIP_FRAC
+
+    def near(self, obs: np.ndarray) -> np.ndarray:
+        return near_grip_limit(obs, self.frac)
+
+    @staticmethod
+    def floor(shift: np.ndarray) -> np.ndarray:
+        return np.maximum(shift, 0.0)
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """A residual policy's structure (module docstring): its named parts, applied by
+    :class:`Residual` in the fixed order listed there."""
+
+    name: str
+    target: TraceTarget | PlannerTarget
+    outputs: tuple[Output, ...]
+    keeper: DistanceKeeper | None = None
+    hold: DecisionHold = DecisionHold()
+    turn_hold: TurnHold | None = None
+    grip_floor: GripFloor | None = None
+
+    def __post_init__(self) -> None:
+        kinds = [type(o) for o in self.outputs]
+        if kinds not in ([], [TargetShift], [TargetShift, YawGain]) or (
+                isinstance(self.target, TraceTarget) and not kinds):
+            raise ValueError(f"policy spec {self.name!r}: outputs {[k.__name__ for k in kinds]}; allowed: "
+                             "[TargetShift], [TargetShift, YawGain], or none on a planner target")
+        if not (isinstance(self.hold.k, int) and self.hold.k >= 1) or (self.hold.k > 1 and YawGain in kinds):
+            raise ValueError(f"residual hold = {self.hold.k!r}; allowed: 1, or an integer >= 1 without a yaw "
+                             "output (a yaw correction is no held decision)")
+
+    @property
+    def action_size(self) -> int:
+        return len(self.outputs)
+
+    @property
+    def shift(self) -> TargetShift | None:
+        return next((o for o in self.outputs if isinstance(o, TargetShift)), None)
+
+    @property
+    def yaw(self) -> YawGain | None:
+        return next((o for o in self.outputs if isinstance(o, YawGain)), None)
+
+    @property
+    def extra_obs(self) -> int:
+        """Entries the policy's observation has after the OTD action: the planner's offset
+        (planner target), then the distance error / 10 m (an observed keeper)."""
+        return int(isinstance(self.target, PlannerTarget)) + int(self.keeper is not None and self.keeper.observed)
+
+
+# -- the presets ---------------------------------------------------------------------------
+def _speed(scale: float, hold: int, distance_gain: float) -> PolicySpec:
+    return PolicySpec("speed", TraceTarget(scale), (TargetShift(scale),),
+                      DistanceKeeper(distance_gain) if distance_gain > 0 else None, DecisionHold(hold))
+
+
+def _plan_yaw_grip(scale: float, hold: int, distance_gain: float) -> PolicySpec:
+    gain = distance_gain if distance_gain > 0 else DISTANCE_GAIN  # the gain of runs recorded without one
+    return PolicySpec("plan+yaw-grip", PlannerTarget(str(COAST_DIR), coast=True), (TargetShift(scale), YawGain()),
+                      DistanceKeeper(gain, Corridor()), DecisionHold(hold), TurnHold(), GripFloor())
+
+
+#: residual_mode -> the spec of the committed, reported recipe that uses it
+PRESETS = {"speed": _speed, "plan+yaw-grip": _plan_yaw_grip}
+MODES = tuple(PRESETS)
+
+
+def preset(mode: str, scale: float, hold: int = 1, distance_gain: float = 0.0) -> PolicySpec:
+    """The spec of a run's ``residual_mode`` with its scale [m/s], hold [control steps] and
+    distance gain [1/s] (``config.json``'s ``residual``, ``residual_hold``,
+    ``residual_distance_gain``)."""
+    if mode not in PRESETS:
+        raise ValueError(f"residual mode = {mode!r}; allowed: {', '.join(MODES)} (docs/experiments.md lists "
+                         "the removed ones and the commit that has them)")
+    if not (isinstance(scale, (int, float)) and 0.0 < float(scale) <= 2.0):
+        raise ValueError(f"residual scale = {scale!r}; allowed range (0, 2]")
+    if not (isinstance(hold, int) and hold >= 1) or (hold > 1 and mode != "speed"):
+        raise ValueError(f"residual hold = {hold!r}; allowed: 1, or an integer >= 1 with mode 'speed'")
+    if not (isinstance(distance_gain, (int, float)) and 0.0 <= distance_gain <= 1.0):
+        raise ValueError(f"residual distance_gain = {distance_gain!r}; allowed: 0, or in (0, 1] 1/s")
+    return PRESETS[mode](float(scale), hold, float(distance_gain))
+
+
+def planner_spec(path: str | Path = DEFAULT_DIR, distance_gain: float = AGENT_DISTANCE_GAIN) -> PolicySpec:
+    """The agents ``planner`` / ``planner-coast``: OTD on the planner's guarded profile with a
+    proportional keeper of ``distance_gain`` [1/s] (0: none), no learned output; a planner with
+    a coast head coasts."""
+    if not (isinstance(distance_gain, (int, float)) and 0.0 <= distance_gain <= 1.0):
+        raise ValueError(f"planner distance_gain = {distance_gain!r}; allowed: [0, 1] 1/s (0: no keeper)")
+    return PolicySpec("planner", PlannerTarget(str(path), coast=False), (),
+                      DistanceKeeper(float(distance_gain), observed=False))
 
 
 def action_size(mode: str) -> int:
     """Outputs of a residual policy in ``mode``."""
-    if mode in PLAN_MODES:
-        return 2
-    return {"demand": 1, "speed": 1, "speed+action": 5, "speed+yaw": 2}.get(mode, 4)
+    return preset(mode, 0.5).action_size
 
 
 def extra_entries(mode: str, distance_gain: float = 0.0) -> int:
-    """Entries a residual in ``mode`` appends after the OTD action (the distance error with a
-    distance keeper in mode "speed", the planner's offset in the plan modes, and the distance
-    error after it in the corridor modes)."""
-    if mode in CORRIDOR_MODES:
-        return 2
-    return 1 if (distance_gain > 0 or mode in PLAN_MODES) else 0
+    """Entries a residual in ``mode`` appends after the OTD action."""
+    return preset(mode, 0.5, distance_gain=distance_gain).extra_obs
 
 
 def residual_observation_space(n_envs: int | None = None, extra: int = 0, n_obs: int | None = None) -> spaces.Box:
@@ -162,66 +381,49 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return a.shape == b.shape and bool(np.array_equal(a, b))
 
 
-def _yaw_rate_error(obs: np.ndarray) -> np.ndarray:
-    """``r_ref - r`` [rad/s], per observation (in the observation's own precision)."""
-    return obs[..., _RREF] * _RREF_SCALE - obs[..., _R] * _R_SCALE
-
-
-def near_grip_limit(obs: np.ndarray) -> np.ndarray:
-    """Whether the desired lateral acceleration ``|u r_ref|`` is at least ``GRIP_FRAC g mu_min``
-    (``mu_min`` the lowest friction under the four wheels), per observation."""
-    mu = np.min(obs[..., _MU], axis=-1) * _MU_SCALE
-    return np.abs(obs[..., _U] * _U_SCALE * obs[..., _RREF] * _RREF_SCALE) >= GRIP_FRAC * G * mu
-
-
 def augment(obs: np.ndarray, a_otd: np.ndarray) -> np.ndarray:
     """Observation(s) with the OTD action appended."""
     return np.concatenate([obs, a_otd], axis=-1).astype(np.float32)
 
 
+# -- the composition -----------------------------------------------------------------------
 class Residual:
-    """OTD plus a learned correction (see the module docstring)."""
+    """OTD plus a learned correction, structured by a :class:`PolicySpec` (module docstring).
 
-    def __init__(self, env: Any, scale: float, mode: str = "action", hold: int = 1,
-                 distance_gain: float = 0.0, planner: Planner | None = None) -> None:
-        """``planner``: the planner of the plan modes (default: the committed one, :meth:`Planner.load`)."""
+    ``Residual(env, scale, mode, hold, distance_gain)`` builds the preset ``mode``
+    (:func:`preset`); ``spec=`` gives the spec itself (then ``scale``, ``mode``, ``hold`` and
+    ``distance_gain`` are read from it). ``planner``: the planner of a planner target (default:
+    the one at the target's path)."""
+
+    def __init__(self, env: Any, scale: float = 0.5, mode: str = "speed", hold: int = 1,
+                 distance_gain: float = 0.0, planner: Planner | None = None, *,
+                 spec: PolicySpec | None = None) -> None:
         from baselines.otd import OTD
 
-        if mode not in MODES:
-            raise ValueError(f"residual mode = {mode!r}; allowed: {', '.join(MODES)}")
-        if not (0.0 < float(scale) <= 2.0):
-            raise ValueError(f"residual scale = {scale!r}; allowed range (0, 2]")
-        if not (isinstance(hold, int) and hold >= 1) or (hold > 1 and mode != "speed"):
-            raise ValueError(f"residual hold = {hold!r}; allowed: 1, or an integer >= 1 with mode 'speed'")
-        if not (isinstance(distance_gain, (int, float)) and 0.0 <= distance_gain <= 1.0) or \
-                (distance_gain > 0 and mode not in ("speed", *PLAN_MODES)):
-            raise ValueError(f"residual distance_gain = {distance_gain!r}; allowed: 0, or in (0, 1] 1/s "
-                             f"with mode 'speed' or {' or '.join(repr(m) for m in PLAN_MODES)}")
+        self.spec = spec if spec is not None else preset(mode, scale, hold, distance_gain)
+        s = self.spec
+        self.mode = s.name
+        self.scale = s.shift.scale if s.shift is not None else 0.0
+        self.hold = s.hold.k
+        self.distance_gain = float(distance_gain) if spec is None else (s.keeper.gain if s.keeper else 0.0)
         self.otd = OTD(env)
-        self.scale = float(scale)
-        self.mode = mode
-        self.hold = hold
-        self.distance_gain = float(distance_gain)
-        # the plan modes' distance keeper [1/s]: the run's gain, else the one of the runs recorded without
-        self.plan_gain = self.distance_gain if self.distance_gain > 0 else DISTANCE_GAIN
         self.core = None
         self.planner = None
         self._memo_otd: tuple[np.ndarray, np.ndarray] | None = None
         self._memo_plan: tuple[np.ndarray, np.ndarray] | None = None
-        if mode in PLAN_MODES:
-            self.planner = planner if planner is not None else (
-                Planner.load(COAST_DIR) if mode in COAST_MODES else Planner.load())
-            if mode in COAST_MODES and not self.planner.has_coast:
-                raise ValueError(f"residual mode {mode!r}: the planner has no coast head; allowed: one "
-                                 f"built with `python -m agents.planner --coast` (default {COAST_DIR})")
+        if isinstance(s.target, PlannerTarget):
+            if planner is None:
+                self.planner = s.target.load()
+            else:
+                s.target.check(planner)
+                self.planner = planner
         self.bind(env)
 
     def bind(self, env: Any) -> None:
-        """Act on ``env`` (the "speed" modes write their target-speed shift into its core)."""
+        """Act on ``env`` (the residual writes its target-speed shift into its core)."""
         core = getattr(getattr(env, "unwrapped", env), "core", None)
         self.n_obs = None if core is None else int(core.n_obs)
-        if self.mode.startswith("speed") or self.mode in PLAN_MODES:
-            self.core = core
+        self.core = core
         if self.planner is not None and self.n_obs is not None:
             from otd_gym.envs import layout as L
 
@@ -230,12 +432,17 @@ class Residual:
                                  f"allowed: {L.N_OBS_PREVIEW} (make the env with preview=True)")
 
     @property
+    def plan_gain(self) -> float:
+        """The keeper's gain [1/s] (0 without a keeper)."""
+        return self.spec.keeper.gain if self.spec.keeper is not None else 0.0
+
+    @property
     def action_space(self) -> spaces.Box:
-        return spaces.Box(-1.0, 1.0, shape=(action_size(self.mode),), dtype=np.float32)
+        return spaces.Box(-1.0, 1.0, shape=(self.spec.action_size,), dtype=np.float32)
 
     @property
     def extra_obs(self) -> int:
-        return extra_entries(self.mode, self.distance_gain)
+        return self.spec.extra_obs
 
     def observation_space(self, n_envs: int | None = None) -> spaces.Box:
         return residual_observation_space(n_envs, self.extra_obs, self.n_obs)
@@ -254,17 +461,11 @@ class Residual:
         return d - d_ref
 
     def keeper_pull(self) -> np.ndarray:
-        """The plan modes' distance keeper [m/s] (subtracted from the target shift), per car:
-        ``g e``, in the corridor modes plus ``CORRIDOR_GAIN`` times ``e``'s excess over
-        the corridor, with its sign."""
+        """The keeper's pull [m/s] (subtracted from the target shift), per car (0 without one)."""
         d, d_ref = self._distances()
-        e = d - d_ref
-        pull = self.plan_gain * e
-        if self.mode in CORRIDOR_MODES:
-            frac = CORRIDOR_FRAC_GRIP if self.mode == "plan+yaw-grip" else CORRIDOR_FRAC
-            excess = np.maximum(0.0, np.abs(e) - (frac * d_ref + CORRIDOR_M))
-            pull = pull + CORRIDOR_GAIN * np.sign(e) * excess
-        return pull
+        if self.spec.keeper is None:
+            return np.zeros_like(d)
+        return self.spec.keeper.pull(d - d_ref, d_ref)
 
     def _with_distance(self, x: np.ndarray, e: Any) -> np.ndarray:
         """``x`` with the distance error / 10 m appended (``e`` [m] overrides the cars')."""
@@ -274,9 +475,9 @@ class Residual:
             x.shape[:-1] + (1,))], axis=-1).astype(np.float32)
 
     def otd_action(self, obs: np.ndarray) -> np.ndarray:
-        """OTD's action(s) for observation(s). The last one is kept: ``act`` is called with
-        the observation ``observe`` was, and in the yaw modes OTD then sees that observation
-        again wherever the yaw shift is 0 (the gate shut on a straight road)."""
+        """OTD's action(s) for observation(s), every car in one call. The last one is kept:
+        ``act`` is called with the observation ``observe`` was, and OTD then sees that
+        observation again wherever the yaw gain leaves the demand as it is."""
         obs = np.asarray(obs, np.float32)
         if self._memo_otd is not None and _same(self._memo_otd[0], obs):
             return self._memo_otd[1].copy()
@@ -298,79 +499,108 @@ class Residual:
         return p
 
     def observe(self, obs: np.ndarray, e: Any = None) -> np.ndarray:
-        """The policy's observation(s): the env's with the OTD action appended (and the
-        distance error / 10 m with a distance keeper; ``e`` [m] overrides it, for a last
-        observation whose car has been reset already)."""
+        """The policy's observation(s): the env's with the OTD action appended, then the
+        planner's offset (planner target) and the distance error / 10 m (an observed keeper;
+        ``e`` [m] overrides it, for a last observation whose car has been reset already)."""
         x = augment(obs, self.otd_action(obs))
         if self.planner is not None:
             p = np.asarray(self.plan_offset(obs, e), np.float32)
             x = np.concatenate([x, p[..., None]], axis=-1).astype(np.float32)
-            return self._with_distance(x, e) if self.mode in CORRIDOR_MODES else x
-        if self.distance_gain > 0:
+        if self.spec.keeper is not None and self.spec.keeper.observed:
             x = self._with_distance(x, e)
         return x
+
+    def target_shift(self, obs: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Steps 1-7 of the module docstring: the driver's target shift [m/s] and where the
+        cars coast (None without a coast head), per observation."""
+        s = self.spec
+        limit = s.target.limit_shift
+        shift = self.plan_offset(obs) if self.planner is not None else None  # 2 (added to 1 below)
+        if s.shift is not None:  # 1
+            out = s.shift(a[..., 0])
+            shift = out if shift is None else shift + out
+        if s.keeper is not None:  # 3
+            shift = shift - self.keeper_pull().reshape(np.shape(shift))
+        shift = limit(obs, shift)  # 4
+        if s.turn_hold is not None:
+            held = limit(obs, self.core.v_offset.reshape(np.shape(shift)))
+            shift = np.where(s.turn_hold.turning(obs), held, shift)
+        if s.grip_floor is not None:
+            shift = np.where(s.grip_floor.near(obs), limit(obs, s.grip_floor.floor(shift)), shift)
+        coast = self.planner.coast(obs, shift) if self.planner is not None and self.planner.has_coast else None
+        if coast is not None and np.any(coast):
+            # a coasting car's target is its own speed: the driver's error and integral stay
+            # at 0 (no wind-up for the demand after the coast)
+            shift = np.where(coast, speed_excess(obs), shift)
+        return shift, coast
 
     def act(self, obs: np.ndarray, a_policy: np.ndarray) -> np.ndarray:
         """The action(s) the car receives for env observation(s) and policy output(s)."""
         obs = np.asarray(obs, np.float32)
-        corr = np.asarray(a_policy, float)
-        coast = None
-        if self.mode == "speed":
-            new = self.scale * np.clip(np.atleast_1d(corr[..., 0]), -1.0, 1.0)
-            if self.distance_gain > 0:
-                new = np.clip(new - self.distance_gain * self.distance_error(), -self.scale, self.scale)
-            decide = self.core.kidx % self.hold == 0
-            self.core.v_offset[decide] = np.broadcast_to(new, self.core.v_offset.shape)[decide]
-            return self.otd_action(obs)
-        if self.mode in ("speed+action", "speed+yaw"):  # output 0: the target-speed shift, every step
-            self.core.v_offset[:] = np.broadcast_to(self.scale * np.clip(corr[..., 0], -1.0, 1.0),
-                                                    self.core.v_offset.shape)
-        if self.mode in PLAN_MODES:
-            shift = self.plan_offset(obs) + self.scale * np.clip(corr[..., 0], -1.0, 1.0)
-            shift = self.planner.guard(obs, shift - self.keeper_pull().reshape(np.shape(shift)))
-            if self.mode in GAIN_MODES:  # in a turn the target shift is held (then guarded)
-                turning = np.abs(obs[..., _RREF] * _RREF_SCALE) >= TURN_YAW_RATE
-                held = self.planner.guard(obs, self.core.v_offset.reshape(np.shape(shift)))
-                shift = np.where(turning, held, shift)
-            if self.mode == "plan+yaw-grip":  # near the friction limit: not below the trace's speed
-                shift = np.where(near_grip_limit(obs), self.planner.guard(obs, np.maximum(shift, 0.0)), shift)
-            coast = self.planner.coast(obs, shift) if self.planner.has_coast else None
-            if coast is not None and np.any(coast):
-                # a coasting car's target is its own speed: the driver's error and integral stay
-                # at 0 (no wind-up for the demand after the coast)
-                shift = np.where(coast, speed_excess(obs), shift)
-            self.core.v_offset[:] = np.broadcast_to(shift, self.core.v_offset.shape)
-        if self.mode == "speed+action":
-            a_otd = self.otd_action(obs)
-            return np.clip(a_otd + ACTION_SCALE * corr[..., 1:], -1.0, 1.0).astype(np.float32)
-        if self.mode in ("speed+yaw", *PLAN_MODES):
-            shifted = obs.copy()
-            yaw = np.clip(corr[..., 1], -1.0, 1.0)
-            if self.mode in ("plan+yaw-gated", *ERRGATED_MODES):
-                yaw = yaw * np.minimum(1.0, np.abs(obs[..., _RREF]) * _RREF_SCALE / YAW_GATE)
-            if self.mode in ERRGATED_MODES:
-                yaw = yaw * np.minimum(1.0, np.abs(_yaw_rate_error(obs)) / YAW_ERROR_GATE)
-            if self.mode in GAIN_MODES:
-                err = _yaw_rate_error(obs)
-                gain = 0.5 * (1.0 + yaw)
-                shifted[..., _MYAW] = shifted[..., _MYAW] + YAW_GAIN_MOMENT / _MYAW_SCALE * gain * np.clip(
-                    err / YAW_ERROR_GATE, -1.0, 1.0)
-            else:
-                shifted[..., _MYAW] = shifted[..., _MYAW] + YAW_SCALE / _MYAW_SCALE * yaw
-            action = self.otd_action(shifted)
-            if self.mode in PLAN_MODES and coast is not None and np.any(coast):
-                action = np.where(np.asarray(coast)[..., None], 0.0, action).astype(action.dtype)
-            return action
-        if self.mode == "demand":
-            shifted = obs.copy()
-            # Td' = Td + scale a Td_scale, i.e. + scale a in the observation's own units
-            shifted[..., _TD] = shifted[..., _TD] + self.scale * corr[..., 0]
-            return self.otd_action(shifted)
-        a_otd = self.otd_action(obs)
-        if self.mode == "axle":
-            corr = corr.copy()
-            front = 0.5 * (corr[..., 0] + corr[..., 1])
-            rear = 0.5 * (corr[..., 2] + corr[..., 3])
-            corr[..., 0] = corr[..., 1] = front
-            corr[..., 2] = corr[..., 3] = rear
-        return np.clip(a_otd + self.scale * corr, -1.0, 1.0).astype(np.float32)
+        a = np.asarray(a_policy, float)
+        shift, coast = self.target_shift(obs, a)
+        decide = self.spec.hold.decides(self.core.kidx)
+        self.core.v_offset[decide] = np.broadcast_to(shift, self.core.v_offset.shape)[decide]
+        yaw = self.spec.yaw
+        action = self.otd_action(obs if yaw is None else yaw.shifted(obs, a[..., 1]))
+        if coast is not None and np.any(coast):
+            action = np.where(np.asarray(coast)[..., None], 0.0, action).astype(action.dtype)
+        return action
+
+
+class PlannerAgent:
+    """The agent ``planner``: OTD driving the planner's guarded speed profile, nothing learned
+    by RL on top (:func:`planner_spec`). It reads the env's observation only and needs the
+    look-ahead (``preview=True``).
+
+        python -m otd_gym evaluate --agent planner --env otd_gym/EVCycle-v0 --env-kwargs preview=true
+
+    ``distance_gain`` [1/s]: the distance keeper's gain (:data:`agents.planner.AGENT_DISTANCE_GAIN`,
+    the one of the first plan-mode runs). A weaker keeper saves energy on NEDC: with 0.005 whole
+    NEDC takes 4059.83 kJ (-1.66 % vs otd, -0.09 % distance) against 4072.86 kJ with 0.02.
+    Before the guard pulled an overshooting car back, 0.005 lost the trace on route_urban and
+    ARTEMIS motorway 130 and 150 as well as ARTEMIS rural; with the pull-back it keeps ARTEMIS
+    motorway 130 (``python -m otd_gym evaluate --agent planner --agent-kwargs
+    distance_gain=0.005 --env otd_gym/EVCycle-v0 --env-kwargs
+    cycle=../shared/data/cycles/artemis_motorway_130.csv preview=true``), not yet judged on
+    every row, so 0.02 stays the default.
+    """
+
+    name = "planner"
+
+    def __init__(self, env: Any, path: str | Path = DEFAULT_DIR,
+                 distance_gain: float = AGENT_DISTANCE_GAIN) -> None:
+        self.path = Path(path)
+        self._res = Residual(env, spec=planner_spec(self.path, distance_gain))
+
+    def bind(self, env: Any) -> None:
+        self._res.bind(env)
+
+    def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        obs = np.asarray(obs, np.float32)
+        return self._res.act(obs, np.zeros(obs.shape[:-1] + (0,))), state
+
+
+class CoastPlannerAgent(PlannerAgent):
+    """The agent ``planner-coast``: :class:`PlannerAgent` on the planner with a coast head
+    (:data:`agents.planner.COAST_DIR`): OTD on the distilled speed profile, all motors idle
+    where the head and the coast guard say coast. Nothing learned by RL.
+
+        python -m otd_gym evaluate --agent planner-coast --env otd_gym/EVCycle-v0 --env-kwargs preview=true
+    """
+
+    name = "planner-coast"
+
+    def __init__(self, env: Any, path: str | Path = COAST_DIR,
+                 distance_gain: float = AGENT_DISTANCE_GAIN) -> None:
+        super().__init__(env, path, distance_gain)
+        if not self._res.planner.has_coast:
+            raise ValueError(f"planner-coast: the planner in {str(self.path)!r} has no coast head; allowed: "
+                             "one built with `python -m agents.planner --coast`")
+
+
+__all__ = ["MODES", "PRESETS", "CoastPlannerAgent", "Corridor", "DecisionHold", "DistanceKeeper", "GripFloor",
+           "PlannerAgent", "PlannerTarget", "PolicySpec", "Residual", "TargetShift", "TraceTarget", "TurnHold",
+           "YawGain", "action_size", "extra_entries", "near_grip_limit", "planner_spec", "preset",
+           "residual_observation_space"]

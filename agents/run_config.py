@@ -39,9 +39,7 @@ import numpy as np
 FORMAT = 2
 CONFIG, MODEL, NORM, VECNORM = "config.json", "model.zip", "normalization.npz", "vecnormalize.pkl"
 ALGOS = ("ppo", "sac")
-RESIDUAL_MODES = ("action", "axle", "demand", "speed", "speed+action", "speed+yaw", "plan+yaw",
-                  "plan+yaw-gated", "plan+yaw-errgated", "plan+yaw-coast", "plan+yaw-corridor",
-                  "plan+yaw-gain", "plan+yaw-grip")
+RESIDUAL_MODES = ("speed", "plan+yaw-grip")  # agents.residual.PRESETS, the committed and reported recipes
 STATUSES = ("new", "running", "done")
 
 # the project's single-env wrappers and callback as RL Zoo names them in the yml files
@@ -150,7 +148,7 @@ class ResidualSpec:
     (:class:`agents.residual.Residual`)."""
 
     scale: float = 0.0
-    mode: str = "action"
+    mode: str = "speed"
     hold: int = 1
     distance_gain: float = 0.0
 
@@ -437,7 +435,7 @@ class RunConfig:
         callbacks = _named_list(hp.pop("callback", None), "callback", CALLBACK_KWARGS)
         res = wrappers.get(W_RESIDUAL, {})
         scale = float(residual if residual is not None else project.get("residual", res.get("scale", 0.0)))
-        mode = residual_mode or project.get("residual_mode", res.get("mode", "action"))
+        mode = residual_mode or project.get("residual_mode", res.get("mode", "speed"))
         hold = int(res.get("hold", 1))
         gain = float(project.get("distance_gain", res.get("distance_gain", 0.0)))
         repeat = int(project.get("action_repeat", wrappers.get(W_REPEAT, {}).get("repeat", 1)))

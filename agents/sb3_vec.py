@@ -29,7 +29,7 @@ from agents.wrappers import ke_potential_scale
 
 class SB3VecEnv(VecEnv):
     def __init__(self, env_id: str, n_envs: int, env_kwargs: dict[str, Any] | None = None,
-                 residual: float = 0.0, residual_mode: str = "action", ke_shaping: bool = False,
+                 residual: float = 0.0, residual_mode: str = "speed", ke_shaping: bool = False,
                  gamma: float = 0.99, action_repeat: int = 1, distance_gain: float = 0.0) -> None:
         self.env_id = env_id
         self.env_kwargs = dict(env_kwargs or {})

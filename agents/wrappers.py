@@ -49,7 +49,7 @@ def _find(env: gym.Env, cls: type) -> Any:
 class ResidualOnOTD(gym.Wrapper):
     """OTD plus a learned correction (:mod:`agents.residual`), for one env."""
 
-    def __init__(self, env: gym.Env, scale: float, mode: str = "action", hold: int = 1,
+    def __init__(self, env: gym.Env, scale: float, mode: str = "speed", hold: int = 1,
                  distance_gain: float = 0.0) -> None:
         super().__init__(env)
         self.res = Residual(env, scale, mode, hold, distance_gain)

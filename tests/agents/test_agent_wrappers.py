@@ -16,7 +16,8 @@ CASES = {
     "speed residual, held 10, keeper, shaping": (
         "otd_gym/EVCycle-v0", {"cycle": "ece15", "window_s": 30.0},
         {"residual": 0.5, "residual_mode": "speed", "action_repeat": 10, "distance_gain": 0.02, "ke_shaping": True}),
-    "axle residual": ("otd_gym/EVLaneChange-v0", {"mu": 0.55}, {"residual": 0.3, "residual_mode": "axle"}),
+    "plan+yaw-grip residual": ("otd_gym/EVLaneChange-v0", {"mu": 0.55, "preview": True},
+                               {"residual": 0.5, "residual_mode": "plan+yaw-grip", "distance_gain": 0.005}),
 }
 
 

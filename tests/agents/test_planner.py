@@ -1,4 +1,4 @@
-"""The eco speed planner distilled from the dp oracle, and the residual mode on top of it."""
+"""The eco speed planner distilled from the dp oracle, and the residual and agents on top of it."""
 
 from __future__ import annotations
 
@@ -93,33 +93,34 @@ def test_collect_labels_are_the_dp_profile_minus_the_trace():
     assert np.abs(y).max() < 2.0 and np.abs(y).mean() > 0.05
 
 
-def test_plan_and_yaw_residual_drives_the_guarded_planner_profile():
+def test_planner_agent_drives_the_guarded_planner_profile_with_otds_allocation():
     import gymnasium as gym
 
     import otd_gym  # noqa: F401
-    from agents.planner import DISTANCE_GAIN, Planner
-    from agents.residual import Residual
+    from agents.planner import AGENT_DISTANCE_GAIN, Planner
+    from agents.residual import PlannerAgent
     from baselines.otd import OTD
 
     env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=60.0)
     try:
-        r = Residual(env.unwrapped, 0.5, "plan+yaw")
+        agent = PlannerAgent(env.unwrapped)
     except FileNotFoundError as exc:
         pytest.fail(f"the committed planner is missing: {exc}")
-    assert r.action_space.shape == (2,) and r.observation_space().shape == (69 + 4 + 1,)
+    r = agent._res
+    assert r.action_space.shape == (0,) and r.observation_space().shape == (69 + 4 + 1,)
     otd = OTD(env.unwrapped)
     obs, _ = env.reset(seed=0)
     for _ in range(400):
-        a = r.act(obs, np.zeros(2))
-        assert np.array_equal(a, otd.predict(obs)[0])  # zero outputs: OTD's allocation
         e = float(r.distance_error()[0])
-        want = Planner.guard(obs, r.planner.offset(obs) - DISTANCE_GAIN * e)
+        a = agent.predict(obs)[0]
+        assert np.array_equal(a, otd.predict(obs)[0])  # no coast head: OTD's allocation
+        want = Planner.guard(obs, r.planner.offset(obs) - AGENT_DISTANCE_GAIN * e)
         assert env.unwrapped.core.v_offset[0] == pytest.approx(float(want))
         x = r.observe(obs)
         assert x[-1] == pytest.approx(float(r.planner.offset(obs)))
         obs, *_ = env.step(a)
     with pytest.raises(ValueError, match="preview=True"):
-        Residual(gym.make("otd_gym/EVCycle-v0").unwrapped, 0.5, "plan+yaw")
+        PlannerAgent(gym.make("otd_gym/EVCycle-v0").unwrapped)
 
 
 def test_planner_agent_is_registered_and_needs_the_look_ahead():
@@ -137,63 +138,36 @@ def test_planner_agent_is_registered_and_needs_the_look_ahead():
         make_agent("planner", gym.make("otd_gym/EVCycle-v0", window_s=20.0))
 
 
-def test_gated_yaw_shift_is_off_on_a_straight_road_and_on_in_a_manoeuvre():
+def test_distance_keeper_takes_the_runs_gain_and_the_agent_its_own():
     import gymnasium as gym
 
     import otd_gym  # noqa: F401
-    from agents.residual import Residual
-    from otd_gym.envs import spaces as S
-
-    j = S.index("yaw_rate_ref")
-    env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=60.0)
-    r = Residual(env.unwrapped, 0.5, "plan+yaw-gated")
-    obs, _ = env.reset(seed=0)
-    for _ in range(100):
-        obs, *_ = env.step(r.act(obs, np.zeros(2)))
-    assert obs[j] == 0.0  # a drive cycle: straight, no yaw wanted
-    assert np.array_equal(r.act(obs, np.array([0.0, 1.0])), r.act(obs, np.zeros(2)))
-    env = gym.make("otd_gym/EVLaneChange-v0", preview=True)
-    r = Residual(env.unwrapped, 0.5, "plan+yaw-gated")
-    ungated = Residual(env.unwrapped, 0.5, "plan+yaw")
-    obs, _ = env.reset(seed=0)
-    while abs(obs[j] * S.OBS_FIELDS[j][1]) < 0.06:  # into the manoeuvre: |r_ref| above the gate
-        obs, *_ = env.step(r.act(obs, np.zeros(2)))
-    assert np.array_equal(r.act(obs, np.array([0.0, 1.0])), ungated.act(obs, np.array([0.0, 1.0])))
-    assert not np.array_equal(r.act(obs, np.array([0.0, 1.0])), r.act(obs, np.zeros(2)))
-
-
-def test_plan_mode_distance_keeper_takes_the_runs_gain_and_the_agent_its_own():
-    import gymnasium as gym
-
-    import otd_gym  # noqa: F401
-    from agents.planner import AGENT_DISTANCE_GAIN, DISTANCE_GAIN, Planner, PlannerAgent
-    from agents.residual import Residual
+    from agents.planner import AGENT_DISTANCE_GAIN, COAST_DIR, DISTANCE_GAIN, Planner
+    from agents.residual import PlannerAgent, Residual
 
     env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=120.0)
-    planner = Planner.load()
-    legacy = Residual(env.unwrapped, 0.5, "plan+yaw-gated", planner=planner)
-    weak = Residual(env.unwrapped, 0.5, "plan+yaw-gated", distance_gain=0.005, planner=planner)
+    planner = Planner.load(COAST_DIR)
+    legacy = Residual(env.unwrapped, 0.5, "plan+yaw-grip", planner=planner)
+    weak = Residual(env.unwrapped, 0.5, "plan+yaw-grip", distance_gain=0.005, planner=planner)
     assert legacy.plan_gain == DISTANCE_GAIN and weak.plan_gain == 0.005
     assert weak.observation_space().shape == legacy.observation_space().shape  # no extra entry
+    agent = PlannerAgent(env.unwrapped)
     obs, _ = env.reset(seed=0)
     for _ in range(3500):  # into the 32 km/h cruise of NEDC, the car off the trace's distance
-        obs, *_ = env.step(legacy.act(obs, np.zeros(2)))
+        obs, *_ = env.step(agent.predict(obs)[0])
     e = float(legacy.distance_error()[0])
     assert abs(e) > 0.05
     wants = [float(Planner.guard(obs, planner.offset(obs) - g * e)) for g in (DISTANCE_GAIN, 0.005)]
     assert wants[0] != pytest.approx(wants[1])  # the two gains ask for different targets here
     for r, g in ((legacy, DISTANCE_GAIN), (weak, 0.005)):
         r.act(obs, np.zeros(2))
-        want = Planner.guard(obs, planner.offset(obs) - g * e)
+        want = Planner.guard(obs, planner.offset(obs) - g * e)  # inside the corridor: the proportional pull
         assert env.unwrapped.core.v_offset[0] == pytest.approx(float(want))
-    agent = PlannerAgent(env.unwrapped)
     assert agent._res.plan_gain == AGENT_DISTANCE_GAIN
     assert PlannerAgent(env.unwrapped, distance_gain=0.005)._res.plan_gain == 0.005
     assert PlannerAgent(env.unwrapped, distance_gain=0.0)._res.plan_gain == 0.0  # no keeper
     with pytest.raises(ValueError, match="distance_gain"):
         PlannerAgent(env.unwrapped, distance_gain=-0.01)
-    with pytest.raises(ValueError, match="distance_gain"):
-        Residual(env.unwrapped, 0.5, "speed+yaw", distance_gain=0.005)
 
 
 def test_distance_input_planner_reads_the_cars_distance_lead():
@@ -201,7 +175,7 @@ def test_distance_input_planner_reads_the_cars_distance_lead():
 
     import otd_gym  # noqa: F401
     from agents.planner import Planner
-    from agents.residual import Residual
+    from agents.residual import Residual, planner_spec
 
     p = _planner(distance=True)
     assert p.uses_distance and not _planner().uses_distance
@@ -212,46 +186,15 @@ def test_distance_input_planner_reads_the_cars_distance_lead():
     assert p.offset(obs, 0.0) != pytest.approx(float(p.offset(obs, 30.0)))  # the lead is read
     batch = np.tile(obs, (3, 1))
     assert np.allclose(p.offset(batch, np.array([0.0, 5.0, 30.0]))[[0, 2]], [p.offset(obs, 0.0), p.offset(obs, 30.0)])
-    r = Residual(env.unwrapped, 0.5, "plan+yaw", planner=p)
+    r = Residual(env.unwrapped, spec=planner_spec(), planner=p)
     for _ in range(1500):
-        obs, *_ = env.step(r.act(obs, np.zeros(2)))
+        obs, *_ = env.step(r.act(obs, np.zeros(0)))
     e = float(r.distance_error()[0])
     assert e != 0.0
     assert r.observe(obs)[-1] == pytest.approx(float(p.offset(obs, e)), abs=1e-6)
     assert r.observe(obs, e=e + 30.0)[-1] == pytest.approx(float(p.offset(obs, e + 30.0)), abs=1e-6)
     with pytest.raises(ValueError, match="input width"):
         Planner([np.zeros((4, 15)), np.zeros(4), np.zeros((1, 4)), np.zeros(1)], np.zeros(15), np.ones(15))
-
-
-def test_errgated_yaw_shift_scales_with_the_yaw_rate_error():
-    import gymnasium as gym
-    import numpy as np
-
-    import otd_gym  # noqa: F401
-    from agents import residual as R
-    from agents.residual import Residual
-
-    env = gym.make("otd_gym/EVLaneChange-v0", preview=True)
-    errg = Residual(env.unwrapped, 0.5, "plan+yaw-errgated")
-    gated = Residual(env.unwrapped, 0.5, "plan+yaw-gated")
-    obs, _ = env.reset(seed=0)
-    seen = set()
-    for _ in range(200):  # through the manoeuvre: |r_ref| above the yaw gate, errors small and large
-        r_ref = obs[R._RREF] * R._RREF_SCALE
-        err = abs(obs[R._R] * R._R_SCALE - r_ref)
-        if abs(r_ref) >= R.YAW_GATE:
-            a_full = gated.act(obs, np.array([0.0, 1.0]))
-            a_err = errg.act(obs, np.array([0.0, 1.0]))
-            if err >= R.YAW_ERROR_GATE:  # a large error: the shift acts in full
-                np.testing.assert_array_equal(a_err, a_full)
-                seen.add("full")
-            else:  # a small one: as the gated mode with the output scaled by err / YAW_ERROR_GATE
-                np.testing.assert_allclose(a_err, gated.act(obs, np.array([0.0, err / R.YAW_ERROR_GATE])),
-                                           rtol=1e-5, atol=1e-6)
-                seen.add("scaled")
-        obs, *_ = env.step(gated.act(obs, np.zeros(2)))
-    assert seen == {"full", "scaled"}
-
 
 def _coast_planner(verdict: float = 1.0):
     """A planner whose coast head says ``verdict`` (> 0: coast) everywhere."""
@@ -288,12 +231,12 @@ def test_coast_guard_lets_the_car_coast_only_inside_the_band_on_a_straight_movin
     assert p.coast(batch).tolist() == [True, False]
 
 
-def test_coast_head_round_trips_and_the_coast_mode_idles_the_motors(tmp_path):
+def test_coast_head_round_trips_and_the_coast_idles_the_motors(tmp_path):
     import gymnasium as gym
 
     import otd_gym  # noqa: F401
-    from agents.planner import CoastPlannerAgent, Planner
-    from agents.residual import Residual
+    from agents.planner import Planner
+    from agents.residual import CoastPlannerAgent, Residual, planner_spec, preset
     from otd_gym.envs import layout as L
 
     p = _coast_planner()
@@ -302,12 +245,12 @@ def test_coast_head_round_trips_and_the_coast_mode_idles_the_motors(tmp_path):
     x = np.random.default_rng(2).normal(0, 1, (5, 69)).astype(np.float32)
     assert q.has_coast and np.array_equal(q.coasting(x), p.coasting(x)) and np.array_equal(q.offset(x), p.offset(x))
     env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=60.0)
-    coast = Residual(env.unwrapped, 0.5, "plan+yaw-coast", planner=p)
-    errg = Residual(env.unwrapped, 0.5, "plan+yaw-errgated", planner=_planner())
+    coast = Residual(env.unwrapped, spec=planner_spec(), planner=p)
+    plain = Residual(env.unwrapped, spec=planner_spec(), planner=_planner())
     obs, _ = env.reset(seed=0)
     seen = set()
     for _ in range(1500):
-        a = coast.act(obs, np.zeros(2))
+        a = coast.act(obs, np.zeros(0))
         said = bool(p.coast(obs))
         seen.add(said)
         if said:  # all motors idle, and the driver's target is the car's own speed (no wind-up)
@@ -316,95 +259,93 @@ def test_coast_head_round_trips_and_the_coast_mode_idles_the_motors(tmp_path):
                       for n in ("speed", "speed_ref"))
             assert env.unwrapped.core.v_offset[0] == pytest.approx(u - ref, abs=1e-5)
         else:
-            assert np.array_equal(a, errg.act(obs, np.zeros(2)))  # OTD's allocation, as without the head
+            assert np.array_equal(a, plain.act(obs, np.zeros(0)))  # OTD's allocation, as without the head
         obs, *_ = env.step(a)
     assert seen == {True, False}
     with pytest.raises(ValueError, match="no coast head"):
-        Residual(env.unwrapped, 0.5, "plan+yaw-coast", planner=_planner())
+        Residual(env.unwrapped, spec=preset("plan+yaw-grip", 0.5), planner=_planner())
     _planner().save(tmp_path / "plain")
     with pytest.raises(ValueError, match="no coast head"):
         CoastPlannerAgent(env.unwrapped, path=tmp_path / "plain")
 
 
 def test_the_committed_coast_planner_is_the_planner_with_a_head():
-    from agents.planner import COAST_DIR, CoastPlannerAgent, Planner
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents.planner import COAST_DIR, Planner
+    from agents.residual import CoastPlannerAgent, PlannerAgent
     from otd_gym.agent_registry import make_agent
 
     plain, coast = Planner.load(), Planner.load(COAST_DIR)
     assert coast.has_coast and not plain.has_coast
     assert all(np.array_equal(a, b) for a, b in zip(plain.weights, coast.weights))
-    import gymnasium as gym
-
-    import otd_gym  # noqa: F401
-
     env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=20.0)
     env.reset(seed=0)
     assert isinstance(make_agent("planner-coast", env), CoastPlannerAgent)
+    assert type(make_agent("planner", env)) is PlannerAgent
 
 
-def test_corridor_mode_holds_a_lagging_car_nearer_the_trace_and_shows_it_the_distance():
+def test_corridor_holds_a_lagging_car_nearer_the_trace_and_shows_it_the_distance():
+    import dataclasses
+
     import gymnasium as gym
 
     import otd_gym  # noqa: F401
     from agents.planner import COAST_DIR, Planner
-    from agents.residual import CORRIDOR_FRAC, CORRIDOR_M, Residual, extra_entries
+    from agents.residual import Residual, preset
 
     p = Planner.load(COAST_DIR)
+    grip = preset("plan+yaw-grip", 0.5, distance_gain=0.005)
+    c = grip.keeper.corridor
     envs = [gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=120.0) for _ in range(2)]
-    coast, corridor = (Residual(e.unwrapped, 0.5, m, distance_gain=0.005, planner=p)
-                       for e, m in zip(envs, ("plan+yaw-coast", "plan+yaw-corridor")))
-    assert extra_entries("plan+yaw-corridor") == 2 and extra_entries("plan+yaw-coast") == 1
+    free, corridor = (Residual(e.unwrapped, spec=s, planner=p) for e, s in zip(
+        envs, (dataclasses.replace(grip, keeper=dataclasses.replace(grip.keeper, corridor=None)), grip)))
     obs = [e.reset(seed=0)[0] for e in envs]
     inside, done = True, False
     while not done:
         x = corridor.observe(obs[1])
-        assert x.shape == (coast.observe(obs[0]).size + 1,)
+        assert x.shape == (free.observe(obs[0]).size,) == (69 + 4 + 2,)
         assert x[-1] == pytest.approx(corridor.distance_error()[0] / 10.0, abs=1e-5)
         d, d_ref = corridor._distances()
-        inside = inside and abs(d[0] - d_ref[0]) <= CORRIDOR_FRAC * d_ref[0] + CORRIDOR_M
-        slow = np.array([-1.0, 0.0])  # a policy that wants the slowest speed the guard allows
-        a = [coast.act(obs[0], slow), corridor.act(obs[1], slow)]
+        inside = inside and abs(d[0] - d_ref[0]) <= c.frac * d_ref[0] + c.m
+        slow = np.array([-1.0, -1.0])  # a policy that wants the slowest speed the guard allows
+        a = [free.act(obs[0], slow), corridor.act(obs[1], slow)]
         if inside:  # the same car, the same action: the corridor pulls only outside it
             assert np.array_equal(a[0], a[1])
         out = [e.step(ai) for e, ai in zip(envs, a)]
         obs = [o[0] for o in out]
         done = out[0][2] or out[0][3]
     assert not inside  # the slow policy left the corridor
-    e_coast, e_corr = coast.distance_error()[0], corridor.distance_error()[0]
-    assert e_coast < e_corr < 0 and e_corr - e_coast > 3.0  # [m]: the corridor's pull made up part of the lag
+    e_free, e_corr = free.distance_error()[0], corridor.distance_error()[0]
+    assert e_free < e_corr < 0 and e_corr - e_free > 1.0  # [m]: the corridor's pull made up part of the lag
     assert out[1][4]["episode_metrics"]["trace_valid"]
 
 
-def test_gain_mode_corrects_the_yaw_rate_error_and_holds_the_target_in_a_turn():
+def test_yaw_gain_corrects_the_yaw_rate_error_and_the_turn_hold_holds_the_target():
+    import dataclasses
+
     import gymnasium as gym
 
     import otd_gym  # noqa: F401
     from agents.planner import COAST_DIR, Planner
-    from agents.residual import _RREF, _RREF_SCALE, TURN_YAW_RATE, Residual
+    from agents.residual import Residual, preset
 
     p = Planner.load(COAST_DIR)
-    # with the gain at 0 and no turn (NEDC: no steering) it is the corridor mode with no yaw shift
-    envs = [gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=40.0) for _ in range(2)]
-    gain, corridor = (Residual(e.unwrapped, 0.5, m, distance_gain=0.005, planner=p)
-                      for e, m in zip(envs, ("plan+yaw-gain", "plan+yaw-corridor")))
-    obs = [e.reset(seed=0)[0] for e in envs]
-    for k in range(2000):
-        u = np.sin(0.01 * k)
-        a = [gain.act(obs[0], np.array([u, -1.0])), corridor.act(obs[1], np.array([u, 0.0]))]
-        assert np.array_equal(a[0], a[1])
-        obs = [e.step(ai)[0] for e, ai in zip(envs, a)]
+    grip = preset("plan+yaw-grip", 0.5, distance_gain=0.005)
+    nofloor = dataclasses.replace(grip, grip_floor=None)
     # lane change mu 0.55: the full gain tracks the desired yaw rate closer than none
     rmse = {}
     for a1 in (-1.0, 1.0):
         env = gym.make("otd_gym/EVLaneChange-v0", preview=True)
-        res = Residual(env.unwrapped, 0.5, "plan+yaw-gain", distance_gain=0.005, planner=p)
+        res = Residual(env.unwrapped, spec=nofloor, planner=p)
         obs, _ = env.reset(seed=0)
         done, turns = False, 0
         while not done:
             before = res.core.v_offset.copy()
             u = np.array([np.sign(np.sin(0.3 * turns)), a1])  # a policy's speed output that jumps
             a = res.act(obs, u)
-            if abs(float(obs[_RREF]) * _RREF_SCALE) >= TURN_YAW_RATE:  # in a turn: the target is held
+            if nofloor.turn_hold.turning(obs):  # in a turn: the target is held
                 turns += 1
                 assert np.array_equal(res.core.v_offset, np.asarray(p.guard(obs, before)).reshape(-1))
             obs, _, term, trunc, info = env.step(a)
@@ -414,54 +355,32 @@ def test_gain_mode_corrects_the_yaw_rate_error_and_holds_the_target_in_a_turn():
     assert rmse[1.0] < 0.6 * rmse[-1.0]
 
 
-def test_grip_mode_keeps_the_trace_speed_near_the_friction_limit_and_sideslips_less():
+def test_grip_floor_keeps_the_trace_speed_near_the_friction_limit_and_sideslips_less():
+    import dataclasses
+
     import gymnasium as gym
 
     import otd_gym  # noqa: F401
     from agents.planner import COAST_DIR, Planner
-    from agents.residual import Residual, near_grip_limit
+    from agents.residual import Residual, near_grip_limit, preset
 
     p = Planner.load(COAST_DIR)
+    grip = preset("plan+yaw-grip", 0.5, distance_gain=0.005)
     peak, near = {}, 0
-    for mode in ("plan+yaw-gain", "plan+yaw-grip"):
+    for spec in (dataclasses.replace(grip, name="nofloor", grip_floor=None), grip):
         env = gym.make("otd_gym/EVLaneChange-v0", preview=True, mu=0.55)
-        res = Residual(env.unwrapped, 0.5, mode, distance_gain=0.005, planner=p)
+        res = Residual(env.unwrapped, spec=spec, planner=p)
         obs, _ = env.reset(seed=0)
         done = False
         while not done:
             a = res.act(obs, np.array([-1.0, 1.0]))  # a policy that always wants the slowest speed
-            if mode == "plan+yaw-grip" and near_grip_limit(obs):
+            if spec.grip_floor is not None and near_grip_limit(obs):
                 near += 1
                 assert res.core.v_offset[0] >= 0.0  # not below the trace's speed
             obs, _, term, trunc, info = env.step(a)
             done = term or trunc
         assert not term and info["episode_metrics"]["trace_valid"]
-        peak[mode] = info["episode_metrics"]["max_abs_sideslip_rad"]
+        peak[spec.name] = info["episode_metrics"]["max_abs_sideslip_rad"]
     assert near > 20
     # slowing in the turn is what raised the sideslip: without it the peak is lower
-    assert peak["plan+yaw-grip"] < 0.9 * peak["plan+yaw-gain"]
-
-
-def test_grip_mode_corridor_is_wider():
-    import gymnasium as gym
-
-    import otd_gym  # noqa: F401
-    from agents.planner import COAST_DIR, Planner
-    from agents.residual import CORRIDOR_FRAC, CORRIDOR_FRAC_GRIP, CORRIDOR_GAIN, CORRIDOR_M, Residual
-    from otd_gym import metrics as M
-    from otd_gym.envs import core as C
-
-    p = Planner.load(COAST_DIR)
-    d_ref = 10000.0
-    lag = 0.5 * (CORRIDOR_FRAC + CORRIDOR_FRAC_GRIP) * d_ref + CORRIDOR_M  # outside the one, inside the other
-    pulls = {}
-    for mode in ("plan+yaw-gain", "plan+yaw-grip"):
-        env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=20.0)
-        res = Residual(env.unwrapped, 0.5, mode, distance_gain=0.005, planner=p)
-        env.reset(seed=0)
-        res.core.state[0, C.C_ACC + M.A_DIST_REF] = d_ref
-        res.core.state[0, C.C_ACC + M.A_DIST] = d_ref - lag
-        pulls[mode] = float(res.keeper_pull()[0])
-    assert pulls["plan+yaw-grip"] == pytest.approx(-0.005 * lag)
-    excess = lag - (CORRIDOR_FRAC * d_ref + CORRIDOR_M)
-    assert pulls["plan+yaw-gain"] == pytest.approx(-0.005 * lag - CORRIDOR_GAIN * excess)
+    assert peak["plan+yaw-grip"] < 0.9 * peak["nofloor"]

@@ -1,13 +1,208 @@
-"""The residual on OTD, its held decisions and distance keeper, and the kinetic-energy shaping."""
+"""The residual on OTD: each part of a policy's spec (its rule), the presets of the committed
+recipes, the composition's order, OTD batched over the cars, and the kinetic-energy shaping."""
 
 from __future__ import annotations
 
+import dataclasses
+
+import numpy as np
 import pytest
 
+from otd_gym.envs import layout as L
 
+
+def _obs(n: int = 1, **fields: float) -> np.ndarray:
+    """Look-ahead observations ``(n, 69)``, zero but for ``fields`` given in SI units."""
+    obs = np.zeros((n, L.N_OBS_PREVIEW), np.float32)
+    for name, v in fields.items():
+        j = L.obs_index(name)
+        obs[:, j] = np.asarray(v, float) / float(L.OBS_FIELDS_PREVIEW[j][1])
+    return obs
+
+
+# -- the parts, one rule each ------------------------------------------------------------------
+def test_target_shift_output_is_scale_metres_per_second_at_full_output_and_clipped_beyond():
+    from agents.residual import TargetShift
+
+    np.testing.assert_array_equal(TargetShift(0.5)(np.array([-3.0, -1.0, 0.0, 0.4, 1.0, 7.0])),
+                                  [-0.5, -0.5, 0.0, 0.2, 0.5, 0.5])
+
+
+def test_trace_target_limits_the_shift_to_the_outputs_range():
+    from agents.residual import TraceTarget
+
+    shift = np.array([-0.9, -0.5, 0.1, 0.5, 2.0])
+    np.testing.assert_array_equal(TraceTarget(0.5).limit_shift(_obs(5), shift), [-0.5, -0.5, 0.1, 0.5, 0.5])
+
+
+def test_planner_target_limits_the_shift_to_the_guard_and_demands_a_coast_head():
+    from agents.planner import COAST_DIR, DEFAULT_DIR, GUARD_MARGIN_KMH, Planner
+    from agents.residual import PlannerTarget
+
+    obs = _obs(3, speed=10.0, speed_ref=10.0, **{"speed_ref_0.5s": 10.5, "speed_ref_1s": 11.0})
+    shift = np.array([-5.0, 0.3, 5.0])
+    w = (2.0 - GUARD_MARGIN_KMH) / 3.6
+    got = PlannerTarget().limit_shift(obs, shift)
+    np.testing.assert_array_equal(got, Planner.guard(obs, shift))
+    assert got == pytest.approx([-w, 0.3, 1.0 + w])  # the band of the look-ahead: 10 .. 11 m/s, +-w
+    assert PlannerTarget(str(COAST_DIR), coast=True).load().has_coast
+    with pytest.raises(ValueError, match="no coast head"):
+        PlannerTarget(str(DEFAULT_DIR), coast=True).load()
+    assert not PlannerTarget(str(DEFAULT_DIR), coast=False).load().has_coast
+
+
+def test_yaw_gain_raises_the_yaw_moment_demand_by_its_moment_at_full_output_and_error():
+    from agents import residual as R
+
+    g = R.YawGain()
+    err = np.array([0.0, 0.5 * R.YAW_ERROR_GATE, R.YAW_ERROR_GATE, 3 * R.YAW_ERROR_GATE, -3 * R.YAW_ERROR_GATE])
+    obs = _obs(5, yaw_rate_ref=0.1, yaw_rate=0.1 - err, yaw_moment_demand=200.0)
+    for a, k in ((-1.0, 0.0), (0.0, 0.5), (1.0, 1.0), (5.0, 1.0)):
+        shifted = g.shifted(obs, np.full(5, a))
+        added = (shifted[:, R._MYAW] - obs[:, R._MYAW]) * R._MYAW_SCALE  # [N m]
+        # moment x gain x clip(error / gate): the sign of r_ref - r, saturating at the gate
+        assert added == pytest.approx(k * R.YAW_GAIN_MOMENT * np.array([0.0, 0.5, 1.0, 1.0, -1.0]), abs=0.5)
+        np.testing.assert_array_equal(np.delete(shifted, R._MYAW, axis=1), np.delete(obs, R._MYAW, axis=1))
+    np.testing.assert_array_equal(g.shifted(obs, np.full(5, -1.0)), obs)  # a = -1: OTD's own demand
+
+
+def test_corridor_pulls_only_outside_and_by_its_gain_per_metre_of_excess():
+    from agents.residual import CORRIDOR_GAIN, CORRIDOR_M, Corridor
+
+    c = Corridor(0.004, CORRIDOR_M, CORRIDOR_GAIN)
+    d_ref = np.full(5, 10000.0)
+    edge = 0.004 * 10000.0 + CORRIDOR_M  # 42 m
+    e = np.array([0.0, edge - 1.0, -edge, edge + 10.0, -edge - 4.0])
+    assert c.pull(e, d_ref) == pytest.approx([0.0, 0.0, 0.0, CORRIDOR_GAIN * 10.0, -CORRIDOR_GAIN * 4.0])
+    assert Corridor(0.003).pull(np.array([-edge]), d_ref[:1])[0] == pytest.approx(-CORRIDOR_GAIN * 10.0)
+
+
+def test_distance_keeper_pulls_in_proportion_to_the_error_plus_its_corridor():
+    from agents.residual import Corridor, DistanceKeeper
+
+    e, d_ref = np.array([-50.0, -3.0, 0.0, 3.0]), np.full(4, 1000.0)
+    assert DistanceKeeper(0.02).pull(e, d_ref) == pytest.approx(0.02 * e)
+    c = Corridor()
+    np.testing.assert_array_equal(DistanceKeeper(0.005, c).pull(e, d_ref), 0.005 * e + c.pull(e, d_ref))
+    assert DistanceKeeper(0.005, c).pull(e, d_ref)[0] < 0.005 * e[0]  # -50 m is outside 0.4 % + 2 m
+
+
+def test_decision_hold_decides_every_k_steps():
+    from agents.residual import DecisionHold
+
+    assert np.flatnonzero(DecisionHold(5).decides(np.arange(12))).tolist() == [0, 5, 10]
+    assert DecisionHold(1).decides(np.arange(4)).all()
+
+
+def test_turn_hold_is_on_from_its_desired_yaw_rate():
+    from agents.residual import TURN_YAW_RATE, TurnHold
+
+    obs = _obs(4, yaw_rate_ref=np.array([0.0, 0.9, 1.1, -1.1]) * TURN_YAW_RATE)
+    assert TurnHold().turning(obs).tolist() == [False, False, True, True]
+
+
+def test_grip_floor_is_on_from_its_share_of_the_friction_limit_and_floors_at_the_trace():
+    from agents.residual import GRIP_FRAC, GripFloor
+    from otd_gym.params import G
+
+    mu = np.array([0.55, 0.55, 0.8, 0.8])
+    u, r_ref = 20.0, GRIP_FRAC * G * 0.55 / 20.0  # |u r_ref| = GRIP_FRAC g 0.55
+    obs = _obs(4, speed=u, yaw_rate_ref=np.array([0.95, 1.05, 1.05, -1.5]) * r_ref,
+               **{f"mu_{w}": mu for w in ("fl", "fr", "rl", "rr")})
+    obs[1, L.obs_index("mu_rr")] = obs[2, L.obs_index("mu_rr")]  # the lowest wheel decides
+    assert GripFloor().near(obs).tolist() == [False, True, False, True]
+    np.testing.assert_array_equal(GripFloor.floor(np.array([-0.3, 0.0, 0.2])), [0.0, 0.0, 0.2])
+
+
+# -- the spec and its presets ------------------------------------------------------------------
+def test_presets_are_the_committed_recipes_and_their_parts():
+    from agents import residual as R
+    from agents.planner import COAST_DIR, DISTANCE_GAIN
+    from agents.run_config import RESIDUAL_MODES
+
+    assert R.MODES == RESIDUAL_MODES == ("speed", "plan+yaw-grip")
+    speed = R.preset("speed", 0.5, hold=10, distance_gain=0.02)
+    assert speed == R.PolicySpec("speed", R.TraceTarget(0.5), (R.TargetShift(0.5),), R.DistanceKeeper(0.02),
+                                 R.DecisionHold(10))
+    assert (speed.action_size, speed.extra_obs) == (1, 1)
+    assert R.preset("speed", 0.5, hold=10).keeper is None and R.preset("speed", 0.5).extra_obs == 0
+    grip = R.preset("plan+yaw-grip", 0.5, distance_gain=0.005)
+    assert grip == R.PolicySpec("plan+yaw-grip", R.PlannerTarget(str(COAST_DIR), True),
+                                (R.TargetShift(0.5), R.YawGain(4000.0, 0.02)),
+                                R.DistanceKeeper(0.005, R.Corridor(0.004, 2.0, 0.05)), R.DecisionHold(1),
+                                R.TurnHold(0.05), R.GripFloor(0.3))
+    assert (grip.action_size, grip.extra_obs) == (2, 2)
+    assert R.preset("plan+yaw-grip", 0.5).keeper.gain == DISTANCE_GAIN  # a run that records no gain
+    assert (R.action_size("plan+yaw-grip"), R.extra_entries("speed", 0.02)) == (2, 1)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        grip.keeper = None
+    hash(grip)  # frozen: a value
+    with pytest.raises(ValueError, match="allowed: speed, plan\\+yaw-grip.*docs/experiments.md"):
+        R.preset("plan+yaw-gain", 0.5)
+    for kw, word in (({"scale": 0.0}, "scale"), ({"hold": 5, "mode": "plan+yaw-grip"}, "hold"),
+                     ({"distance_gain": 2.0}, "distance_gain")):
+        with pytest.raises(ValueError, match=word):
+            R.preset(**{"mode": "speed", "scale": 0.5, **kw})
+    with pytest.raises(ValueError, match="outputs"):
+        R.PolicySpec("x", R.TraceTarget(0.5), (R.YawGain(),))
+    with pytest.raises(ValueError, match="outputs"):
+        R.PolicySpec("x", R.TraceTarget(0.5), ())
+    with pytest.raises(ValueError, match="hold"):
+        dataclasses.replace(grip, hold=R.DecisionHold(3))
+
+
+def test_the_planner_agents_are_the_planner_target_with_no_output():
+    from agents import residual as R
+    from agents.planner import AGENT_DISTANCE_GAIN, DEFAULT_DIR
+
+    s = R.planner_spec()
+    assert s == R.PolicySpec("planner", R.PlannerTarget(str(DEFAULT_DIR), False), (),
+                             R.DistanceKeeper(AGENT_DISTANCE_GAIN, observed=False))
+    assert s.action_size == 0 and s.extra_obs == 1  # the planner's offset, no distance entry
+    with pytest.raises(ValueError, match="distance_gain"):
+        R.planner_spec(distance_gain=-0.01)
+
+
+def test_grip_preset_applies_its_parts_in_the_documented_order():
+    """Steps 1-7 and 9 of agents.residual, spelled out from the parts, on the mu 0.55 lane change
+    (turns, the friction limit) with a policy whose outputs jump."""
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents.planner import speed_excess
+    from agents.residual import Residual, preset
+
+    env = gym.make("otd_gym/EVLaneChange-v0", preview=True, mu=0.55)
+    res = Residual(env.unwrapped, spec=preset("plan+yaw-grip", 0.5, distance_gain=0.005))
+    s, p = res.spec, res.planner
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    seen = set()
+    done = False
+    while not done:
+        a = rng.uniform(-1, 1, 2)
+        last = res.core.v_offset.copy()
+        e, d_ref = res.distance_error(), res._distances()[1]
+        want = p.guard(obs, p.offset(obs) + 0.5 * np.clip(a[0], -1, 1) - s.keeper.pull(e, d_ref)[0])
+        if s.turn_hold.turning(obs):
+            want, _ = p.guard(obs, last[0]), seen.add("turn")
+        if s.grip_floor.near(obs):
+            want, _ = p.guard(obs, max(float(want), 0.0)), seen.add("grip")
+        coast = bool(p.coast(obs, want))
+        if coast:
+            want, _ = speed_excess(obs), seen.add("coast")
+        action = res.act(obs, a)
+        assert res.core.v_offset[0] == want
+        np.testing.assert_array_equal(action, np.zeros(4, np.float32) if coast else
+                                      res.otd.predict(s.yaw.shifted(obs, np.float64(a[1])))[0])
+        obs, _, term, trunc, _ = env.step(action)
+        done = term or trunc
+    assert {"turn", "grip"} <= seen
+
+
+# -- the speed preset on the car -----------------------------------------------------------------
 def test_speed_residual_shifts_the_driver_target_not_the_trace():
     import gymnasium as gym
-    import numpy as np
 
     import otd_gym  # noqa: F401
     from agents.residual import Residual
@@ -31,8 +226,6 @@ def test_speed_residual_shifts_the_driver_target_not_the_trace():
 
 
 def test_kinetic_energy_shaping_telescopes():
-    import numpy as np
-
     from agents.sb3_vec import SB3VecEnv
 
     kw = {"cycle": "ece15", "window_s": 20.0}
@@ -58,7 +251,6 @@ def test_kinetic_energy_shaping_telescopes():
 
 def test_speed_residual_holds_its_decision_and_training_repeats_it():
     import gymnasium as gym
-    import numpy as np
 
     import otd_gym  # noqa: F401
     from agents.residual import Residual
@@ -74,7 +266,7 @@ def test_speed_residual_holds_its_decision_and_training_repeats_it():
     # decided at steps 0, 5, 10 only
     assert offsets == pytest.approx([0.0] * 5 + [0.5 * 5 / 12] * 5 + [0.5 * 10 / 12] * 2)
     with pytest.raises(ValueError, match="hold"):
-        Residual(env.unwrapped, 0.5, "demand", hold=5)
+        Residual(gym.make("otd_gym/EVCycle-v0", preview=True).unwrapped, 0.5, "plan+yaw-grip", hold=5)
     with pytest.raises(ValueError, match="action_repeat"):
         SB3VecEnv("otd_gym/EVCycle-v0", 1, {"cycle": "ece15"}, action_repeat=4)
     venv = SB3VecEnv("otd_gym/EVCycle-v0", 2, {"cycle": "ece15", "window_s": 10.0}, residual=0.5,
@@ -87,7 +279,6 @@ def test_speed_residual_holds_its_decision_and_training_repeats_it():
 
 def test_distance_keeper_bounds_the_lead_and_is_observed():
     import gymnasium as gym
-    import numpy as np
 
     import otd_gym  # noqa: F401
     from agents.residual import Residual
@@ -109,82 +300,64 @@ def test_distance_keeper_bounds_the_lead_and_is_observed():
     assert lead[-1] == pytest.approx(info["episode_metrics"]["distance_km"] * 1000 - dist_ref, abs=1e-6)
     assert r.observe(obs)[-1] == pytest.approx(lead[-1] / 10.0, rel=1e-5)
     with pytest.raises(ValueError, match="distance_gain"):
-        Residual(env.unwrapped, 0.5, "demand", distance_gain=0.02)
-
-
-def test_speed_and_action_residual_is_otd_at_zero_and_does_both():
-    import gymnasium as gym
-    import numpy as np
-
-    import otd_gym  # noqa: F401
-    from agents.residual import ACTION_SCALE, Residual
-    from baselines.otd import OTD
-
-    env = gym.make("otd_gym/EVRoute-v0", route="urban", preview=True)
-    r = Residual(env.unwrapped, 0.5, "speed+action")
-    assert r.action_space.shape == (5,)
-    obs, _ = env.reset(seed=0)
-    assert r.observe(obs).shape == (69 + 4,) == r.observation_space().shape
-    otd = OTD(env.unwrapped)
-    for _ in range(300):
-        a = r.act(obs, np.zeros(5))
-        assert np.array_equal(a, otd.predict(obs)[0]) and env.unwrapped.core.v_offset[0] == 0.0
-        obs, *_ = env.step(a)
-    corr = np.array([-1.0, 0.4, -0.4, 0.4, -0.4])
-    a = r.act(obs, corr)
-    assert env.unwrapped.core.v_offset[0] == pytest.approx(-0.5)
-    assert np.allclose(a, np.clip(otd.predict(obs)[0] + ACTION_SCALE * corr[1:], -1, 1))
-
-
-def test_speed_and_yaw_residual_shifts_the_yaw_moment_otd_allocates():
-    import gymnasium as gym
-    import numpy as np
-
-    import otd_gym  # noqa: F401
-    from agents.residual import YAW_SCALE, Residual
-    from baselines.otd import OTD
-    from otd_gym.envs import spaces as S
-
-    env = gym.make("otd_gym/EVLaneChange-v0", preview=True)
-    r = Residual(env.unwrapped, 0.5, "speed+yaw")
-    assert r.action_space.shape == (2,)
-    obs, _ = env.reset(seed=0)
-    otd = OTD(env.unwrapped)
-    for _ in range(60):
-        obs, *_ = env.step(r.act(obs, np.zeros(2)))
-    assert np.array_equal(r.act(obs, np.zeros(2)), otd.predict(obs)[0])
-    a = r.act(obs, np.array([0.0, 1.0]))
-    shifted = obs.copy()
-    j = S.index("yaw_moment_demand")
-    shifted[j] += YAW_SCALE / S.OBS_FIELDS[j][1]
-    assert np.array_equal(a, otd.predict(shifted)[0])
-    # more yaw moment to the left: more torque on the right wheels than OTD gives
-    base = otd.predict(obs)[0]
-    assert (a[1] + a[3]) - (a[0] + a[2]) > (base[1] + base[3]) - (base[0] + base[2])
+        Residual(env.unwrapped, 0.5, "speed", distance_gain=-0.02)
 
 
 def test_residual_reuses_otd_only_for_the_same_observation():
     import gymnasium as gym
-    import numpy as np
 
     import otd_gym  # noqa: F401
-    from agents import residual as R
     from agents.residual import Residual
     from baselines.otd import OTD
 
-    env = gym.make("otd_gym/EVLaneChange-v0", mu=0.8)
-    r = Residual(env.unwrapped, 0.5, "speed+yaw")
+    env = gym.make("otd_gym/EVLaneChange-v0", mu=0.8, preview=True)
+    r = Residual(env.unwrapped, 0.5, "plan+yaw-grip", distance_gain=0.005)
     fresh = OTD(env.unwrapped)
     obs, _ = env.reset(seed=0)
-    for _ in range(60):  # into the manoeuvre: the yaw shift changes OTD's input every step
+    shifted_seen = 0
+    for _ in range(120):  # into the manoeuvre: the yaw gain changes OTD's input
         x = r.observe(obs)
         a_obs = fresh.predict(obs)[0]
-        np.testing.assert_array_equal(x[-4:], a_obs)  # observe: OTD's action for obs
-        x[-4:] = 9.0  # the caller's copy, not the kept one
-        a = r.act(obs, np.array([0.0, 0.7]))
-        shifted = obs.copy()
-        shifted[R._MYAW] += 0.7 * R.YAW_SCALE / R._MYAW_SCALE
-        np.testing.assert_allclose(a, fresh.predict(shifted)[0], rtol=1e-5, atol=1e-7)  # OTD on the shifted obs
-        assert np.abs(a - a_obs).max() > 1e-4
-        np.testing.assert_array_equal(r.act(obs, np.array([0.0, 0.0])), a_obs)  # the kept one, not 9
+        np.testing.assert_array_equal(x[L.N_OBS_PREVIEW:L.N_OBS_PREVIEW + 4], a_obs)  # observe: OTD for obs
+        x[:] = 9.0  # the caller's copy, not the kept one
+        a = r.act(obs, np.array([0.0, 1.0]))
+        shifted = r.spec.yaw.shifted(obs, np.float64(1.0))
+        if not np.array_equal(shifted, obs) and not r.planner.coast(obs).any():
+            np.testing.assert_array_equal(a, fresh.predict(shifted)[0])  # OTD on the shifted obs
+            shifted_seen += 1
+        if not r.planner.coast(obs).any():
+            np.testing.assert_array_equal(r.act(obs, np.array([0.0, -1.0])), a_obs)  # the kept one, not 9
         obs, *_ = env.step(a)
+    assert shifted_seen > 20
+
+
+# -- batched: every car in one call ---------------------------------------------------------------
+def test_residual_act_on_a_batch_equals_otd_per_car_to_the_bit(monkeypatch):
+    """The residual's parts act on the whole batch (numpy, one OTD call); with OTD run one car
+    at a time instead the cars get the same bits."""
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents.residual import Residual
+    from baselines.otd import OTD
+
+    venv = gym.make_vec("otd_gym/EVMixture-v0", num_envs=8, vectorization_mode="vector_entry_point", preview=True)
+    obs, _ = venv.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for mode, kw, n_out in (("plan+yaw-grip", {"distance_gain": 0.005}, 2), ("speed", {"distance_gain": 0.02}, 1)):
+        res = Residual(venv, 0.5, mode, **kw)
+        ref = Residual(venv, 0.5, mode, **kw)
+        monkeypatch.setattr(ref.otd, "predict", ref.otd.predict_per_car)
+        assert type(ref.otd).predict is OTD.predict
+        o = obs
+        for _ in range(60):
+            x = o + (rng.normal(0, 0.05, o.shape) * (rng.random(o.shape) < 0.1)).astype(np.float32)
+            a = rng.uniform(-1.2, 1.2, (8, n_out))
+            before = venv.unwrapped.core.v_offset.copy()
+            got = res.act(x, a)
+            shift_got = venv.unwrapped.core.v_offset.copy()
+            venv.unwrapped.core.v_offset[:] = before
+            want = ref.act(x, a)
+            assert got.tobytes() == want.tobytes() and shift_got.tobytes() == venv.unwrapped.core.v_offset.tobytes()
+            assert res.observe(x).tobytes() == ref.observe(x).tobytes()
+            o, *_ = venv.step(got)

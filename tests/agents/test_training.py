@@ -169,7 +169,7 @@ def test_residual_policy_round_trips(tmp_path):
     res = train(tmp_path, "--algo", "ppo", "--timesteps", "500", "--residual", "0.2", "--hyperparams", *PPO_SMALL)
     assert res.returncode == 0, res.stderr[-3000:]
     cfg = json.loads((tmp_path / "config.json").read_text())
-    assert cfg["residual"] == 0.2 and cfg["residual_mode"] == "action"
+    assert cfg["residual"] == 0.2 and cfg["residual_mode"] == "speed"  # the preset without a planner
 
 
 @pytest.mark.parametrize("args,message", [
