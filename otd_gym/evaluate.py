@@ -385,6 +385,8 @@ def evaluate(agent_name: Any, env_id: str, env_kwargs: Mapping[str, Any] | None 
         "agent": str(name),
         # an oracle (e.g. ``dp``) knows the future: a bound, never a peer (labelled in every table)
         **({"oracle": True} if getattr(agent, "oracle", False) else {}),
+        # a preview reference (e.g. ``dp`` with ``horizon_s``) knows the trace that far ahead
+        **({"preview_s": float(agent.preview_s)} if getattr(agent, "preview_s", None) else {}),
         "env": env_id,
         "env_kwargs": kwargs,
         **({"agent_kwargs": dict(agent_kwargs)} if agent_kwargs else {}),
@@ -423,7 +425,9 @@ def format_table(result: Mapping[str, Any]) -> str:
     evaluate schema's keys (:data:`otd_gym.metrics.METRIC_KEYS`; the J2951 ratings only
     where the env has a speed trace)."""
     kw = " ".join(f"{k}={json.dumps(to_jsonable(v))}" for k, v in result.get("env_kwargs", {}).items())
-    label = f"{result['agent']} [ORACLE: knows the whole trace in advance]" if result.get("oracle") else result["agent"]
+    label = f"{result['agent']} [ORACLE: knows the whole trace in advance]" if result.get("oracle") else (
+        f"{result['agent']} [preview {result['preview_s']:g} s: knows the next {result['preview_s']:g} s of the "
+        "trace]" if result.get("preview_s") else result["agent"])
     lines = [f"agent: {label}   env: {result['env']}" + (f"   kwargs: {kw}" if kw else "")]
     cols = _COLUMNS + (_J2951_COLUMNS if result["mean"].get("er_pct") is not None else ())
     header = ["seed"] + [h for _, h, _ in cols]
@@ -452,7 +456,8 @@ def format_comparison(results: list[Mapping[str, Any]]) -> str:
     header = ["agent"] + [h for _, h, _ in cols]
     body = []
     for r in results:
-        name = str(r["agent"]) + (" [ORACLE]" if r.get("oracle") else "")
+        name = str(r["agent"]) + (" [ORACLE]" if r.get("oracle") else
+                                  f" [preview {r['preview_s']:g} s]" if r.get("preview_s") else "")
         body.append([name] + [_cell(r["mean"].get(k), f, True) for k, _, f in cols])
     widths = [max(len(row[j]) for row in [header] + body) for j in range(len(header))]
 

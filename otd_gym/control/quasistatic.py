@@ -57,6 +57,13 @@ but a driver following a speed target cannot pulse the torque inside a step.
 A profile found with the price is optimal for the distance it lands on (the energy-distance
 frontier's supporting line): the oracle of this model, not of the 7-DOF plant (which adds
 tyre slip, load transfer and the driver's tracking; see :class:`baselines.dp.DP`).
+
+Pieces. :func:`solve_band` is three reusable steps on a whole trace: :func:`dp_tables` (the
+transition and coast tables of the car on the grid, independent of the trace),
+:func:`shrink_band` (the trace and its band on whole DP steps, shrunk) and
+:func:`solve_grid` (the passes and the price bisection from a start node to an end node
+towards a distance). The preview ``dp`` (``horizon_s``, :class:`baselines.dp.DP`) runs the
+same steps on the window of the trace it knows.
 """
 
 from __future__ import annotations
@@ -320,13 +327,15 @@ def dp_pass(table: np.ndarray, dmax: int, imin: np.ndarray, imax: np.ndarray, jl
 @njit(cache=True)
 def follow(policy: np.ndarray, arc: np.ndarray, imin: np.ndarray, i0: int, table: np.ndarray, dmax: int,
            dv: float, dt: float, c_speed: np.ndarray, c_dist: np.ndarray, v_out: np.ndarray,
-           coast_out: np.ndarray) -> tuple[bool, float, float]:
+           coast_out: np.ndarray, d_out: np.ndarray) -> tuple[bool, float, float]:
     """The path from ``i0``: speeds at the grid times (exact inside a coast arc, the node
-    it lands on at its end), which steps coast, and the energy [J] and distance [m]."""
+    it lands on at its end), which steps coast, the distance [m] covered by each grid time
+    (``d_out``; exact inside a coast arc) and the energy [J] and distance [m]."""
     n_k = imin.size - 1
     k = 0
     i = i0
     v_out[0] = i0 * dv
+    d_out[0] = 0.0
     energy = 0.0
     dist = 0.0
     while k < n_k:
@@ -340,13 +349,16 @@ def follow(policy: np.ndarray, arc: np.ndarray, imin: np.ndarray, i0: int, table
             dist += (i + j) * 0.5 * dv * dt
             coast_out[k] = False
             v_out[k + 1] = j * dv
+            d_out[k + 1] = dist
             k += 1
         else:
             for q in range(1, n + 1):
                 v_out[k + q] = c_speed[i, q]
                 coast_out[k + q - 1] = True
+                d_out[k + q] = dist + c_dist[i, q]
             v_out[k + n] = j * dv
             dist += c_dist[i, n]
+            d_out[k + n] = dist
             k += n
         i = j
     return True, energy, dist
@@ -437,81 +449,116 @@ def trace_energy(car: QuasiStaticCar, table: EconomyTable, v: np.ndarray, dt: fl
     return e
 
 
-def solve_band(v_ref: np.ndarray, band_lo: np.ndarray, band_hi: np.ndarray, control_dt: float,
-               vehicle: VehicleParams | None = None,
-               motor: MotorModel | None = None, regen: bool = True, dv_kmh: float = 0.25,
-               dt_s: float = 1.0, margin_kmh: float = 0.5, distance_target: float = 0.0,
-               distance_tol: float = 2e-4, coast_s: float = 20.0) -> DPSolution:
-    """The energy-optimal profile of the trace ``v_ref`` [m/s] inside the band
-    ``[band_lo, band_hi]`` [m/s], both sampled every ``control_dt`` [s] (module docstring).
+@dataclass(frozen=True, eq=False)
+class DPTables:
+    """The part of the programme that does not depend on the trace: the car on the grid.
 
-    Parameters
-    ----------
-    v_ref : the trace on the control grid (``EnvCore.vref`` row, ``length + 1`` samples)
-    band_lo, band_hi : the tolerance band on the same grid
-    control_dt : the env's control step [s] (the band and its checks are on this grid)
-    vehicle, motor : the car (defaults: paper Table 2, synthetic motor)
-    regen : braking through the motors (True) or the friction brakes (False)
-    dv_kmh : speed-grid step [km/h], in (0, 2]
-    dt_s : time-grid step [s], in (0, 5]; rounded to a whole number of control steps, the
-        trace's last value held to fill the last step
-    margin_kmh : the band is shrunk by this on both sides [km/h], in [0, 1.5] (room for the
-        plant's tracking error when the profile is replayed)
-    distance_target : aimed ``D / D_ref - 1`` [-], in [-0.005, 0.005]
-    distance_tol : accepted ``|D / D_ref - 1 - distance_target|`` [-] of the bisection,
-        in (0, 0.005]; if no price lands inside, the closest of the bracket is returned
-    coast_s : the longest coast arc [s], in [0, 60] (0: no coasting, every step on the grid)
+    ``cv`` the car's constants (:meth:`QuasiStaticCar.vector`), ``economy`` the motors'
+    economy table; ``dv`` [m/s] the speed step, ``sub`` control steps of ``control_dt`` [s]
+    per DP step ``dt = sub control_dt`` [s]; ``etab`` the energies of every transition
+    between nodes ``0 .. n_nodes - 1`` (:func:`transition_table`, ``dmax`` the largest
+    index change), ``c_speed``, ``c_land``, ``c_dist`` the coast arcs of up to ``n_arc``
+    steps from those nodes (:func:`coast_tables`). Every entry depends on its own indices
+    only, so a larger table agrees with a smaller one wherever both have it.
     """
-    t0 = time.perf_counter()
-    control_dt = _check_pos("control_dt", control_dt, 0.0, 0.5)
-    opts = check_options(dv_kmh=dv_kmh, dt_s=dt_s, margin_kmh=margin_kmh, distance_target=distance_target,
-                         coast_s=coast_s)
-    dv_kmh, dt_s, margin_kmh, coast_s = opts["dv_kmh"], opts["dt_s"], opts["margin_kmh"], opts["coast_s"]
-    distance_target = opts["distance_target"]
-    distance_tol = _check_pos("distance_tol", distance_tol, 0.0, 0.005)
-    v_ref = np.asarray(v_ref, float)
-    if v_ref.ndim != 1 or v_ref.size < 2 or not np.all(np.isfinite(v_ref)) or np.any(v_ref < 0):
-        raise ValueError(f"v_ref: a 1-D trace of >= 2 finite speeds >= 0 is required, got shape "
-                         f"{v_ref.shape}")
-    lo_c = np.array(band_lo, float)
-    hi_c = np.array(band_hi, float)
-    if lo_c.shape != v_ref.shape or hi_c.shape != v_ref.shape or not (np.all(np.isfinite(lo_c))
-                                                                      and np.all(np.isfinite(hi_c))):
-        raise ValueError(f"band_lo, band_hi: finite arrays of the trace's shape {v_ref.shape} are required, "
-                         f"got {lo_c.shape} and {hi_c.shape}")
-    vehicle = vehicle or VehicleParams()
-    car = QuasiStaticCar.from_params(vehicle, regen)
-    cv = car.vector()
-    table = economy_split(motor)
-    dv = dv_kmh / 3.6
-    margin = margin_kmh / 3.6
 
-    # -- grids: time nodes t_k = k dt, the band on the control grid ----------------------
-    sub = max(1, int(round(dt_s / control_dt)))  # control steps per DP step
+    car: QuasiStaticCar
+    cv: np.ndarray
+    economy: EconomyTable
+    dv: float
+    dt: float
+    sub: int
+    control_dt: float
+    dmax: int
+    etab: np.ndarray
+    n_arc: int
+    c_speed: np.ndarray
+    c_land: np.ndarray
+    c_dist: np.ndarray
+
+    @property
+    def n_nodes(self) -> int:
+        return int(self.c_speed.shape[0])
+
+
+def dp_tables(car: QuasiStaticCar, economy: EconomyTable, dv: float, sub: int, control_dt: float,
+              coast_s: float, n_nodes: int) -> DPTables:
+    """The transition and coast tables of the speed nodes ``0 .. n_nodes - 1`` (step ``dv``
+    [m/s]) for DP steps of ``sub`` control steps of ``control_dt`` [s]."""
+    cv = car.vector()
+    dt = sub * control_dt
+    a_max = 6.0  # [m/s^2] beyond the motors' reach at this mass (4 x 100 N m x 3.5 / 0.3 m / m)
+    dmax = int(math.ceil(a_max * dt / dv))
+    etab = transition_table(cv, economy.p, economy.envelope, economy.loss, economy.speed_max,
+                            economy.torque_max, dv, dt, 2 * n_nodes - 1, dmax)
+    n_arc = int(round(coast_s / dt))
+    c_speed = np.zeros((n_nodes, n_arc + 1))
+    c_land = np.zeros((n_nodes, n_arc + 1), np.int64)
+    c_dist = np.zeros((n_nodes, n_arc + 1))
+    coast_tables(cv, n_nodes, n_arc, dv, dt, c_speed, c_land, c_dist)
+    return DPTables(car=car, cv=cv, economy=economy, dv=dv, dt=dt, sub=sub, control_dt=control_dt, dmax=dmax,
+                    etab=etab, n_arc=n_arc, c_speed=c_speed, c_land=c_land, c_dist=c_dist)
+
+
+def shrink_band(v_ref: np.ndarray, band_lo: np.ndarray, band_hi: np.ndarray, sub: int,
+                margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The trace and its band [m/s] on a whole number ``n_k`` of DP steps of ``sub`` control
+    steps (the trace's last value held to fill the last step, as the env holds it for the
+    driver's preview), the band shrunk by ``margin`` [m/s] on both sides and closed (both
+    bounds 0) where the trace stands still. Returns ``(v_ref, lo, hi, n_k)``."""
     n_k = max(1, int(math.ceil((v_ref.size - 1) / sub)))
+    lo_c, hi_c = band_lo, band_hi
     if n_k * sub > v_ref.size - 1:
-        # the grid ends on a whole DP step: the trace's last value is held (as the env
-        # holds it for the driver's preview); the extension is part of both distances
         pad = n_k * sub - (v_ref.size - 1)
         v_ref, lo_c, hi_c = (np.concatenate([a, np.full(pad, a[-1])]) for a in (v_ref, lo_c, hi_c))
-    dt = sub * control_dt
     lo_c = np.maximum(lo_c + margin, 0.0)
     hi_c = hi_c - margin
     still = v_ref <= 0.0
     lo_c[still] = 0.0
     hi_c[still] = 0.0
+    return v_ref, lo_c, hi_c, n_k
+
+
+@dataclass(frozen=True, eq=False)
+class GridPath:
+    """The optimal path of :func:`solve_grid`: speeds ``v`` [m/s] at the DP nodes, ``coast``
+    per step, ``d_cum`` [m] the distance covered by each node, its ``energy_J`` and
+    ``distance_m``, the price ``lam`` [N]; ``v_ref``, ``lo``, ``hi`` [m/s] the trace and the
+    (shrunk) band at the nodes; ``distance_ref_m`` the trace's distance over the nodes."""
+
+    v: np.ndarray
+    coast: np.ndarray
+    d_cum: np.ndarray
+    energy_J: float
+    distance_m: float
+    lam: float
+    v_ref: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    distance_ref_m: float
+
+
+def solve_grid(tab: DPTables, v_ref: np.ndarray, lo_c: np.ndarray, hi_c: np.ndarray, n_k: int, i0: int,
+               i_end: int, target: float | None, distance_tol: float, target_rel: float = 0.0,
+               what: str = "", t0: float = 0.0) -> GridPath:
+    """The programme of the module docstring on a trace already on whole DP steps
+    (:func:`shrink_band`): from node ``i0`` to node ``i_end``, the price bisected until the
+    distance lands within ``distance_tol`` (relative to the trace's distance ``D_ref`` over
+    the nodes) of ``target`` [m] (None: ``(1 + target_rel) D_ref``). ``what`` names the grid
+    in the errors; ``t0`` [s] is the time of the first node there."""
+    sub, dv, dt = tab.sub, tab.dv, tab.dt
     idx_nodes = np.arange(n_k + 1) * sub
     vr_nodes = v_ref[idx_nodes]
     imin = np.ceil(lo_c[idx_nodes] / dv - 1e-9).astype(np.int64)
     imax = np.floor(hi_c[idx_nodes] / dv + 1e-9).astype(np.int64)
-    i0 = int(round(v_ref[0] / dv))
-    i_end = int(round(v_ref[-1] / dv))
     imin[0] = imax[0] = i0
     imin[-1] = imax[-1] = i_end
     if np.any(imax < imin):
         k = int(np.flatnonzero(imax < imin)[0])
-        raise ValueError(f"the band is empty at t = {k * dt:g} s with margin_kmh = {margin_kmh}, "
-                         f"dv_kmh = {dv_kmh}; allowed: a smaller margin or a finer grid")
+        raise ValueError(f"the band is empty at t = {t0 + k * dt:g} s with {what}; allowed: a smaller "
+                         "margin or a finer grid")
+    if int(imax.max()) >= tab.n_nodes:
+        raise ValueError(f"the tables reach speed node {tab.n_nodes - 1}, the band node {int(imax.max())}")
     # band inside each step (control-grid times strictly between the nodes)
     tau = np.arange(1, sub) / sub
     lo_s = np.zeros((n_k, max(sub - 1, 0)))
@@ -524,38 +571,29 @@ def solve_band(v_ref: np.ndarray, band_lo: np.ndarray, band_hi: np.ndarray, cont
     jlo = np.zeros((n_k, width), np.int64)
     jhi = np.zeros((n_k, width), np.int64)
     segment_ranges(imin, imax, lo_s, hi_s, tau, dv, jlo, jhi)
-    # -- transition energies ------------------------------------------------------------
-    a_max = 6.0  # [m/s^2] beyond the motors' reach at this mass (4 x 100 N m x 3.5 / 0.3 m / m)
-    dmax = int(math.ceil(a_max * dt / dv))
-    n_sum = 2 * int(imax.max()) + 1
-    etab = transition_table(cv, table.p, table.envelope, table.loss, table.speed_max,
-                            table.torque_max, dv, dt, n_sum, dmax)
-    n_arc = int(round(coast_s / dt))
-    n_nodes = int(imax.max()) + 1
-    c_speed = np.zeros((n_nodes, n_arc + 1))
-    c_land = np.zeros((n_nodes, n_arc + 1), np.int64)
-    c_dist = np.zeros((n_nodes, n_arc + 1))
-    coast_tables(cv, n_nodes, n_arc, dv, dt, c_speed, c_land, c_dist)
+    etab, dmax, c_speed, c_land, c_dist = tab.etab, tab.dmax, tab.c_speed, tab.c_land, tab.c_dist
     nmax = np.zeros((n_k, width), np.int64)
-    if n_arc > 0:
-        coast_reach(cv, imin, imax, lo_c, hi_c, sub, control_dt, dv, n_arc, nmax)
+    if tab.n_arc > 0:
+        coast_reach(tab.cv, imin, imax, lo_c, hi_c, sub, tab.control_dt, dv, tab.n_arc, nmax)
     policy = np.empty((n_k, width), np.int64)
     arc = np.zeros((n_k, width), np.int64)
     value = np.empty((n_k + 1, width))
     v_path = np.empty(n_k + 1)
+    d_path = np.empty(n_k + 1)
     coast_path = np.zeros(n_k, np.bool_)
     d_ref = float(np.sum(0.5 * (vr_nodes[:-1] + vr_nodes[1:])) * dt)
-    target = d_ref * (1.0 + float(distance_target))
+    if target is None:
+        target = d_ref * (1.0 + float(target_rel))
 
-    def run(lam: float) -> tuple[float, float, tuple[np.ndarray, np.ndarray]]:
+    def run(lam: float) -> tuple[float, float, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         j = dp_pass(etab, dmax, imin, imax, jlo, jhi, i_end, lam, dv, dt, nmax, c_land, c_dist,
                     policy, arc, value)
         ok, energy, dist = (False, 0.0, 0.0) if j >= _INF else follow(
-            policy, arc, imin, i0, etab, dmax, dv, dt, c_speed, c_dist, v_path, coast_path)
+            policy, arc, imin, i0, etab, dmax, dv, dt, c_speed, c_dist, v_path, coast_path, d_path)
         if not ok:
-            raise ValueError(f"no feasible profile inside the band (dv_kmh = {dv_kmh}, dt_s = {dt_s}, "
-                             f"margin_kmh = {margin_kmh}); allowed: a finer grid or a smaller margin")
-        return dist, energy, (v_path.copy(), coast_path.copy())
+            raise ValueError(f"no feasible profile inside the band ({what}); allowed: a finer grid or a "
+                             "smaller margin")
+        return dist, energy, (v_path.copy(), coast_path.copy(), d_path.copy())
 
     def miss(dist: float) -> float:  # |D - D_target| / D_ref (0 for a trace that stands still)
         return abs(dist - target) / d_ref if d_ref > 0.0 else 0.0
@@ -589,13 +627,83 @@ def solve_band(v_ref: np.ndarray, band_lo: np.ndarray, band_hi: np.ndarray, cont
                 lam_lo = lam
             else:
                 lam_hi = lam
-    _, lam, (dist, energy, (v, coast)) = best
+    _, lam, (dist, energy, (v, coast, d_cum)) = best
+    return GridPath(v=v, coast=coast, d_cum=d_cum, energy_J=energy, distance_m=dist, lam=float(lam),
+                    v_ref=vr_nodes, lo=lo_c[idx_nodes], hi=hi_c[idx_nodes], distance_ref_m=d_ref)
+
+
+def check_trace(v_ref: np.ndarray, band_lo: np.ndarray, band_hi: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The trace and its band as float arrays; ValueError unless the trace is 1-D, >= 2
+    finite speeds >= 0 and the band finite, of its shape."""
+    v_ref = np.asarray(v_ref, float)
+    if v_ref.ndim != 1 or v_ref.size < 2 or not np.all(np.isfinite(v_ref)) or np.any(v_ref < 0):
+        raise ValueError(f"v_ref: a 1-D trace of >= 2 finite speeds >= 0 is required, got shape "
+                         f"{v_ref.shape}")
+    lo_c = np.array(band_lo, float)
+    hi_c = np.array(band_hi, float)
+    if lo_c.shape != v_ref.shape or hi_c.shape != v_ref.shape or not (np.all(np.isfinite(lo_c))
+                                                                      and np.all(np.isfinite(hi_c))):
+        raise ValueError(f"band_lo, band_hi: finite arrays of the trace's shape {v_ref.shape} are required, "
+                         f"got {lo_c.shape} and {hi_c.shape}")
+    return v_ref, lo_c, hi_c
+
+
+def solve_band(v_ref: np.ndarray, band_lo: np.ndarray, band_hi: np.ndarray, control_dt: float,
+               vehicle: VehicleParams | None = None,
+               motor: MotorModel | None = None, regen: bool = True, dv_kmh: float = 0.25,
+               dt_s: float = 1.0, margin_kmh: float = 0.5, distance_target: float = 0.0,
+               distance_tol: float = 2e-4, coast_s: float = 20.0) -> DPSolution:
+    """The energy-optimal profile of the trace ``v_ref`` [m/s] inside the band
+    ``[band_lo, band_hi]`` [m/s], both sampled every ``control_dt`` [s] (module docstring).
+
+    Parameters
+    ----------
+    v_ref : the trace on the control grid (``EnvCore.vref`` row, ``length + 1`` samples)
+    band_lo, band_hi : the tolerance band on the same grid
+    control_dt : the env's control step [s] (the band and its checks are on this grid)
+    vehicle, motor : the car (defaults: paper Table 2, synthetic motor)
+    regen : braking through the motors (True) or the friction brakes (False)
+    dv_kmh : speed-grid step [km/h], in (0, 2]
+    dt_s : time-grid step [s], in (0, 5]; rounded to a whole number of control steps, the
+        trace's last value held to fill the last step
+    margin_kmh : the band is shrunk by this on both sides [km/h], in [0, 1.5] (room for the
+        plant's tracking error when the profile is replayed)
+    distance_target : aimed ``D / D_ref - 1`` [-], in [-0.005, 0.005]
+    distance_tol : accepted ``|D / D_ref - 1 - distance_target|`` [-] of the bisection,
+        in (0, 0.005]; if no price lands inside, the closest of the bracket is returned
+    coast_s : the longest coast arc [s], in [0, 60] (0: no coasting, every step on the grid)
+    """
+    t0 = time.perf_counter()
+    control_dt = _check_pos("control_dt", control_dt, 0.0, 0.5)
+    opts = check_options(dv_kmh=dv_kmh, dt_s=dt_s, margin_kmh=margin_kmh, distance_target=distance_target,
+                         coast_s=coast_s)
+    dv_kmh, dt_s, margin_kmh, coast_s = opts["dv_kmh"], opts["dt_s"], opts["margin_kmh"], opts["coast_s"]
+    distance_target = opts["distance_target"]
+    distance_tol = _check_pos("distance_tol", distance_tol, 0.0, 0.005)
+    v_ref, lo_c, hi_c = check_trace(v_ref, band_lo, band_hi)
+    vehicle = vehicle or VehicleParams()
+    car = QuasiStaticCar.from_params(vehicle, regen)
+    table = economy_split(motor)
+    dv = dv_kmh / 3.6
+    margin = margin_kmh / 3.6
+    sub = max(1, int(round(dt_s / control_dt)))  # control steps per DP step
+    v_ref, lo_c, hi_c, n_k = shrink_band(v_ref, lo_c, hi_c, sub, margin)
+    i0 = int(round(v_ref[0] / dv))
+    i_end = int(round(v_ref[-1] / dv))
+    idx_nodes = np.arange(n_k + 1) * sub
+    imax = np.floor(hi_c[idx_nodes] / dv + 1e-9).astype(np.int64)
+    n_nodes = max(int(imax[1:-1].max()) if n_k > 1 else 0, i0, i_end) + 1
+    tab = dp_tables(car, table, dv, sub, control_dt, coast_s, n_nodes)
+    path = solve_grid(tab, v_ref, lo_c, hi_c, n_k, i0, i_end, None, distance_tol, distance_target,
+                      f"dv_kmh = {dv_kmh}, dt_s = {dt_s}, margin_kmh = {margin_kmh}")
+    v = path.v
     v[0], v[-1] = v_ref[0], v_ref[-1]  # the plant starts and ends on the trace (< dv/2 away)
+    dt = tab.dt
     t = np.arange(n_k + 1) * dt
     return DPSolution(
-        t=t, v=v, v_ref=vr_nodes, lo=lo_c[idx_nodes], hi=hi_c[idx_nodes], coast=coast,
-        energy_J=energy, energy_ref_J=trace_energy(car, table, vr_nodes, dt),
-        distance_m=dist, distance_ref_m=d_ref, lam=float(lam),
+        t=t, v=v, v_ref=path.v_ref, lo=path.lo, hi=path.hi, coast=path.coast,
+        energy_J=path.energy_J, energy_ref_J=trace_energy(car, table, path.v_ref, dt),
+        distance_m=path.distance_m, distance_ref_m=path.distance_ref_m, lam=path.lam,
         solve_s=time.perf_counter() - t0, dv_kmh=dv_kmh, dt_s=dt, margin_kmh=margin_kmh,
     )
 
@@ -615,5 +723,6 @@ def problem_key(v_ref: np.ndarray, control_dt: float, vehicle: VehicleParams, mo
     return h.hexdigest()[:32]
 
 
-__all__ = ["DPSolution", "MODEL_VERSION", "QuasiStaticCar", "battery_power_qs", "check_options",
-           "coast_distance", "coast_speed", "problem_key", "road_load", "solve_band", "trace_energy"]
+__all__ = ["DPSolution", "DPTables", "GridPath", "MODEL_VERSION", "QuasiStaticCar", "battery_power_qs",
+           "check_options", "check_trace", "coast_distance", "coast_speed", "dp_tables", "problem_key",
+           "road_load", "shrink_band", "solve_band", "solve_grid", "trace_energy"]
