@@ -24,13 +24,13 @@ from typing import Any
 from agents.run_config import CONFIG, MODEL, NORM, VECNORM, NormStats, RunConfig, write_json_atomic
 from otd_gym.metrics import J2951_KEYS, METRIC_KEYS
 
-LOWER_IS_BETTER = ("energy_kJ", "wh_per_km", "speed_rmse_kmh", "yaw_rate_rmse", "max_abs_sideslip_rad",
-                   "path_rmse_m")
+LOWER_IS_BETTER = ("energy_kJ", "energy_kJ_ke", "wh_per_km", "speed_rmse_kmh", "yaw_rate_rmse",
+                   "max_abs_sideslip_rad", "path_rmse_m")
 HIGHER_IS_BETTER = ("trace_valid",)
 # neither better nor worse in itself: the task sets the distance and the manoeuvre the lateral acceleration
 NEITHER = ("distance_km", "max_abs_lateral_accel_mps2")
 # figures that say nothing once the car has left the speed trace (it drove another, cheaper, cycle)
-NEEDS_TRACE = ("energy_kJ", "wh_per_km")
+NEEDS_TRACE = ("energy_kJ", "energy_kJ_ke", "wh_per_km")
 # what each kind of task is judged on (the verdict's last line): on a speed trace (a cycle, a
 # route) the energy at the trace; on a manoeuvre the yaw tracking and the sideslip
 TRACE_TASK = ("energy_kJ", "wh_per_km")

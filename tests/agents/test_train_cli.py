@@ -131,3 +131,15 @@ def test_the_last_line_says_better_on_the_tasks_metrics_or_not_and_why():
     lost = {**saver, "trace_valid": 0.0}
     assert last(verdict(lost, CYCLE_OTD)).startswith("verdict: not better than OTD: the policy left the speed trace")
     assert last(verdict(CYCLE_OTD, CYCLE_OTD)).endswith("equal")
+
+
+def test_every_metric_has_a_direction():
+    """A metric added to the schema says which way is better (or that the task sets it): an
+    unclassified key would be read as higher-is-better."""
+    from agents.training.exp_manager import HIGHER_IS_BETTER, LOWER_IS_BETTER, NEITHER
+
+    for k in METRIC_KEYS:
+        assert k in J2951_KEYS or (k in LOWER_IS_BETTER) + (k in HIGHER_IS_BETTER) + (k in NEITHER) == 1, k
+    more = {**OTD, "energy_kJ_ke": 32.9}
+    v = verdict(more, {**OTD, "energy_kJ_ke": 25.7})
+    assert "energy_kJ_ke 28.02 % worse" in v
