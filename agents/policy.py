@@ -42,6 +42,10 @@ class SB3Agent:
     def __init__(self, model: Any, norm: NormStats | None, residual: ResidualSpec, env: Any,
                  name: str = "policy", n_obs: int | None = None, constant: np.ndarray | None = None) -> None:
         self.model = model
+        if model is not None and hasattr(model, "policy"):
+            from agents.speedups import cache_training_mode
+
+            cache_training_mode(model.policy)  # no walk over the modules at every predict; same actions
         self.norm = norm
         self.residual = residual
         self.name = name
@@ -241,6 +245,10 @@ def load_model(model_zip: Path, cfg: RunConfig, env: Any, device: str = "cpu") -
     ``torch.load(weights_only=True)``, every pickled ``data`` entry replaced)."""
     import stable_baselines3 as sb3
 
+    if cfg.backend != "sb3":
+        raise RunFilesError(f"{model_zip}: a {cfg.backend.upper()} run (train.py --backend {cfg.backend}): its "
+                            "policy is stored pickled, which this loader does not unpickle; its evaluation is "
+                            "the one train.py wrote (eval.json)")
     cls = getattr(sb3, cfg.algo.upper())
     objects = _custom_objects(model_zip, cfg, env)
     try:

@@ -41,6 +41,10 @@ CONFIG, MODEL, NORM, VECNORM = "config.json", "model.zip", "normalization.npz", 
 ALGOS = ("ppo", "sac")
 RESIDUAL_MODES = ("speed", "plan+yaw-grip")  # agents.residual.PRESETS, the committed and reported recipes
 STATUSES = ("new", "running", "done")
+# the learner's implementation: stable-baselines3 (PyTorch), or SBX, its JAX port (the optional
+# extra [sbx]; train.py --backend sbx). An SBX run's model.zip holds its policy pickled (flax
+# parameters), which the loader here refuses to unpickle: it is evaluated inside train.py only.
+BACKENDS = ("sb3", "sbx")
 
 # the project's single-env wrappers and callback as RL Zoo names them in the yml files
 W_RESIDUAL = "agents.wrappers.ResidualOnOTD"
@@ -238,6 +242,7 @@ class RunConfig:
     eval_freq: int = 50000
     checkpoint_freq: int = 50000
     checkpoint_minutes: float = 2.0
+    backend: str = "sb3"  # BACKENDS; written to config.json only where it is not the default
     command: str = ""
     timesteps: int = 0
     train_minutes: float = 0.0
@@ -283,6 +288,7 @@ class RunConfig:
         need("checkpoint_minutes", is_num(self.checkpoint_minutes) and self.checkpoint_minutes > 0, "a number > 0")
         need("train_minutes", is_num(self.train_minutes) and self.train_minutes >= 0, "a number >= 0")
         need("status", self.status in STATUSES, ", ".join(STATUSES))
+        need("backend", self.backend in BACKENDS, ", ".join(BACKENDS))
         need("history", isinstance(self.history, list), "a list")
         need("format", self.format == FORMAT, str(FORMAT))
 
@@ -304,7 +310,7 @@ class RunConfig:
 
     RECIPE_FIELDS = ("algo", "env", "seed", "env_kwargs", "eval_env_kwargs", "n_envs", "policy", "hyperparams",
                      "normalize", "residual", "residual_mode", "residual_hold", "residual_distance_gain",
-                     "action_repeat", "ke_shaping")
+                     "action_repeat", "ke_shaping", "backend")
 
     def recipe_differences(self, other: RunConfig) -> list[str]:
         """The recipe fields in which ``other`` differs (``'name: a -> b'``)."""
@@ -317,7 +323,10 @@ class RunConfig:
 
     # -- the file ----------------------------------------------------------------------
     def to_json(self) -> dict[str, Any]:
-        return _jsonable(dataclasses.asdict(self))
+        data = _jsonable(dataclasses.asdict(self))
+        if data.get("backend") == "sb3":  # the default: the run files of every SB3 run stay as they were
+            del data["backend"]
+        return data
 
     def save(self, run_dir: str | Path) -> Path:
         path = Path(run_dir) / CONFIG
@@ -547,6 +556,20 @@ def _named_list(value: Any, key: str, known: dict[str, tuple[str, ...]]) -> dict
             raise RecipeError(f"{key}: {name} has no keyword {', '.join(bad)}; allowed: {', '.join(known[name])}")
         out[name] = kwargs
     return out
+
+
+def algorithm_class(algo: str, backend: str = "sb3") -> type:
+    """The algorithm's class: stable-baselines3's, or SBX's (JAX) for ``backend="sbx"``."""
+    if backend == "sbx":
+        try:
+            import sbx
+        except ImportError:
+            raise RecipeError("backend sbx: the package sbx-rl is not installed; allowed: install the optional "
+                              "extra (pip install -e '.[sbx]'), or the default backend sb3") from None
+        return getattr(sbx, algo.upper())
+    import stable_baselines3 as sb3
+
+    return getattr(sb3, algo.upper())
 
 
 def algo_keywords(algo: str) -> list[str]:

@@ -3,7 +3,7 @@
     python train.py [--algo {ppo,sac}] [--env ID] [--env-kwargs k=v ...] [--timesteps N]
                     [--seed S] [--n-envs K] [--out DIR] [--resume | --replace]
                     [--residual SCALE] [--residual-mode MODE] [--hyperparams k=v ...]
-                    [--eval-env-kwargs k=v ...] [--conf-file YML] [--no-progress]
+                    [--eval-env-kwargs k=v ...] [--conf-file YML] [--backend {sb3,sbx}] [--no-progress]
 
 With no arguments: the committed lane-change recipe (PPO on ``otd_gym/EVLaneChange-v0``,
 1.5 M steps, about 5 minutes on two cores), then the policy against ``otd`` and ``even``.
@@ -32,7 +32,7 @@ import sys
 from pathlib import Path
 from typing import Any, NoReturn
 
-from agents.run_config import RESIDUAL_MODES
+from agents.run_config import BACKENDS, RESIDUAL_MODES
 
 ROOT = Path(__file__).resolve().parents[2]  # the checkout: default run directories go to ROOT/runs
 HYPER = Path(__file__).resolve().parents[1] / "hyperparams"  # package data of agents
@@ -195,6 +195,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hyperparams", nargs="+", action="extend", default=None, metavar="K=V")
     p.add_argument("--conf-file", type=Path, default=None,
                    help="hyperparameter file (default agents/hyperparams/ALGO.yml)")
+    p.add_argument("--backend", choices=BACKENDS, default="sb3",
+                   help="the learner: stable-baselines3 (default) or SBX, its JAX port (optional extra [sbx]; "
+                        "other numerics and initialisation, so not the committed runs' learner)")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -234,6 +237,13 @@ def main(argv: list[str] | None = None) -> int:
             eval_env_kwargs=parse_overrides(args.eval_env_kwargs, "--eval-env-kwargs"),
             timesteps=args.timesteps, n_envs=args.n_envs, residual=args.residual,
             residual_mode=args.residual_mode, command=command)
+        if args.backend != "sb3":
+            import dataclasses
+
+            from agents.run_config import algorithm_class
+
+            algorithm_class(cfg.algo, args.backend)  # installed, or a one-line error
+            cfg = dataclasses.replace(cfg, backend=args.backend)
         check_env_kwargs(cfg.env, cfg.env_kwargs, "--env-kwargs / the yml's env_kwargs")
         check_env_kwargs(cfg.env, cfg.eval_env_kwargs, "--eval-env-kwargs")
         asked = "--timesteps" if args.timesteps is not None else (
