@@ -6,7 +6,8 @@ Run from the repository root::
     python benchmarks/residual_batch.py [--steps 300] [--n-envs 4 16]
 
 For each preset (``speed``, ``plan+yaw-grip`` with the look-ahead; both on ``EVMixture-v0``,
-the task mixture the generalist trains on) and each number of cars, two identical vector envs step in lockstep under the same
+the task mixture the generalist trains on) and each number of cars, two identical vector envs
+step in lockstep under the same
 random policy outputs: one residual with OTD per car (:meth:`baselines.otd.OTD.predict_per_car`),
 one batched. Timed per step: what the training adapter calls each step (``act`` on the
 observations, then ``observe`` on the next ones), the env step not counted. (Where every

@@ -402,7 +402,8 @@ def evaluate(agent_name: Any, env_id: str, env_kwargs: Mapping[str, Any] | None 
 
 # -- reporting -----------------------------------------------------------------------------
 _COLUMNS = (
-    ("energy_kJ", "energy_kJ", "{:.2f}"), ("energy_kJ_ke", "energy_kJ_ke", "{:.2f}"), ("wh_per_km", "wh_per_km", "{:.2f}"),
+    ("energy_kJ", "energy_kJ", "{:.2f}"), ("energy_kJ_ke", "energy_kJ_ke", "{:.2f}"),
+    ("wh_per_km", "wh_per_km", "{:.2f}"),
     ("distance_km", "distance_km", "{:.4f}"), ("speed_rmse_kmh", "speed_rmse_kmh", "{:.4f}"),
     ("trace_valid", "trace_valid", None), ("yaw_rate_rmse", "yaw_rate_rmse", "{:.5f}"),
     ("max_abs_sideslip_rad", "max_abs_sideslip_rad", "{:.5f}"), ("path_rmse_m", "path_rmse_m", "{:.4f}"),
