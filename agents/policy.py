@@ -246,7 +246,7 @@ def load_model(model_zip: Path, cfg: RunConfig, env: Any, device: str = "cpu") -
     import stable_baselines3 as sb3
 
     if cfg.backend != "sb3":
-        raise RunFilesError(f"{model_zip}: a {cfg.backend.upper()} run (train.py --backend {cfg.backend}): its "
+        raise RunFilesError(f"{model_zip}: an {cfg.backend.upper()} run (train.py --backend {cfg.backend}): its "
                             "policy is stored pickled, which this loader does not unpickle; its evaluation is "
                             "the one train.py wrote (eval.json)")
     cls = getattr(sb3, cfg.algo.upper())
