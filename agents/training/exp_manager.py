@@ -261,10 +261,11 @@ class ExperimentManager:
         return venv
 
     def create_model(self) -> Any:
-        import stable_baselines3 as sb3
+        from agents import speedups
+        from agents.run_config import algorithm_class
 
         c = self.cfg
-        cls = getattr(sb3, c.algo.upper())
+        cls = algorithm_class(c.algo, c.backend)
         tb = str(self.out / "tb")
         if self.checkpoint is not None:
             self.model = cls.load(str(self.checkpoint[1]), env=self.venv, device="cpu", tensorboard_log=tb)
@@ -274,6 +275,8 @@ class ExperimentManager:
             # given, which would otherwise change the recipe that config.json records
             self.model = cls(c.policy, self.venv, seed=c.seed, device="cpu", verbose=0, tensorboard_log=tb,
                              **copy.deepcopy(c.hyperparams))
+        if c.backend == "sb3":
+            speedups.apply(self.model)  # the same numbers to the bit, less time (agents/speedups.py)
         return self.model
 
     def create_callbacks(self) -> list[Any]:
@@ -329,7 +332,14 @@ class ExperimentManager:
         self.record(n, saved=n, status="done")
         env = make_env(c.env, c.eval_env_kwargs)
         try:
-            result = evaluate(load_policy(out, env), c.env, c.eval_env_kwargs, episodes=1, seed=c.seed)
+            if c.backend == "sb3":
+                agent = load_policy(out, env)  # the saved files, as `evaluate --agent` reads them
+            else:  # its model.zip holds a pickled policy, which load_policy refuses: the live model
+                from agents.policy import SB3Agent
+
+                agent = SB3Agent.from_model(self.model, NormStats.from_vecnormalize(self.venv) if c.norm_obs
+                                            else None, c, env)
+            result = evaluate(agent, c.env, c.eval_env_kwargs, episodes=1, seed=c.seed)
         finally:
             env.close()
         result["agent"] = str(out / MODEL)
@@ -352,7 +362,9 @@ class ExperimentManager:
             f"{c.algo} on {c.env} {c.eval_env_kwargs}, seed {c.seed}: {steps}, {c.train_minutes} min",
             comparison_table(comparison), verdict(comparison["policy"], comparison["otd"]),
             *self._throughput_line(),
-            f"run: {self.out}", f"evaluate: {evaluate_command(c, self.out)}"])
+            f"run: {self.out}", (f"evaluate: {evaluate_command(c, self.out)}" if c.backend == "sb3" else
+                                 f"evaluation: {self.out / 'eval.json'} ({c.backend.upper()} run: evaluate "
+                                 "does not load its pickled policy)")])
 
     def _throughput_line(self) -> list[str]:
         h = self.cfg.history[-1] if self.cfg.history else {}
