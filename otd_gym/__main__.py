@@ -147,7 +147,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             check_trace_path(args.trace, "--trace")
         except ConfigError as exc:
             parser.error(str(exc))
-    baselines = _baselines(parser, args.baseline, args.agent)
+    baselines = _baselines(parser, args.baseline, args.agent, agent_has_kwargs=bool(args.agent_kwargs))
     try:
         result = evaluate(args.agent, args.env, env_kwargs, episodes=args.episodes, seed=args.seed,
                           record=args.plot is not None, progress=args.progress, agent_kwargs=agent_kwargs,
@@ -173,9 +173,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _baselines(parser: argparse.ArgumentParser, given: list[str] | None, agent: str) -> list[str]:
+def _baselines(parser: argparse.ArgumentParser, given: list[str] | None, agent: str,
+               agent_has_kwargs: bool = False) -> list[str]:
     """The ``--baseline`` names to run beside ``agent`` (default ``otd``; ``none``: none);
-    the agent itself is not run twice."""
+    the agent itself is not run twice (an agent with ``--agent-kwargs`` is another agent
+    than the plain baseline of its name: ``--agent dp --agent-kwargs horizon_s=20
+    --baseline dp`` runs both)."""
     from otd_gym.agent_registry import allowed_agents, resolves
 
     names = [n.strip() for item in (given or ["otd"]) for n in item.split(",") if n.strip()]
@@ -190,7 +193,7 @@ def _baselines(parser: argparse.ArgumentParser, given: list[str] | None, agent: 
         if not resolves(n):
             parser.error(f"--baseline: {n!r} is neither a registered agent nor a model file; allowed: "
                          f"{allowed_agents()}; or none")
-        if n.lower() != str(agent).lower() and n not in out:
+        if (agent_has_kwargs or n.lower() != str(agent).lower()) and n not in out:
             out.append(n)
     return out
 

@@ -237,3 +237,13 @@ def test_a_bad_baseline_is_a_named_error(capsys):
     assert "otd" in err and "none" in err
     err = _main_refuses(capsys, "--agent", "even", "--env", CYCLE, "--baseline", "none", "otd")
     assert "--baseline: none with other names" in err
+
+
+def test_an_agent_with_kwargs_is_run_beside_the_plain_baseline_of_its_name():
+    import argparse
+
+    from otd_gym.__main__ import _baselines
+
+    parser = argparse.ArgumentParser()
+    assert _baselines(parser, ["dp,otd"], "dp") == ["otd"]  # the same agent is not run twice
+    assert _baselines(parser, ["dp,otd"], "dp", agent_has_kwargs=True) == ["dp", "otd"]
