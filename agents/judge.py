@@ -458,13 +458,18 @@ def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str,
     labels = [*baselines, *(f"{r} {CONST_LABEL}" for r in recipes), *policies]
     md += ["", "## Every row", "", "Energy [kJ] / Wh/km (cycles and roads) or energy_kJ_ke [kJ] (manoeuvres: "
            "`ke` plus the kinetic energy short of the trace's end speed) / yaw-rate RMSE [rad/s] / trace valid "
-           f"(cycles and roads). The {CONST_LABEL} column is each recipe's best constant on the row (named in "
-           "brackets).", "", "| row | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
+           f"(cycles and roads). The {CONST_LABEL} column is each recipe's best constant on the row (the constant "
+           "after its figures; none qualifies on a manoeuvre where none keeps control at otd's energy_kJ_ke or "
+           "less).", "", "| row | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
     for row, runs in res.items():
         cells = []
         for a in labels:
             if a.endswith(CONST_LABEL):
-                m = best.get(row, {}).get(a[: -len(CONST_LABEL) - 1])
+                recipe = a[: -len(CONST_LABEL) - 1]
+                m = best.get(row, {}).get(recipe)
+                if m is None and recipe in choice.get(row, {}):
+                    cells.append("none qualifies")
+                    continue
             else:
                 m = runs.get(a)
             if m is None:
@@ -493,9 +498,10 @@ def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str,
             kind = "constants" if job[0] == "const" else ("dp" if job[0] == "dp" else job[2])
             count.setdefault(job[1], {}).setdefault(kind, 0)
             count[job[1]][kind] += 1
-        md += ["", "## Pending cells", "", f"{len(pending)} cells have not run yet (the figures above leave them "
-               "out); `python -m agents.judge --reuse " + _rel(runs_dir / "judge.json")
-               + (" --with-dp" if with_dp else "") + "` runs them (and only them).", "",
+        md += ["", "## Pending cells", "", f"{len(pending)} cells have not run yet (a constant's: left out above) or "
+               "run again for what the judge now records (a policy's outputs, a manoeuvre's energy_kJ_ke: the cell "
+               "above is the earlier judge's, the same figures without it); `python -m agents.judge --reuse "
+               + _rel(runs_dir / "judge.json") + (" --with-dp" if with_dp else "") + "` runs them (and only them).", "",
                "| row | pending |", "|---|---|"]
         for row, c in count.items():
             md.append(f"| {row} | " + ", ".join(f"{k} ×{n}" for k, n in c.items()) + " |")
