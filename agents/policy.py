@@ -82,10 +82,26 @@ class SB3Agent:
         if self._res is not None:
             self._res.bind(env)
 
+    def _output_unused(self) -> bool:
+        """Whether the policy's output changes nothing this step: a residual that holds its
+        decisions (mode ``speed``, ``hold`` > 1: the output sets the target shift only where a car
+        decides, no yaw gain, no planner's coast) between two decisions of every car, and no
+        observer of the output. The action is then OTD's under the held target, whatever the
+        output; :meth:`predict` skips the policy's forward pass (same actions, to the bit)."""
+        r = self._res
+        if r is None or self.on_output is not None or r.spec.hold.k <= 1 or r.spec.yaw is not None \
+                or r.planner is not None or r.core is None:
+            return False
+        return not bool(np.any(r.spec.hold.decides(r.core.kidx)))
+
     def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         if self.n_obs is not None:  # the base fields of a look-ahead observation
             obs = np.asarray(obs)[..., :self.n_obs]
+        if deterministic and self._output_unused():  # (a stochastic output would draw from the RNG)
+            obs = np.asarray(obs)
+            a_any = np.zeros((*obs.shape[:-1], self._res.spec.action_size), np.float32)
+            return self._res.act(obs, a_any), state
         pol_obs = np.asarray(obs) if self._res is None else self._res.observe(np.asarray(obs))
         if self.constant is not None:
             batch = pol_obs.shape[:-1]

@@ -93,3 +93,45 @@ def test_a_policy_with_dropout_keeps_its_mode_switches():
     plain.train(True)  # switched behind its back: the next call still switches
     plain.set_training_mode(False)
     assert plain.training is False and plain[0].training is False
+
+
+@pytest.mark.parametrize("run", ["EVCycle-v0/sac-seed1", "EVCycle-v0/ppo-seed0"])
+def test_a_held_decision_skips_the_forward_pass_with_the_same_actions(run):
+    """Between two decisions of a speed residual (hold 10) the policy's output is unused:
+    SB3Agent skips its forward pass, and every action of an episode stays the same to the bit."""
+    from pathlib import Path
+
+    from agents.policy import load_policy
+    from otd_gym.evaluate import make_env
+
+    trained = Path(__file__).resolve().parents[2] / "agents" / "trained" / run
+
+    def actions(skip: bool) -> tuple[np.ndarray, int]:
+        env = make_env("otd_gym/EVCycle-v0", {"cycle": "ece15", "window_s": 20.0})
+        agent = load_policy(trained, env)
+        calls = [0]
+        forward = agent.model.predict
+
+        def counted(*a, **k):
+            calls[0] += 1
+            return forward(*a, **k)
+
+        agent.model.predict = counted
+        if not skip:
+            agent._output_unused = lambda: False
+        obs, _ = env.reset(seed=4)
+        agent.bind(env)
+        out = []
+        for _ in range(400):
+            a, _ = agent.predict(obs, deterministic=True)
+            out.append(a)
+            obs, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                break
+        env.close()
+        return np.array(out), calls[0]
+
+    with_skip, n_skip = actions(True)
+    without, n_all = actions(False)
+    np.testing.assert_array_equal(with_skip, without)
+    assert n_all == len(without) and n_skip == -(-n_all // 10)  # one forward pass per decision
