@@ -1,0 +1,377 @@
+"""Training throughput of each committed recipe and where its time goes, back to back in one run.
+
+Run from the repository root::
+
+    python benchmarks/train_speed.py [--timesteps 30000] [--repeats 2] [--recipes NAME ...]
+                                     [--base TREE] [--variants] [--json PATH]
+
+Each measurement is ``python train.py ARGS --timesteps N`` run in a fresh subprocess (the
+code path of a real run: the recipe from ``agents/hyperparams/*.yml``, the native vector env,
+the residual, VecNormalize, the callbacks). Setup (numba load, OTD, the baselines' rows,
+building the model) is timed apart; the figures are for ``model.learn`` alone, and the final
+evaluation and saves are skipped. The recipes (the yml entries), named by algo and env:
+
+* ``sac-lane``, ``ppo-lane``: ``otd_gym/EVLaneChange-v0``;
+* ``sac-cycle``, ``ppo-cycle``: ``otd_gym/EVCycle-v0`` (one timestep is one decision of
+  10 control steps: the control-step rate is given beside it);
+* ``sac-mixture``: the SAC generalist, ``otd_gym/EVMixture-v0``. Its settings are spelt out
+  on the command line (look-ahead, sideslip weight, residual mode plan+yaw-grip, distance
+  keeper, no kinetic-energy shaping), so that the same command trains the same recipe in a
+  tree from before they were the yml's entry (``--base``).
+
+The time split comes from timing hooks, exclusive (a part nested in another is counted
+once, in the inner one), wrapped around: the vector env's ``step``/``reset`` (the compiled
+plant and its Python: *env*); the residual's ``act``/``observe``/``distance_error`` (OTD and
+the residual's parts: *residual*); the VecEnv stack above them, VecNormalize, VecMonitor and
+the adapter (*wrappers*); the policy's forward pass for the actions (SAC ``_sample_action``,
+PPO ``policy.forward`` and ``predict_values``: *policy*); ``model.train`` (*updates*); the
+callbacks' ``on_step`` (*callbacks*) and in it the evaluation against OTD (*eval*); the rest
+of ``learn`` (*other*: the replay or rollout buffer, logging). The evaluation runs every
+``eval_freq`` steps of the recipe (200 000 for the generalist, past a small budget), so one
+evaluation is also timed once after ``learn`` and its cost per step at the recipe's
+``eval_freq`` printed (*eval/step*).
+
+``steps/s`` is timesteps over the wall time of ``learn``; ``cpu`` over the CPU time the
+process spent in it (one torch thread: the work itself, less the time other programs on a
+shared machine held the core, which moves the wall figure by 2-3x from one minute to the
+next); ``steady`` the wall figure from the first gradient update on (SAC learns nothing before
+``learning_starts``, so a short budget otherwise flatters it).
+
+``--base TREE`` (a checkout of another commit, e.g. ``git worktree add /tmp/base 5ec6780``)
+runs every recipe there too, alternating with this tree, the same command each time.
+``--variants`` adds the practitioner's knobs on the generalist and PPO's lane-change recipe
+(``train_freq``/``gradient_steps``, batch size, ``n_envs``, the SBX backend), each beside
+the recipe as it is: measured only, the recipes stay as they are. ``--threads-check`` times
+SAC gradient steps with 1 and 2 torch threads, alternating in one process. ``uptime`` is printed before and
+after: the figures are only comparable within one run on one machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+MIXTURE_ARGS = ["--algo", "sac", "--env", "otd_gym/EVMixture-v0", "--env-kwargs", "preview=true", "w_sideslip=3.0",
+                "--residual", "0.5", "--residual-mode", "plan+yaw-grip",
+                "--hyperparams", "distance_gain=0.005", "ke_shaping=false"]
+RECIPES = {
+    "sac-mixture": MIXTURE_ARGS,
+    "sac-lane": ["--algo", "sac", "--env", "otd_gym/EVLaneChange-v0"],
+    "ppo-lane": ["--algo", "ppo", "--env", "otd_gym/EVLaneChange-v0"],
+    "sac-cycle": ["--algo", "sac", "--env", "otd_gym/EVCycle-v0"],
+    "ppo-cycle": ["--algo", "ppo", "--env", "otd_gym/EVCycle-v0"],
+}
+PARTS = ("env", "residual", "wrappers", "policy", "updates", "callbacks", "eval", "other")
+
+# (label, recipe, extra train.py args, torch threads): the knobs a practitioner would turn. Two torch
+# threads are not among them: on the 2-core machine shared with other work, OpenMP's threads wait
+# on each other and a SAC gradient step took 545-629 ms against 11-13 ms with one (alternating in one
+# process, benchmarks/train_speed.py --threads-check); --threads-check measures it again.
+VARIANTS = (
+    ("train_freq=16 gradient_steps=4", "sac-mixture", ["train_freq=16", "gradient_steps=4"], 1),
+    ("gradient_steps=1", "sac-mixture", ["gradient_steps=1"], 1),
+    ("batch_size=128", "sac-mixture", ["batch_size=128"], 1),
+    ("n_envs=8", "sac-mixture", ["n_envs=8"], 1),
+    ("n_envs=16 train_freq=4", "sac-mixture", ["n_envs=16", "train_freq=4"], 1),
+    ("--backend sbx", "sac-mixture", ["--backend", "sbx"], 1),
+    ("n_envs=16", "ppo-lane", ["n_envs=16"], 1),
+    ("--backend sbx", "ppo-lane", ["--backend", "sbx"], 1),
+)
+
+
+# --------------------------------------------------------------------------------------------
+# the worker: one train.py run in this process, with the timing hooks
+# --------------------------------------------------------------------------------------------
+class Clock:
+    """Exclusive time per part: a part called inside another counts only in the inner one."""
+
+    def __init__(self) -> None:
+        from time import perf_counter
+
+        self.now = perf_counter
+        self.excl = dict.fromkeys(PARTS, 0.0)
+        self.stack: list[list] = []
+
+    def wrap(self, fn, part: str):
+        excl, stack, now = self.excl, self.stack, self.now
+
+        def timed(*args, **kwargs):
+            frame = [0.0]
+            stack.append(frame)
+            t0 = now()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                dt = now() - t0
+                stack.pop()
+                excl[part] += dt - frame[0]
+                if stack:
+                    stack[-1][0] += dt
+
+        return timed
+
+
+def _worker(tree: Path, argv: list[str], threads: int, out_json: Path) -> None:
+    sys.path.insert(0, str(tree))
+    os.chdir(tree)
+    t_start = time.perf_counter()
+    import torch
+    from stable_baselines3.common.callbacks import CallbackList
+
+    from agents.training import callbacks as cb_mod
+    from agents.training import exp_manager as em_mod
+    from agents.training import train as train_mod
+
+    clock = Clock()
+    rec: dict = {"tree": str(tree), "argv": argv, "threads": threads}
+    EM = em_mod.ExperimentManager
+    create_model = EM.create_model
+
+    def hooked_create_model(self):
+        model = create_model(self)
+        torch.set_num_threads(threads)  # train.py sets 1 before building the manager
+        base, venv = self.base, self.venv
+        base.venv.step = clock.wrap(base.venv.step, "env")
+        base.venv.reset = clock.wrap(base.venv.reset, "env")
+        if base.res is not None:
+            for name in ("act", "observe", "distance_error"):
+                setattr(base.res, name, clock.wrap(getattr(base.res, name), "residual"))
+        venv.step_wait = clock.wrap(venv.step_wait, "wrappers")
+        venv.reset = clock.wrap(venv.reset, "wrappers")
+        first = {}
+        train = model.train
+
+        def train_marked(*a, **k):
+            if not first:
+                first.update(t=time.perf_counter(), n=model.num_timesteps)
+            return train(*a, **k)
+
+        model.train = clock.wrap(train_marked, "updates")
+        if self.cfg.algo == "sac":
+            model._sample_action = clock.wrap(model._sample_action, "policy")
+        else:  # SB3: forward and predict_values; SBX: predict_all
+            pol = model.policy
+            for name in ("forward", "predict_values", "predict_all"):
+                if name in ("forward", "predict_values") and hasattr(pol, "predict_all"):
+                    continue
+                if hasattr(pol, name):
+                    setattr(pol, name, clock.wrap(getattr(pol, name), "policy"))
+        learn = model.learn
+
+        def timed_learn(*a, **k):
+            rec["setup_s"] = time.perf_counter() - t_start
+            t0, c0 = time.perf_counter(), time.process_time()
+            n0 = model.num_timesteps
+            try:
+                return learn(*a, **k)
+            finally:
+                t1 = time.perf_counter()
+                rec["learn_s"] = t1 - t0
+                rec["learn_cpu_s"] = time.process_time() - c0
+                rec["timesteps"] = model.num_timesteps - n0
+                rec["control_steps"] = int(base.env_steps)
+                if first:
+                    rec["steady_steps_per_s"] = (model.num_timesteps - first["n"]) / max(t1 - first["t"], 1e-9)
+
+        model.learn = timed_learn
+        self._bench = rec
+        return model
+
+    EM.create_model = hooked_create_model
+    CallbackList.on_step = clock.wrap(CallbackList.on_step, "callbacks")
+    cb_mod.EvalVsOTD.evaluate_now = clock.wrap(cb_mod.EvalVsOTD.evaluate_now, "eval")
+
+    def finish(self):  # one evaluation timed, for its cost per step at the recipe's eval_freq
+        ev = next((c for c in getattr(self, "_callbacks", []) if isinstance(c, cb_mod.EvalVsOTD)), None)
+        if ev is not None:
+            t0 = time.perf_counter()
+            ev.evaluate_now()
+            rec["eval_once_s"] = time.perf_counter() - t0
+            rec["eval_freq"] = ev.eval_freq
+        return {}
+
+    create_callbacks = EM.create_callbacks
+
+    def keep_callbacks(self):
+        self._callbacks = create_callbacks(self)
+        return self._callbacks
+
+    EM.create_callbacks = keep_callbacks
+    EM.finish = finish
+    EM.summary = lambda self, comparison: ""
+    with tempfile.TemporaryDirectory() as tmp:
+        rc = train_mod.main([*argv, "--out", str(Path(tmp) / "run"), "--no-progress"])
+    if rc:
+        raise SystemExit(f"train.py {shlex.join(argv)} exited {rc}")
+    learn_s = rec["learn_s"]
+    excl = dict(clock.excl)
+    excl["eval"] = excl["eval"] - rec.get("eval_once_s", 0.0)  # the one after learn is not in it
+    excl["other"] = learn_s - sum(v for k, v in excl.items() if k != "other")
+    rec["parts_s"] = excl
+    out_json.write_text(json.dumps(rec))
+
+
+def threads_check(rounds: int = 4, steps: int = 50) -> None:
+    """SAC gradient steps of the generalist's size (its observation, two outputs, [128, 128],
+    batch 256) with 1 and 2 torch threads, alternating in one process: ms per gradient step."""
+    import gymnasium as gym
+    import numpy as np
+    import torch
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents import speedups
+
+    class Toy(gym.Env):
+        observation_space = gym.spaces.Box(-1.0, 1.0, (47,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            return self.observation_space.sample(), {}
+
+        def step(self, action):
+            return self.observation_space.sample(), 0.0, False, False, {}
+
+    model = SAC("MlpPolicy", DummyVecEnv([Toy] * 4), batch_size=256, learning_starts=0, device="cpu", seed=0,
+                policy_kwargs={"net_arch": [128, 128]}, train_freq=8, gradient_steps=2)
+    speedups.apply(model)
+    model.learn(1000)
+    print(f"load: {uptime()}")
+    for _ in range(rounds):
+        line = []
+        for n in (1, 2):
+            torch.set_num_threads(n)
+            t0 = time.perf_counter()
+            model.train(gradient_steps=steps, batch_size=256)
+            line.append(f"{n} thread(s) {1e3 * (time.perf_counter() - t0) / steps:7.2f} ms")
+        print("SAC gradient step: " + ", ".join(line), flush=True)
+
+
+# --------------------------------------------------------------------------------------------
+# the driver
+# --------------------------------------------------------------------------------------------
+def run_one(tree: Path, argv: list[str], threads: int, timeout: int) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "rec.json"
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", str(tree), "--threads", str(threads),
+               "--rec", str(out), "--", *argv]
+        env = {**os.environ, "PYTHONPATH": str(tree)}
+        res = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, timeout=timeout)
+        if res.returncode or not out.is_file():
+            return {"error": (res.stderr or res.stdout)[-1500:]}
+        return json.loads(out.read_text())
+
+
+def uptime() -> str:
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    except OSError:
+        return "uptime: n/a"
+
+
+def row(label: str, rec: dict) -> str:
+    if "error" in rec:
+        return f"{label:<52} ERROR {rec['error'].strip().splitlines()[-1] if rec['error'].strip() else ''}"
+    t = rec["learn_s"]
+    sps = rec["timesteps"] / t
+    parts = rec["parts_s"]
+    share = " ".join(f"{100 * parts[p] / t:5.1f}" for p in PARTS)
+    steady = rec.get("steady_steps_per_s")
+    ev = ""
+    if "eval_once_s" in rec:
+        ev = f"{1e6 * rec['eval_once_s'] / rec['eval_freq']:6.1f}"
+    ctrl = rec["control_steps"] / t
+    cpu = rec["timesteps"] / rec["learn_cpu_s"]
+    return (f"{label:<52} {sps:7.0f} {cpu:7.0f} {(steady or float('nan')):7.0f} {ctrl:7.0f} {t:6.1f} "
+            f"{rec['setup_s']:5.1f}  {share}  {ev}")
+
+
+HEADER = (f"{'run':<52} {'steps/s':>7} {'cpu':>7} {'steady':>7} {'ctrl/s':>7} {'learn':>6} {'setup':>5}  "
+          + " ".join(f"{p[:5]:>5}" for p in PARTS) + "  eval/step [us]")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--timesteps", type=int, default=30000)
+    p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--recipes", nargs="+", choices=list(RECIPES), default=list(RECIPES))
+    p.add_argument("--base", type=Path, default=None, help="another checkout, run alternately with this one")
+    p.add_argument("--variants", action="store_true", help="the practitioner's knobs (measured, not adopted)")
+    p.add_argument("--only-variants", action="store_true", help="the knobs alone, without the recipes' rows")
+    p.add_argument("--threads-check", action="store_true", help="SAC gradient steps with 1 and 2 torch threads")
+    p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--timeout", type=int, default=900)
+    p.add_argument("--worker", type=Path, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--threads", type=int, default=1, help=argparse.SUPPRESS)
+    p.add_argument("--rec", type=Path, default=None, help=argparse.SUPPRESS)
+    p.add_argument("rest", nargs="*", help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.worker is not None:
+        _worker(args.worker.resolve(), args.rest, args.threads, args.rec)
+        return 0
+    if args.threads_check:
+        threads_check()
+        return 0
+
+    plan: list[tuple[str, Path, list[str], int]] = []
+    steps = ["--timesteps", str(args.timesteps)]
+    if not args.only_variants:
+        for name in args.recipes:
+            trees = [("base", args.base.resolve())] if args.base else []
+            for tag, tree in [*trees, ("here", ROOT)]:
+                plan.append((f"{name} [{tag}]", tree, [*RECIPES[name], *steps], 1))
+    if args.variants or args.only_variants:
+        for name in args.recipes:
+            knobs = [v for v in VARIANTS if v[1] == name]
+            if not knobs:
+                continue
+            # the recipe as it is, measured beside its knobs in the same repeat
+            plan.append((f"{name} [here] recipe", ROOT, [*RECIPES[name], *steps], 1))
+            for label, _, extra, threads in knobs:
+                hp = [x for x in extra if "=" in x]
+                more = [x for x in extra if x not in hp]  # train.py flags (--backend sbx)
+                # a second --hyperparams extends the first (train.py's flag is action="extend")
+                argv = [*RECIPES[name], *more, *(["--hyperparams", *hp] if hp else [])]
+                plan.append((f"{name} [here] {label}", ROOT, [*argv, *steps], threads))
+
+    print(f"load before: {uptime()}")
+    print(f"timesteps {args.timesteps} per run, {args.repeats} repeats, each row a fresh `python train.py ...` "
+          "process; parts in % of learn's wall time (exclusive timing hooks)")
+    for label, _tree, a, threads in plan:
+        print(f"  {label}: python train.py {shlex.join(a)}" + (f"  (torch threads {threads})" if threads != 1 else ""))
+    print(HEADER)
+    results = []
+    for r in range(args.repeats):
+        for label, tree, a, threads in plan:
+            rec = run_one(tree, a, threads, args.timeout)
+            rec.update(label=label, repeat=r)
+            results.append(rec)
+            print(row(f"{label} #{r + 1}", rec), flush=True)
+    print(f"load after: {uptime()}")
+    if args.base:
+        print("ratio here / base (steps/s over learn's wall time, and over its CPU time; per repeat, back to back):")
+        for name in args.recipes:
+            for r in range(args.repeats):
+                b = next((x for x in results if x["label"] == f"{name} [base]" and x["repeat"] == r), None)
+                h = next((x for x in results if x["label"] == f"{name} [here]" and x["repeat"] == r), None)
+                if b and h and "error" not in b and "error" not in h:
+                    rb, rh = b["timesteps"] / b["learn_s"], h["timesteps"] / h["learn_s"]
+                    cb, ch = b["timesteps"] / b["learn_cpu_s"], h["timesteps"] / h["learn_cpu_s"]
+                    print(f"  {name} #{r + 1}: wall {rh:.0f} / {rb:.0f} = x{rh / rb:.2f}; "
+                          f"cpu {ch:.0f} / {cb:.0f} = x{ch / cb:.2f}")
+    if args.json:
+        args.json.write_text(json.dumps({"uptime": uptime(), "results": results}, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
