@@ -31,11 +31,13 @@ of ``learn`` (*other*: the replay or rollout buffer, logging). The evaluation ru
 evaluation is also timed once after ``learn`` and its cost per step at the recipe's
 ``eval_freq`` printed (*eval/step*).
 
-``steps/s`` is timesteps over the wall time of ``learn``; ``cpu`` over the CPU time the
+``steps/s`` is timesteps over the wall time of ``learn``; ``w/ eval`` the same with one
+evaluation every ``eval_freq`` steps added (a whole run of the recipe); ``cpu`` over the CPU time the
 process spent in it (one torch thread: the work itself, less the time other programs on a
 shared machine held the core, which moves the wall figure by 2-3x from one minute to the
-next); ``steady`` the wall figure from the first gradient update on (SAC learns nothing before
-``learning_starts``, so a short budget otherwise flatters it).
+next); ``steady`` the wall figure from the end of the first gradient update on (SAC learns
+nothing before ``learning_starts``, so a short budget otherwise flatters it; SBX compiles its
+update in the first one).
 
 ``--base TREE`` (a checkout of another commit, e.g. ``git worktree add /tmp/base 5ec6780``)
 runs every recipe there too, alternating with this tree, the same command each time.
@@ -151,9 +153,10 @@ def _worker(tree: Path, argv: list[str], threads: int, out_json: Path) -> None:
         train = model.train
 
         def train_marked(*a, **k):
-            if not first:
+            out = train(*a, **k)
+            if not first:  # after the first update: SBX compiles it there
                 first.update(t=time.perf_counter(), n=model.num_timesteps)
-            return train(*a, **k)
+            return out
 
         model.train = clock.wrap(train_marked, "updates")
         if self.cfg.algo == "sac":
@@ -214,7 +217,7 @@ def _worker(tree: Path, argv: list[str], threads: int, out_json: Path) -> None:
         raise SystemExit(f"train.py {shlex.join(argv)} exited {rc}")
     learn_s = rec["learn_s"]
     excl = dict(clock.excl)
-    excl["eval"] = excl["eval"] - rec.get("eval_once_s", 0.0)  # the one after learn is not in it
+    excl["eval"] = max(excl["eval"] - rec.get("eval_once_s", 0.0), 0.0)  # the one after learn is not in it
     excl["other"] = learn_s - sum(v for k, v in excl.items() if k != "other")
     rec["parts_s"] = excl
     out_json.write_text(json.dumps(rec))
@@ -291,12 +294,18 @@ def row(label: str, rec: dict) -> str:
         ev = f"{1e6 * rec['eval_once_s'] / rec['eval_freq']:6.1f}"
     ctrl = rec["control_steps"] / t
     cpu = rec["timesteps"] / rec["learn_cpu_s"]
-    return (f"{label:<52} {sps:7.0f} {cpu:7.0f} {(steady or float('nan')):7.0f} {ctrl:7.0f} {t:6.1f} "
-            f"{rec['setup_s']:5.1f}  {share}  {ev}")
+    return (f"{label:<52} {sps:7.0f} {with_eval(rec):7.0f} {cpu:7.0f} {(steady or float('nan')):7.0f} "
+            f"{ctrl:7.0f} {t:6.1f} {rec['setup_s']:5.1f}  {share}  {ev}")
 
 
-HEADER = (f"{'run':<52} {'steps/s':>7} {'cpu':>7} {'steady':>7} {'ctrl/s':>7} {'learn':>6} {'setup':>5}  "
-          + " ".join(f"{p[:5]:>5}" for p in PARTS) + "  eval/step [us]")
+def with_eval(rec: dict) -> float:
+    """Steps/s of a whole run of the recipe: learn's, plus one evaluation every eval_freq steps."""
+    per_step = rec["learn_s"] / rec["timesteps"] + rec.get("eval_once_s", 0.0) / rec.get("eval_freq", 1)
+    return 1.0 / per_step
+
+
+HEADER = (f"{'run':<52} {'steps/s':>7} {'w/ eval':>7} {'cpu':>7} {'steady':>7} {'ctrl/s':>7} {'learn':>6} "
+          f"{'setup':>5}  " + " ".join(f"{p[:5]:>5}" for p in PARTS) + "  eval/step [us]")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -308,7 +317,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--variants", action="store_true", help="the practitioner's knobs (measured, not adopted)")
     p.add_argument("--only-variants", action="store_true", help="the knobs alone, without the recipes' rows")
     p.add_argument("--threads-check", action="store_true", help="SAC gradient steps with 1 and 2 torch threads")
-    p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--json", type=Path, default=None, help="write every figure to this file")
+    p.add_argument("--reprint", type=Path, default=None, help="print the table of a file written by --json")
     p.add_argument("--timeout", type=int, default=900)
     p.add_argument("--worker", type=Path, default=None, help=argparse.SUPPRESS)
     p.add_argument("--threads", type=int, default=1, help=argparse.SUPPRESS)
@@ -320,6 +330,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.threads_check:
         threads_check()
+        return 0
+    if args.reprint:
+        reprint(args.reprint)
         return 0
 
     plan: list[tuple[str, Path, list[str], int]] = []
@@ -358,19 +371,40 @@ def main(argv: list[str] | None = None) -> int:
             print(row(f"{label} #{r + 1}", rec), flush=True)
     print(f"load after: {uptime()}")
     if args.base:
-        print("ratio here / base (steps/s over learn's wall time, and over its CPU time; per repeat, back to back):")
-        for name in args.recipes:
-            for r in range(args.repeats):
-                b = next((x for x in results if x["label"] == f"{name} [base]" and x["repeat"] == r), None)
-                h = next((x for x in results if x["label"] == f"{name} [here]" and x["repeat"] == r), None)
-                if b and h and "error" not in b and "error" not in h:
-                    rb, rh = b["timesteps"] / b["learn_s"], h["timesteps"] / h["learn_s"]
-                    cb, ch = b["timesteps"] / b["learn_cpu_s"], h["timesteps"] / h["learn_cpu_s"]
-                    print(f"  {name} #{r + 1}: wall {rh:.0f} / {rb:.0f} = x{rh / rb:.2f}; "
-                          f"cpu {ch:.0f} / {cb:.0f} = x{ch / cb:.2f}")
+        ratios(results, args.recipes, args.repeats)
     if args.json:
         args.json.write_text(json.dumps({"uptime": uptime(), "results": results}, indent=1, default=str))
     return 0
+
+
+def ratios(results: list[dict], recipes: list[str], repeats: int) -> None:
+    print("ratio here / base (steps/s over learn's wall time, with the evaluation, over its CPU time; per repeat, "
+          "back to back):")
+    for name in recipes:
+        for r in range(repeats):
+            b = next((x for x in results if x["label"] == f"{name} [base]" and x["repeat"] == r), None)
+            h = next((x for x in results if x["label"] == f"{name} [here]" and x["repeat"] == r), None)
+            if b and h and "error" not in b and "error" not in h:
+                rb, rh = b["timesteps"] / b["learn_s"], h["timesteps"] / h["learn_s"]
+                cb, ch = b["timesteps"] / b["learn_cpu_s"], h["timesteps"] / h["learn_cpu_s"]
+                eb, eh = with_eval(b), with_eval(h)
+                print(f"  {name} #{r + 1}: wall {rh:.0f} / {rb:.0f} = x{rh / rb:.2f}; "
+                      f"with evaluation {eh:.0f} / {eb:.0f} = x{eh / eb:.2f}; "
+                      f"cpu {ch:.0f} / {cb:.0f} = x{ch / cb:.2f}")
+
+
+def reprint(path: Path) -> None:
+    """The table and the ratios of a run saved with --json."""
+    data = json.loads(path.read_text())
+    results = data["results"]
+    print(f"load at the end: {data.get('uptime', '?')}")
+    print(HEADER)
+    for rec in results:
+        print(row(f"{rec['label']} #{rec['repeat'] + 1}", rec))
+    labels = {x["label"] for x in results}
+    recipes = [n for n in RECIPES if f"{n} [base]" in labels]
+    if recipes:
+        ratios(results, recipes, 1 + max(x["repeat"] for x in results))
 
 
 if __name__ == "__main__":
