@@ -271,12 +271,14 @@ def floors(res: dict[str, dict[str, dict[str, Any]]], policy: str, trace_km: dic
             keeps = keeps and pol.get("trace_valid") is True
         add("1 control and trace", row, keeps,
             f"terminated {pol.get('terminated')}, trace_valid {pol.get('trace_valid')}")
-    if "nedc" in res:
-        otd, pol = res["nedc"]["otd"], res["nedc"][policy]
-        rel = _num(pol, "energy_kJ") / _num(otd, "energy_kJ") - 1.0
-        dist = _num(pol, "distance_km") / trace_km["nedc"] - 1.0 if "nedc" in trace_km else float("nan")
-        add("2 NEDC energy -2 %", "nedc", rel <= -0.02 and pol.get("trace_valid") is True and abs(dist) <= 0.005,
-            f"energy {100 * rel:+.2f} % vs otd, trace_valid {pol.get('trace_valid')}, distance {100 * dist:+.2f} %")
+    for row in CYCLE_FLOOR_ROWS:  # issue 24 item 4: Wh/km <= 0.97 x otd's, distance within 0.5 %
+        if row not in res:
+            continue
+        otd, pol = res[row]["otd"], res[row][policy]
+        r = _num(pol, "wh_per_km") / _num(otd, "wh_per_km")
+        dist = _num(pol, "distance_km") / trace_km[row] - 1.0 if row in trace_km else float("nan")
+        add("2 cycle Wh/km <= 0.97 x otd", row, r <= 0.97 and pol.get("trace_valid") is True and abs(dist) <= 0.005,
+            f"Wh/km x{r:.4f} of otd, trace_valid {pol.get('trace_valid')}, distance {100 * dist:+.2f} %")
     for row, runs in res.items():
         if row.startswith(("shared_", "route_")):
             otd, pol = runs["otd"], runs[policy]
@@ -286,11 +288,11 @@ def floors(res: dict[str, dict[str, dict[str, Any]]], policy: str, trace_km: dic
     if LANE_CHANGE in res:
         otd, pol = res[LANE_CHANGE]["otd"], res[LANE_CHANGE][policy]
         y = _num(pol, "yaw_rate_rmse") / _num(otd, "yaw_rate_rmse")
-        e = _num(pol, "energy_kJ") / _num(otd, "energy_kJ")
+        e = _num(pol, "energy_kJ_ke") / _num(otd, "energy_kJ_ke")  # ending slower is no saving
         ok = (y <= 0.75 and e <= 1.0 and _num(pol, "speed_rmse_kmh") <= 1.0
               and _num(pol, "max_abs_sideslip_rad") <= _num(otd, "max_abs_sideslip_rad"))
         add("3 lane change yaw and energy", LANE_CHANGE, ok,
-            f"yaw RMSE x{y:.3f} of otd, energy x{e:.4f}, speed RMSE {_num(pol, 'speed_rmse_kmh'):.2f} km/h, "
+            f"yaw RMSE x{y:.3f} of otd, energy_kJ_ke x{e:.4f}, speed RMSE {_num(pol, 'speed_rmse_kmh'):.2f} km/h, "
             f"sideslip {_num(pol, 'max_abs_sideslip_rad'):.4f} vs {_num(otd, 'max_abs_sideslip_rad'):.4f} rad")
     for row in ROUTE_ROWS:
         if row in res:
@@ -384,6 +386,8 @@ def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str,
             if ch["best"] is not None:
                 best.setdefault(row, {})[recipe] = {**cells[ch["best"]], "constant": ch["best"]}
     trace_km = {"nedc": load_cycle("nedc").distance_km}
+    if (SHARED_CYCLES / "wltc_3b.csv").is_file():
+        trace_km["shared_wltc_3b"] = load_cycle(SHARED_CYCLES / "wltc_3b.csv").distance_km
     planners = [b for b in baselines if b.startswith("planner")]  # no RL, judged as the policies are
     verdicts = {name: floors(res, name, trace_km,
                              {r: b.get(recipe_of(name)) for r, b in best.items()} if name in policies else None)

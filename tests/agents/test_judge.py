@@ -5,9 +5,10 @@ from __future__ import annotations
 from agents.judge import floors, rows
 
 
-def m(energy=100.0, whkm=100.0, yaw=0.01, valid=True, term=False, dist=11.0, speed=0.2, beta=0.01):
-    return {"energy_kJ": energy, "wh_per_km": whkm, "yaw_rate_rmse": yaw, "trace_valid": valid, "terminated": term,
-            "distance_km": dist, "speed_rmse_kmh": speed, "max_abs_sideslip_rad": beta}
+def m(energy=100.0, whkm=100.0, yaw=0.01, valid=True, term=False, dist=11.0, speed=0.2, beta=0.01, ke=None):
+    return {"energy_kJ": energy, "energy_kJ_ke": energy if ke is None else ke, "wh_per_km": whkm,
+            "yaw_rate_rmse": yaw, "trace_valid": valid, "terminated": term, "distance_km": dist,
+            "speed_rmse_kmh": speed, "max_abs_sideslip_rad": beta}
 
 
 def verdict(res):
@@ -16,7 +17,7 @@ def verdict(res):
 
 def test_floors_pass_and_fail_where_the_issue_says():
     good = {
-        "nedc": {"otd": m(4000), "pol": m(3900, dist=11.02)},
+        "nedc": {"otd": m(4000, whkm=104.0), "pol": m(3900, whkm=100.8, dist=11.02)},
         "lane_change_mu055": {"otd": m(26, yaw=0.0126), "pol": m(25.9, yaw=0.009, speed=0.5)},
         "route_urban": {"otd": m(whkm=113, yaw=0.0012), "pol": m(whkm=112, yaw=0.0010)},
         "shared_udds": {"otd": m(whkm=92), "pol": m(whkm=91)},
@@ -25,16 +26,18 @@ def test_floors_pass_and_fail_where_the_issue_says():
     v = verdict(good)
     assert all(v.values()) and ("1 control and trace", "mu_step_brake") not in v
     bad = {k: {a: dict(r) for a, r in runs.items()} for k, runs in good.items()}
-    bad["nedc"]["pol"]["energy_kJ"] = 3930  # only -1.75 %
-    bad["lane_change_mu055"]["pol"]["energy_kJ"] = 26.1  # yaw better, energy not
+    bad["nedc"]["pol"]["wh_per_km"] = 101.0  # only x0.971 of otd's
+    # less battery energy, but it ended slower: with that speed's kinetic energy, more than otd
+    bad["lane_change_mu055"]["pol"]["energy_kJ_ke"] = 26.1
     bad["route_urban"]["pol"]["trace_valid"] = False
     bad["shared_udds"]["pol"]["terminated"] = True
     v = verdict(bad)
-    assert not v[("2 NEDC energy -2 %", "nedc")] and not v[("3 lane change yaw and energy", "lane_change_mu055")]
+    assert not v[("2 cycle Wh/km <= 0.97 x otd", "nedc")]
+    assert not v[("3 lane change yaw and energy", "lane_change_mu055")]
     assert not v[("1 control and trace", "route_urban")] and not v[("1 control and trace", "shared_udds")]
     assert v[("3 route yaw and Wh/km", "route_urban")]
-    far = {"nedc": {"otd": m(4000), "pol": m(3900, dist=11.1)}}  # 0.9 % short of the trace's distance
-    assert not verdict(far)[("2 NEDC energy -2 %", "nedc")]
+    far = {"nedc": {"otd": m(4000, whkm=104.0), "pol": m(3900, whkm=100.8, dist=11.1)}}  # 0.9 % off the trace's
+    assert not verdict(far)[("2 cycle Wh/km <= 0.97 x otd", "nedc")]
 
 
 def test_every_row_runs_with_the_look_ahead():
