@@ -232,18 +232,28 @@ def run_cell(row: str, agent: str, constant: Sequence[float] | None = None, reco
     return to_jsonable(metrics)
 
 
-def run_dp(row: str) -> dict[str, Any]:
+#: the e-horizon reference beside the whole-trace dp: a dp that knows the next PREVIEW_S of the trace
+PREVIEW_S = 20.0
+PREVIEW_LABEL = f"dp (preview {PREVIEW_S:g} s)"
+
+
+def run_dp(row: str, horizon_s: float | None = None) -> dict[str, Any]:
+    """The whole-trace dp (an oracle) or, with ``horizon_s``, the receding-horizon dp that
+    knows only the next ``horizon_s`` of the trace (labelled preview, not an oracle)."""
     from otd_gym.evaluate import evaluate, to_jsonable
 
     kw = {"cycle": "nedc"} if row == "nedc" else {"cycle": str(SHARED_CYCLES / "wltc_3b.csv")}
-    return to_jsonable({**evaluate("dp", "otd_gym/EVCycle-v0", {**kw, "preview": True})["mean"], "oracle": True})
+    if horizon_s is None:
+        return to_jsonable({**evaluate("dp", "otd_gym/EVCycle-v0", {**kw, "preview": True})["mean"], "oracle": True})
+    m = evaluate("dp", "otd_gym/EVCycle-v0", {**kw, "preview": True}, agent_kwargs={"horizon_s": horizon_s})["mean"]
+    return to_jsonable({**m, "preview_s": horizon_s})
 
 
 def _do(job: tuple) -> dict[str, Any]:
     """A job of the judge (a pickled tuple, for a worker process)."""
     kind, row = job[0], job[1]
     if kind == "dp":
-        return run_dp(row)
+        return run_dp(row, job[4])
     if kind == "cell":
         return run_cell(row, job[3], record=job[4])
     return run_cell(row, job[3], constant=job[4])  # "const"
@@ -325,7 +335,11 @@ def _dp_rows(res: dict[str, Any], agents: list[str], best: dict[str, dict[str, A
     """The oracle's NEDC and WLTC figures and the share of its saving each agent reaches."""
     consts = sorted({r for cells in best.values() for r in cells})
     cols = [*(f"{r} {CONST_LABEL}" for r in consts), *agents]
+    cols = [PREVIEW_LABEL, *cols]
     lines = ["", "## Against the `dp` energy limit [ORACLE: knows the whole trace]", "",
+             f"Beside it `{PREVIEW_LABEL}`: the receding-horizon dp that knows only the next {PREVIEW_S:g} s "
+             "of the trace, replanning every 1 s (what a car with that look-ahead can reach; not an oracle beyond "
+             "it).", "",
              "| cycle | dp [kJ] | otd [kJ] | " + " | ".join(f"{a} [kJ] (share of dp's saving)" for a in cols) + " |",
              "|---|---|---|" + "---|" * len(cols)]
     for row in CYCLE_FLOOR_ROWS:
@@ -601,10 +615,11 @@ def main(argv: list[str] | None = None) -> int:
                 res[row][label] = cell  # shown until its rerun replaces it
             if cell is None or label in again or stale:
                 jobs.append(("cell", row, label, agent, label in policies))
-        if "dp" in have:
-            res[row]["dp"] = have["dp"]
-        elif args.with_dp and row in CYCLE_FLOOR_ROWS:
-            jobs.append(("dp", row, "dp", "dp", None))
+        for label, horizon in (("dp", None), (PREVIEW_LABEL, PREVIEW_S)):
+            if label in have:
+                res[row][label] = have[label]
+            elif args.with_dp and row in CYCLE_FLOOR_ROWS:
+                jobs.append(("dp", row, label, "dp", horizon))
         for recipe, (zip_path, low, high) in recipes.items():
             got = old_consts.get(row, {}).get(recipe, {})
             redo = "constants" in again or recipe in again
