@@ -78,7 +78,6 @@ options, the vehicle and the motor tables (:func:`otd_gym.control.quasistatic.pr
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -87,6 +86,7 @@ from typing import Any
 import numpy as np
 
 from otd_gym import metrics as M
+from otd_gym.cache import cache_root, save_npz_atomic
 from otd_gym.control import quasistatic as Q
 from otd_gym.control.economy import economy_split
 from otd_gym.envs import core as C
@@ -94,9 +94,9 @@ from otd_gym.physics import vehicle as V
 
 
 def default_cache_dir() -> Path:
-    """``$OTD_GYM_CACHE/dp`` when the variable is set, else ``~/.cache/otd_gym/dp``."""
-    root = os.environ.get("OTD_GYM_CACHE")
-    return (Path(root) if root else Path.home() / ".cache" / "otd_gym") / "dp"
+    """``$OTD_GYM_CACHE/dp`` when the variable is set, else ``~/.cache/otd_gym/dp``
+    (:func:`otd_gym.cache.cache_root`)."""
+    return cache_root() / "dp"
 
 
 def solve(v_ref: np.ndarray, control_dt: float, vehicle: Any = None, motor: Any = None, regen: bool = True,
@@ -305,11 +305,8 @@ class DP:
         path = self._path(key)
         if path is None:
             return
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-        np.savez(tmp, **{f: getattr(sol, f) for f in self._FIELDS},
-                 **{s: np.float64(getattr(sol, s)) for s in self._SCALARS})
-        os.replace(tmp, path)  # atomic: a concurrent reader sees the old file or the new one
+        save_npz_atomic(path, **{f: getattr(sol, f) for f in self._FIELDS},
+                        **{s: np.float64(getattr(sol, s)) for s in self._SCALARS})
 
     # -- preview (receding horizon) ---------------------------------------------------------
     def _grid(self) -> tuple[int, float, int, int]:

@@ -48,8 +48,6 @@ envelope at the actual wheel speeds, and keeps the one of least input power
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
 import warnings
 from dataclasses import dataclass
 from functools import lru_cache
@@ -59,6 +57,7 @@ import numpy as np
 from numba import njit
 from scipy.optimize import minimize
 
+from otd_gym.cache import cache_root, save_npz_atomic
 from otd_gym.physics.motor import MotorModel, envelope_lookup, loss_lookup
 
 N_SPEED = 41  # speed nodes of the p table
@@ -202,12 +201,9 @@ def table_key(model: MotorModel) -> str:
 
 
 def cache_dir() -> Path:
-    """Where built tables are stored: ``$OTD_GYM_CACHE_DIR``, else
-    ``$XDG_CACHE_HOME/otd_gym`` (``~/.cache/otd_gym``)."""
-    env = os.environ.get("OTD_GYM_CACHE_DIR")
-    if env:
-        return Path(env)
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "otd_gym"
+    """Where built tables are stored: ``economy/`` under :func:`otd_gym.cache.cache_root`
+    (``$OTD_GYM_CACHE``, else ``~/.cache/otd_gym``)."""
+    return cache_root() / "economy"
 
 
 def _table_arrays(table: EconomyTable) -> dict[str, np.ndarray]:
@@ -240,15 +236,10 @@ def _store_table(path: Path, table: EconomyTable) -> None:
     """Write atomically (a reader never sees half a file); a cache folder that cannot be
     written is reported once as a warning and the table is still used."""
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=path.stem, suffix=".npz", dir=path.parent)
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **_table_arrays(table))
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
+        save_npz_atomic(path, **_table_arrays(table))
     except OSError as e:
         warnings.warn(f"economy table cache {path.parent} not writable ({e}); the table is "
-                      "rebuilt in every process (set OTD_GYM_CACHE_DIR to a writable folder)",
+                      "rebuilt in every process (set OTD_GYM_CACHE to a writable folder)",
                       stacklevel=3)
 
 

@@ -155,7 +155,7 @@ def test_stored_table_equals_a_fresh_slsqp_build(table, model):
 
 def test_table_key_follows_the_motor_and_cache_round_trips(model, tmp_path, monkeypatch):
     """Another motor (torques scaled) has another key; its table is built once, stored in
-    OTD_GYM_CACHE_DIR and read back equal, without a rebuild, in a later lookup."""
+    economy/ under OTD_GYM_CACHE and read back equal, without a rebuild, in a later lookup."""
     import dataclasses
 
     import otd_gym.control.economy as E
@@ -163,9 +163,9 @@ def test_table_key_follows_the_motor_and_cache_round_trips(model, tmp_path, monk
     other = dataclasses.replace(model, loss=model.loss * 1.1)
     assert E.table_key(other) != E.table_key(model)
     assert E.table_key(dataclasses.replace(model)) == E.table_key(model)
-    monkeypatch.setenv("OTD_GYM_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("OTD_GYM_CACHE", str(tmp_path))
     built = E.stored_table(other)
-    files = list(tmp_path.glob("economy_*.npz"))
+    files = list((tmp_path / "economy").glob("economy_*.npz"))
     assert [f.name for f in files] == [f"economy_{E.table_key(other)}.npz"]
     monkeypatch.setattr(E, "_build", lambda m: pytest.fail("rebuilt although the table was stored"))
     again = E.stored_table(other)
