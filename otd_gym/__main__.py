@@ -26,12 +26,12 @@ from pathlib import Path
 from typing import NoReturn
 
 
-class _Parser(argparse.ArgumentParser):
+class OneLineParser(argparse.ArgumentParser):
     """An argument parser whose errors are one line (and a pointer to ``--help``), not a
     usage block above the message."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message}\n(see {self.prog} --help)\n")
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _positive_int(text: str) -> int:
@@ -284,14 +284,14 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 # -- entry point ---------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser = OneLineParser(
         prog="otd-gym" if Path(sys.argv[0]).name == "otd-gym" else "python -m otd_gym",
         description="Four-in-wheel-motor EV torque-distribution environments: tools.",
     )
     from otd_gym import __version__
 
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=OneLineParser)
     _add_evaluate(sub)
     _add_reproduce_paper(sub)
     _add_scenarios(sub)

@@ -30,9 +30,10 @@ import inspect
 import shlex
 import sys
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 from agents.run_config import BACKENDS, RESIDUAL_MODES
+from otd_gym.__main__ import OneLineParser  # the command lines' one parser: errors in one line
 
 ROOT = Path(__file__).resolve().parents[2]  # the checkout: default run directories go to ROOT/runs
 HYPER = Path(__file__).resolve().parents[1] / "hyperparams"  # package data of agents
@@ -164,15 +165,8 @@ def check_env_kwargs(env_id: str, kwargs: dict[str, Any], what: str) -> None:
         raise ValueError(f"{what}: {env_id} has no keyword {', '.join(map(repr, bad))}; allowed: {', '.join(allowed)}")
 
 
-class _Parser(argparse.ArgumentParser):
-    """Errors in one line (and a pointer to ``--help``), not a usage block above the message."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="train.py", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="train.py", description=__doc__.split("\n\n")[0])
     p.add_argument("--algo", choices=ALGOS, default="ppo")
     p.add_argument("--env", default="otd_gym/EVLaneChange-v0")
     p.add_argument("--env-kwargs", nargs="+", action="extend", default=None, metavar="K=V")
