@@ -133,6 +133,17 @@ def constant_key(c: Sequence[float]) -> str:
     return "(" + ",".join(f"{float(v) + 0.0:g}" for v in c) + ")"
 
 
+def structure_of(model_zip: str | Path) -> str:
+    """What a constant of a run drives, as a key: its residual (scale, mode, hold, keeper gain;
+    raw torques where there is none). Recipes of one structure share their constants' cells
+    (a constant never reads the weights or the observation's normalisation)."""
+    from agents.policy import run_files
+    from agents.run_config import RunConfig
+
+    spec = RunConfig.load(run_files(model_zip)[0]).residual_spec
+    return repr(spec) if spec.active else "raw torques"
+
+
 def recipe_box(model_zip: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """The bounds of a run's policy output (its action box), read from its config."""
     from agents.policy import policy_spaces, run_files
@@ -384,10 +395,13 @@ def _share_cell(bs: dict[str, Any] | None) -> str:
 
 def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str, Any]]], *,
            baselines: list[str], policies: dict[str, str], recipes: dict[str, Any], runs_dir: Path,
-           cmd: str, seconds: float, pending: list[tuple], with_dp: bool, argv_note: str = "") -> tuple[str, dict]:
+           cmd: str, seconds: float, pending: list[tuple], with_dp: bool, argv_note: str = "",
+           same: dict[str, list[str]] | None = None) -> tuple[str, dict]:
     """JUDGE.md's text and judge.json's object from the cells there are (``pending``: the jobs
-    not run yet)."""
+    not run yet; ``same``: recipe -> the recipes of its structure, which share its constants)."""
     from otd_gym.scenarios.cycles import load_cycle
+
+    same = same or {}
 
     choice: dict[str, dict[str, dict[str, Any]]] = {}  # row -> recipe -> best_constant(...)
     best: dict[str, dict[str, Any]] = {}  # row -> recipe -> metrics of its best constant
@@ -447,7 +461,9 @@ def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str,
                f"The recipe's own structure with the policy's output replaced by a constant of its action box "
                f"{box} (`python -m otd_gym evaluate --agent {_rel(Path(zip_path))} "
                f"--env ENV --env-kwargs ... preview=true --agent-kwargs constant=A0,A1`): the corners and the centre "
-               f"on every row, the {GRID}-point grid per axis on the floor rows. The best by the row's own criterion: "
+               f"on every row, the {GRID}-point grid per axis on the floor rows"
+               + (f" (the same cells as {', '.join(r for r in same[recipe] if r != recipe)}'s: one structure)"
+                  if len(same.get(recipe, ())) > 1 else "") + ". The best by the row's own criterion: "
                "on a cycle or a route the lowest Wh/km among the constants that keep control and the trace; on a "
                "manoeuvre the lowest yaw-rate RMSE among those that keep control with `energy_kJ_ke` (battery energy "
                "plus the kinetic energy short of the trace's end speed) <= otd's, and beside it the constant of the "
@@ -584,11 +600,15 @@ def main(argv: list[str] | None = None) -> int:
     baselines = [a for a in args.agents.split(",") if a]
     if baselines[:1] != ["otd"]:
         p.error(f"--agents {args.agents!r}: the first agent must be otd (the floors are against it)")
-    # one set of constants per recipe, on its first seed's run (the weights are not used)
+    # one set of constants per structure, run on the first seed of its first recipe (the
+    # weights are not used) and shown for every recipe of that structure
     recipes: dict[str, tuple[str, np.ndarray, np.ndarray]] = {}
+    groups: dict[str, list[str]] = {}  # structure -> its recipes
     for name, zip_path in policies.items():
         if recipe_of(name) not in recipes:
             recipes[recipe_of(name)] = (zip_path, *recipe_box(zip_path))
+            groups.setdefault(structure_of(zip_path), []).append(recipe_of(name))
+    same = {r: members for members in groups.values() for r in members}
     scs = rows()
     known = [s.name for s in scs]
     if args.only:
@@ -620,13 +640,17 @@ def main(argv: list[str] | None = None) -> int:
                 res[row][label] = have[label]
             elif args.with_dp and row in CYCLE_FLOOR_ROWS:
                 jobs.append(("dp", row, label, "dp", horizon))
-        for recipe, (zip_path, low, high) in recipes.items():
-            got = old_consts.get(row, {}).get(recipe, {})
-            redo = "constants" in again or recipe in again
+        for members in groups.values():
+            recipe = members[0]
+            zip_path, low, high = recipes[recipe]
+            got = [old_consts.get(row, {}).get(r, {}) for r in members]
+            redo = "constants" in again or any(r in again for r in members)
             for c in constant_set(low, high, is_floor_row(row)):
                 k = constant_key(c)
-                if k in got and not redo:
-                    consts[row].setdefault(recipe, {})[k] = got[k]
+                cell = next((g[k] for g in got if k in g), None)
+                if cell is not None and not redo:
+                    for r in members:
+                        consts[row].setdefault(r, {})[k] = cell
                 elif not args.no_constants:
                     jobs.append(("const", row, recipe, zip_path, c))
     cmd = "python -m agents.judge " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -635,7 +659,8 @@ def main(argv: list[str] | None = None) -> int:
     def write(pending: list[tuple]) -> str:
         note = "" if not kept else (f" Rows outside `--only` are the cells of `{_rel(Path(args.reuse))}` as they were.")
         md, obj = report(res, consts, baselines=baselines, policies=policies, recipes=recipes, runs_dir=runs_dir,
-                         cmd=cmd, seconds=time.time() - t0, pending=pending, with_dp=args.with_dp, argv_note=note)
+                         cmd=cmd, seconds=time.time() - t0, pending=pending, with_dp=args.with_dp, argv_note=note,
+                         same=same)
         from otd_gym.evaluate import to_jsonable
 
         (runs_dir / "JUDGE.md").write_text(md)
@@ -647,7 +672,8 @@ def main(argv: list[str] | None = None) -> int:
     def store(job: tuple, m: dict[str, Any], dt: float) -> None:
         kind, row, label = job[0], job[1], job[2]
         if kind == "const":
-            consts[row].setdefault(label, {})[constant_key(job[4])] = m
+            for r in same[label]:
+                consts[row].setdefault(r, {})[constant_key(job[4])] = m
             label = f"{label} constant={constant_key(job[4])}"
         else:
             res[row][label] = m

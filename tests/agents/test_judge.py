@@ -225,6 +225,39 @@ def test_the_judge_runs_the_constants_of_each_row_once_and_reuses_them(tmp_path,
     assert data["pending"] == [] and len(data["constants"]["route_urban"]["sac_gripnoke"]) == 25
 
 
+def test_recipes_of_one_structure_share_their_constants(tmp_path, monkeypatch):
+    """Two recipes that differ only in what the learner did (here n_envs and gamma) drive the
+    same structure under a constant: its cells run once and stand beside both; another keeper
+    gain is another structure."""
+    ran: list[tuple] = []
+
+    def fake(job):
+        ran.append(job)
+        return {"energy_kJ": 21.0, "energy_kJ_ke": 25.5, "wh_per_km": 101.0, "yaw_rate_rmse": 0.006,
+                "trace_valid": True, "terminated": False, "distance_km": 11.0, "speed_rmse_kmh": 0.5,
+                "max_abs_sideslip_rad": 0.01}
+
+    monkeypatch.setattr(J, "_do", fake)
+    runs = _runs(tmp_path, seeds=(0,))
+    cfg = json.loads((RUN / "config.json").read_text())
+    for name, change in (("fast-seed0", {"n_envs": 16, "hyperparams": {**cfg["hyperparams"], "gamma": 0.999}}),
+                         ("keep-seed0", {"residual_distance_gain": 0.02})):
+        d = runs / name
+        d.mkdir()
+        (d / "config.json").write_text(json.dumps({**cfg, **change}))
+        (d / "model.zip").write_bytes(b"")
+    assert J.main(["--runs", str(runs), "--agents", "otd", "--only", "lane_change_mu08"]) == 0
+    const = [j for j in ran if j[0] == "const"]
+    owners = {j[2] for j in const}  # one recipe per structure runs them (the first by name)
+    assert owners == {"fast", "keep"}
+    assert len(const) == 2 * len(CORNERS_CENTRE)
+    data = json.loads((runs / "judge.json").read_text())
+    c = data["constants"]["lane_change_mu08"]
+    assert c["fast"] == c["sac_gripnoke"] and set(c) == {"fast", "keep", "sac_gripnoke"}
+    assert "the same cells as sac_gripnoke's" in (runs / "JUDGE.md").read_text()
+    assert J.structure_of(runs / "fast-seed0" / "model.zip") != J.structure_of(runs / "keep-seed0" / "model.zip")
+
+
 def test_the_judge_end_to_end_on_one_cheap_row(tmp_path):
     """About 20 s on a loaded 2-core machine: 7 episodes of a 5 s manoeuvre, most of it loading."""
     runs = tmp_path / "runs"
