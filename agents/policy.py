@@ -84,13 +84,12 @@ class SB3Agent:
 
     def _output_unused(self) -> bool:
         """Whether the policy's output changes nothing this step: a residual that holds its
-        decisions (mode ``speed``, ``hold`` > 1: the output sets the target shift only where a car
-        decides, no yaw gain, no planner's coast) between two decisions of every car, and no
-        observer of the output. The action is then OTD's under the held target, whatever the
-        output; :meth:`predict` skips the policy's forward pass (same actions, to the bit)."""
+        decisions (``hold`` > 1: the outputs are taken only where a car decides and held in
+        between, :class:`agents.residual.DecisionHold`) between two decisions of every car, and
+        no observer of the output. The action is then the held decision's, whatever the output;
+        :meth:`predict` skips the policy's forward pass (same actions, to the bit)."""
         r = self._res
-        if r is None or self.on_output is not None or r.spec.hold.k <= 1 or r.spec.yaw is not None \
-                or r.planner is not None or r.core is None:
+        if r is None or self.on_output is not None or r.spec.hold.k <= 1 or r.core is None:
             return False
         return not bool(np.any(r.spec.hold.decides(r.core.kidx)))
 

@@ -238,8 +238,10 @@ class DistanceKeeper:
 
 @dataclass(frozen=True)
 class DecisionHold:
-    """The target is decided every ``k`` control steps (at step indices 0, k, 2k, ... of the
-    episode) and held in between, while OTD still acts every step."""
+    """The policy decides every ``k`` control steps (at step indices 0, k, 2k, ... of the
+    episode): its outputs are taken there and held in between (the target shift and the
+    yaw gain alike), while OTD, the planner's offset and the yaw-rate error the gain
+    multiplies still act every step (training repeats each decision k steps alike)."""
 
     k: int = 1
 
@@ -293,9 +295,9 @@ class PolicySpec:
                 isinstance(self.target, TraceTarget) and not kinds):
             raise ValueError(f"policy spec {self.name!r}: outputs {[k.__name__ for k in kinds]}; allowed: "
                              "[TargetShift], [TargetShift, YawGain], or none on a planner target")
-        if not (isinstance(self.hold.k, int) and self.hold.k >= 1) or (self.hold.k > 1 and YawGain in kinds):
-            raise ValueError(f"residual hold = {self.hold.k!r}; allowed: 1, or an integer >= 1 without a yaw "
-                             "output (a yaw correction is no held decision)")
+        if not (isinstance(self.hold.k, int) and self.hold.k >= 1) or (self.hold.k > 1 and not kinds):
+            raise ValueError(f"residual hold = {self.hold.k!r}; allowed: 1, or an integer >= 1 with a learned "
+                             "output (the hold holds the policy's decisions)")
 
     @property
     def action_size(self) -> int:
@@ -342,8 +344,8 @@ def preset(mode: str, scale: float, hold: int = 1, distance_gain: float = 0.0) -
                          "the removed ones and the commit that has them)")
     if not (isinstance(scale, (int, float)) and 0.0 < float(scale) <= 2.0):
         raise ValueError(f"residual scale = {scale!r}; allowed range (0, 2]")
-    if not (isinstance(hold, int) and hold >= 1) or (hold > 1 and mode != "speed"):
-        raise ValueError(f"residual hold = {hold!r}; allowed: 1, or an integer >= 1 with mode 'speed'")
+    if not (isinstance(hold, int) and hold >= 1):
+        raise ValueError(f"residual hold = {hold!r}; allowed: an integer >= 1 (control steps per decision)")
     if not (isinstance(distance_gain, (int, float)) and 0.0 <= distance_gain <= 1.0):
         raise ValueError(f"residual distance_gain = {distance_gain!r}; allowed: 0, or in (0, 1] 1/s")
     return PRESETS[mode](float(scale), hold, float(distance_gain))
@@ -411,6 +413,7 @@ class Residual:
         self.planner = None
         self._memo_otd: tuple[np.ndarray, np.ndarray] | None = None
         self._memo_plan: tuple[np.ndarray, np.ndarray] | None = None
+        self._held: np.ndarray | None = None  # the outputs of each car's last decision (hold > 1)
         if isinstance(s.target, PlannerTarget):
             if planner is None:
                 self.planner = s.target.load()
@@ -538,8 +541,14 @@ class Residual:
         """The action(s) the car receives for env observation(s) and policy output(s)."""
         obs = np.asarray(obs, np.float32)
         a = np.asarray(a_policy, float)
-        shift, coast = self.target_shift(obs, a)
         decide = self.spec.hold.decides(self.core.kidx)
+        if self.hold > 1 and a.shape[-1]:  # the outputs of each car's last decision (DecisionHold)
+            a2 = np.atleast_2d(a)
+            if self._held is None or self._held.shape != a2.shape:
+                self._held = a2.copy()
+            self._held[decide] = a2[decide]
+            a = self._held.reshape(a.shape).copy()
+        shift, coast = self.target_shift(obs, a)
         self.core.v_offset[decide] = np.broadcast_to(shift, self.core.v_offset.shape)[decide]
         yaw = self.spec.yaw
         action = self.otd_action(obs if yaw is None else yaw.shifted(obs, a[..., 1]))

@@ -39,10 +39,9 @@ class SB3VecEnv(VecEnv):
                                  autoreset_mode="SameStep", **self.env_kwargs)
         if not (isinstance(residual, (int, float)) and 0.0 <= residual <= 2.0):
             raise ValueError(f"residual = {residual!r}; allowed range [0, 2]")
-        if not (isinstance(action_repeat, int) and action_repeat >= 1) or \
-                (action_repeat > 1 and (residual <= 0 or residual_mode != "speed")):
+        if not (isinstance(action_repeat, int) and action_repeat >= 1) or (action_repeat > 1 and residual <= 0):
             raise ValueError(f"action_repeat = {action_repeat!r}; allowed: 1, or an integer >= 1 "
-                             "with a residual in mode 'speed' (which holds its decisions alike)")
+                             "with a residual (which holds its decisions alike)")
         self.action_repeat = action_repeat
         self.res = Residual(self.venv, residual, residual_mode, hold=action_repeat,
                             distance_gain=distance_gain) if residual > 0 else None

@@ -70,16 +70,16 @@ class ResidualOnOTD(gym.Wrapper):
 
 
 class ActionRepeat(gym.Wrapper):
-    """One decision held for ``repeat`` control steps; requires a speed residual holding
-    its decisions alike (``ResidualOnOTD(..., mode="speed", hold=repeat)``) when > 1."""
+    """One decision held for ``repeat`` control steps; requires a residual holding its
+    decisions alike (``ResidualOnOTD(..., hold=repeat)``) when > 1."""
 
     def __init__(self, env: gym.Env, repeat: int = 1) -> None:
         super().__init__(env)
         res = _find(env, ResidualOnOTD)
         if not (isinstance(repeat, int) and repeat >= 1) or (repeat > 1 and (
-                res is None or res.res.mode != "speed" or res.res.hold != repeat)):
+                res is None or res.res.hold != repeat)):
             raise ValueError(f"action_repeat = {repeat!r}; allowed: 1, or an integer >= 1 inside "
-                             "ResidualOnOTD(mode='speed', hold=repeat), which holds its decisions alike")
+                             "ResidualOnOTD(..., hold=repeat), which holds its decisions alike")
         self.repeat = repeat
 
     def step(self, action: np.ndarray):

@@ -139,7 +139,7 @@ def test_presets_are_the_committed_recipes_and_their_parts():
     hash(grip)  # frozen: a value
     with pytest.raises(ValueError, match="allowed: speed, plan\\+yaw-grip.*docs/experiments.md"):
         R.preset("plan+yaw-gain", 0.5)
-    for kw, word in (({"scale": 0.0}, "scale"), ({"hold": 5, "mode": "plan+yaw-grip"}, "hold"),
+    for kw, word in (({"scale": 0.0}, "scale"), ({"hold": 0, "mode": "plan+yaw-grip"}, "hold"),
                      ({"distance_gain": 2.0}, "distance_gain")):
         with pytest.raises(ValueError, match=word):
             R.preset(**{"mode": "speed", "scale": 0.5, **kw})
@@ -147,8 +147,8 @@ def test_presets_are_the_committed_recipes_and_their_parts():
         R.PolicySpec("x", R.TraceTarget(0.5), (R.YawGain(),))
     with pytest.raises(ValueError, match="outputs"):
         R.PolicySpec("x", R.TraceTarget(0.5), ())
-    with pytest.raises(ValueError, match="hold"):
-        dataclasses.replace(grip, hold=R.DecisionHold(3))
+    with pytest.raises(ValueError, match="hold"):  # nothing learned, nothing to hold
+        dataclasses.replace(R.planner_spec(), hold=R.DecisionHold(3))
 
 
 def test_the_planner_agents_are_the_planner_target_with_no_output():
@@ -265,8 +265,22 @@ def test_speed_residual_holds_its_decision_and_training_repeats_it():
         offsets.append(float(env.unwrapped.core.v_offset[0]))
     # decided at steps 0, 5, 10 only
     assert offsets == pytest.approx([0.0] * 5 + [0.5 * 5 / 12] * 5 + [0.5 * 10 / 12] * 2)
-    with pytest.raises(ValueError, match="hold"):
-        Residual(gym.make("otd_gym/EVCycle-v0", preview=True).unwrapped, 0.5, "plan+yaw-grip", hold=5)
+    # a hold holds every output (the yaw gain too): an output that changes between two
+    # decisions gives the very actions of the decision's output held
+    acts = []
+    for held in (False, True):
+        lane = gym.make("otd_gym/EVLaneChange-v0", preview=True, mu=0.55)
+        rg = Residual(lane.unwrapped, 0.5, "plan+yaw-grip", hold=5, distance_gain=0.005)
+        obs, _ = lane.reset(seed=0)
+        out = []
+        for j in range(100):
+            t = 5 * (j // 5) if held else j
+            a = rg.act(obs, np.array([np.sin(0.3 * t), np.cos(0.2 * t)]))
+            out.append(a)
+            obs, *_ = lane.step(a)
+        acts.append(np.array(out))
+        lane.close()
+    assert np.array_equal(acts[0], acts[1]) and np.ptp(acts[0], axis=0).max() > 0
     with pytest.raises(ValueError, match="action_repeat"):
         SB3VecEnv("otd_gym/EVCycle-v0", 1, {"cycle": "ece15"}, action_repeat=4)
     venv = SB3VecEnv("otd_gym/EVCycle-v0", 2, {"cycle": "ece15", "window_s": 10.0}, residual=0.5,
