@@ -65,7 +65,8 @@ class SB3Agent:
 
             if env is None:
                 raise ValueError(f"{name}: a residual policy needs the env to build its OTD")
-            self._res = Residual(env, residual.scale, residual.mode, residual.hold, residual.distance_gain)
+            self._res = Residual(env, residual.scale, residual.mode, residual.hold, residual.distance_gain,
+                                 without_parts=residual.without)
 
     @classmethod
     def from_model(cls, model: Any, norm_stats: NormStats | None, config: RunConfig | ResidualSpec,
@@ -189,11 +190,12 @@ def policy_spaces(cfg: RunConfig, env: Any) -> tuple[Any, Any]:
 
     n_obs = policy_obs_size(cfg)
     if cfg.residual_spec.active:
-        from agents.residual import action_size, extra_entries, residual_observation_space
+        from agents.residual import preset, residual_observation_space
 
-        extra = extra_entries(str(cfg.residual_mode), cfg.residual_distance_gain)
-        return (residual_observation_space(None, extra, n_obs),
-                spaces.Box(-1.0, 1.0, shape=(action_size(str(cfg.residual_mode)),), dtype=np.float32))
+        r = cfg.residual_spec
+        spec = preset(r.mode, r.scale, r.hold, r.distance_gain, r.without)
+        return (residual_observation_space(None, spec.extra_obs, n_obs),
+                spaces.Box(-1.0, 1.0, shape=(spec.action_size,), dtype=np.float32))
     return S.observation_space((n_obs,)), env.action_space
 
 

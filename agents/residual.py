@@ -145,6 +145,8 @@ class PlannerTarget:
 
     path: str = str(COAST_DIR)
     coast: bool = True
+    use_coast: bool = True  # False: the coast head is not used (the ablation ``without=("coast",)``)
+    guard: bool = True  # False: the shift is not limited (the ablation ``without=("guard",)``)
 
     def load(self) -> Planner:
         """The planner, checked for the coast head ``coast`` demands."""
@@ -157,10 +159,9 @@ class PlannerTarget:
             raise ValueError(f"residual: the planner has no coast head; allowed: one built with "
                              f"`python -m agents.planner --coast` (default {COAST_DIR})")
 
-    @staticmethod
-    def limit_shift(obs: np.ndarray, shift: np.ndarray) -> np.ndarray:
-        """``shift`` [m/s] limited to the guard."""
-        return Planner.guard(obs, shift)
+    def limit_shift(self, obs: np.ndarray, shift: np.ndarray) -> np.ndarray:
+        """``shift`` [m/s] limited to the guard (as it is without one)."""
+        return Planner.guard(obs, shift) if self.guard else shift
 
 
 @dataclass(frozen=True)
@@ -333,12 +334,57 @@ def _plan_yaw_grip(scale: float, hold: int, distance_gain: float) -> PolicySpec:
 #: residual_mode -> the spec of the committed, reported recipe that uses it
 PRESETS = {"speed": _speed, "plan+yaw-grip": _plan_yaw_grip}
 MODES = tuple(PRESETS)
+#: the hand-made parts a spec can be trained and judged without (issue 24's ablation): the
+#: planner's guard and coast head, the distance keeper (and its observation), the keeper's
+#: corridor, the turn hold, the grip floor and the yaw-gain output
+PARTS = ("guard", "coast", "keeper", "corridor", "turn_hold", "grip_floor", "yaw_gain")
 
 
-def preset(mode: str, scale: float, hold: int = 1, distance_gain: float = 0.0) -> PolicySpec:
+def _has(spec: PolicySpec, part: str) -> bool:
+    t = spec.target
+    return {"guard": isinstance(t, PlannerTarget) and t.guard,
+            "coast": isinstance(t, PlannerTarget) and t.use_coast,
+            "keeper": spec.keeper is not None,
+            "corridor": spec.keeper is not None and spec.keeper.corridor is not None,
+            "turn_hold": spec.turn_hold is not None,
+            "grip_floor": spec.grip_floor is not None,
+            "yaw_gain": spec.yaw is not None}[part]
+
+
+def without(spec: PolicySpec, parts: tuple[str, ...] | list[str]) -> PolicySpec:
+    """``spec`` with the hand-made ``parts`` (:data:`PARTS`) taken out, the rest as it is; its
+    name says which. A part the spec does not have is a ValueError naming those it has."""
+    from dataclasses import replace
+
+    parts = tuple(parts)
+    for part in parts:
+        if part not in PARTS or not _has(spec, part):
+            have = [q for q in PARTS if _has(spec, q)]
+            raise ValueError(f"residual without = {part!r}: not a part of {spec.name!r}; allowed: "
+                             f"{', '.join(have)}")
+        t = spec.target
+        if part in ("guard", "coast"):
+            spec = replace(spec, target=replace(t, **({"guard": False} if part == "guard" else {"use_coast": False})))
+        elif part == "keeper":
+            spec = replace(spec, keeper=None)
+        elif part == "corridor":
+            spec = replace(spec, keeper=replace(spec.keeper, corridor=None))
+        elif part == "yaw_gain":
+            spec = replace(spec, outputs=tuple(o for o in spec.outputs if not isinstance(o, YawGain)))
+        else:
+            spec = replace(spec, **{part: None})
+    if len(set(parts)) != len(parts):
+        raise ValueError(f"residual without = {list(parts)!r}: a part named twice; allowed: each of "
+                         f"{', '.join(PARTS)} once")
+    return replace(spec, name=f"{spec.name} without {'+'.join(parts)}") if parts else spec
+
+
+def preset(mode: str, scale: float, hold: int = 1, distance_gain: float = 0.0,
+           without_parts: tuple[str, ...] | list[str] = ()) -> PolicySpec:
     """The spec of a run's ``residual_mode`` with its scale [m/s], hold [control steps] and
     distance gain [1/s] (``config.json``'s ``residual``, ``residual_hold``,
-    ``residual_distance_gain``)."""
+    ``residual_distance_gain``), less the parts ``without_parts`` (``residual_without``,
+    :func:`without`)."""
     if mode not in PRESETS:
         raise ValueError(f"residual mode = {mode!r}; allowed: {', '.join(MODES)} (docs/experiments.md lists "
                          "the removed ones and the commit that has them)")
@@ -348,7 +394,7 @@ def preset(mode: str, scale: float, hold: int = 1, distance_gain: float = 0.0) -
         raise ValueError(f"residual hold = {hold!r}; allowed: an integer >= 1 (control steps per decision)")
     if not (isinstance(distance_gain, (int, float)) and 0.0 <= distance_gain <= 1.0):
         raise ValueError(f"residual distance_gain = {distance_gain!r}; allowed: 0, or in (0, 1] 1/s")
-    return PRESETS[mode](float(scale), hold, float(distance_gain))
+    return without(PRESETS[mode](float(scale), hold, float(distance_gain)), without_parts)
 
 
 def planner_spec(path: str | Path = DEFAULT_DIR, distance_gain: float = AGENT_DISTANCE_GAIN) -> PolicySpec:
@@ -359,16 +405,6 @@ def planner_spec(path: str | Path = DEFAULT_DIR, distance_gain: float = AGENT_DI
         raise ValueError(f"planner distance_gain = {distance_gain!r}; allowed: [0, 1] 1/s (0: no keeper)")
     return PolicySpec("planner", PlannerTarget(str(path), coast=False), (),
                       DistanceKeeper(float(distance_gain), observed=False))
-
-
-def action_size(mode: str) -> int:
-    """Outputs of a residual policy in ``mode``."""
-    return preset(mode, 0.5).action_size
-
-
-def extra_entries(mode: str, distance_gain: float = 0.0) -> int:
-    """Entries a residual in ``mode`` appends after the OTD action."""
-    return preset(mode, 0.5, distance_gain=distance_gain).extra_obs
 
 
 def residual_observation_space(n_envs: int | None = None, extra: int = 0, n_obs: int | None = None) -> spaces.Box:
@@ -392,17 +428,17 @@ def augment(obs: np.ndarray, a_otd: np.ndarray) -> np.ndarray:
 class Residual:
     """OTD plus a learned correction, structured by a :class:`PolicySpec` (module docstring).
 
-    ``Residual(env, scale, mode, hold, distance_gain)`` builds the preset ``mode``
-    (:func:`preset`); ``spec=`` gives the spec itself (then ``scale``, ``mode``, ``hold`` and
+    ``Residual(env, scale, mode, hold, distance_gain, without_parts=...)`` builds the preset
+    ``mode`` (:func:`preset`); ``spec=`` gives the spec itself (then ``scale``, ``mode``, ``hold`` and
     ``distance_gain`` are read from it). ``planner``: the planner of a planner target (default:
     the one at the target's path)."""
 
     def __init__(self, env: Any, scale: float = 0.5, mode: str = "speed", hold: int = 1,
                  distance_gain: float = 0.0, planner: Planner | None = None, *,
-                 spec: PolicySpec | None = None) -> None:
+                 spec: PolicySpec | None = None, without_parts: tuple[str, ...] | list[str] = ()) -> None:
         from baselines.otd import OTD
 
-        self.spec = spec if spec is not None else preset(mode, scale, hold, distance_gain)
+        self.spec = spec if spec is not None else preset(mode, scale, hold, distance_gain, without_parts)
         s = self.spec
         self.mode = s.name
         self.scale = s.shift.scale if s.shift is not None else 0.0
@@ -530,7 +566,8 @@ class Residual:
             shift = np.where(s.turn_hold.turning(obs), held, shift)
         if s.grip_floor is not None:
             shift = np.where(s.grip_floor.near(obs), limit(obs, s.grip_floor.floor(shift)), shift)
-        coast = self.planner.coast(obs, shift) if self.planner is not None and self.planner.has_coast else None
+        coast = self.planner.coast(obs, shift) if self.planner is not None and self.planner.has_coast \
+            and s.target.use_coast else None
         if coast is not None and np.any(coast):
             # a coasting car's target is its own speed: the driver's error and integral stay
             # at 0 (no wind-up for the demand after the coast)
@@ -609,7 +646,7 @@ class CoastPlannerAgent(PlannerAgent):
                              "one built with `python -m agents.planner --coast`")
 
 
-__all__ = ["MODES", "PRESETS", "CoastPlannerAgent", "Corridor", "DecisionHold", "DistanceKeeper", "GripFloor",
+__all__ = ["MODES", "PARTS", "PRESETS", "CoastPlannerAgent", "Corridor", "DecisionHold", "DistanceKeeper", "GripFloor",
            "PlannerAgent", "PlannerTarget", "PolicySpec", "Residual", "TargetShift", "TraceTarget", "TurnHold",
-           "YawGain", "action_size", "extra_entries", "near_grip_limit", "planner_spec", "preset",
-           "residual_observation_space"]
+           "YawGain", "near_grip_limit", "planner_spec", "preset",
+           "residual_observation_space", "without"]

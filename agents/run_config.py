@@ -51,14 +51,14 @@ W_RESIDUAL = "agents.wrappers.ResidualOnOTD"
 W_REPEAT = "agents.wrappers.ActionRepeat"
 W_SHAPING = "agents.wrappers.KineticEnergyShaping"
 CB_EVAL = "agents.training.callbacks.EvalVsOTD"
-WRAPPER_KWARGS = {W_RESIDUAL: ("scale", "mode", "hold", "distance_gain"), W_REPEAT: ("repeat",),
+WRAPPER_KWARGS = {W_RESIDUAL: ("scale", "mode", "hold", "distance_gain", "without"), W_REPEAT: ("repeat",),
                   W_SHAPING: ("gamma",)}
 CALLBACK_KWARGS = {CB_EVAL: ("eval_freq",)}
 # recipe keys train.py reads itself (the rest go to the algorithm's constructor)
 RECIPE_KEYS = ("n_envs", "n_timesteps", "env_kwargs", "env_wrapper", "callback", "policy", "normalize")
 # --hyperparams keys that set a project setting rather than a yml key
 PROJECT_KEYS = ("residual", "residual_mode", "action_repeat", "distance_gain", "ke_shaping", "eval_freq",
-                "checkpoint_freq", "checkpoint_minutes")
+                "checkpoint_freq", "checkpoint_minutes", "residual_without")
 
 
 class RunFilesError(ValueError):
@@ -155,6 +155,7 @@ class ResidualSpec:
     mode: str = "speed"
     hold: int = 1
     distance_gain: float = 0.0
+    without: tuple[str, ...] = ()  # the hand-made parts taken out (agents.residual.without)
 
     def __post_init__(self) -> None:
         if self.mode not in RESIDUAL_MODES:
@@ -237,6 +238,7 @@ class RunConfig:
     residual_mode: str | None = None
     residual_hold: int = 1
     residual_distance_gain: float = 0.0
+    residual_without: list[str] = field(default_factory=list)  # written to config.json only where not empty
     action_repeat: int = 1
     ke_shaping: bool = False
     eval_freq: int = 50000
@@ -279,6 +281,8 @@ class RunConfig:
         need("residual_hold", is_int(self.residual_hold) and self.residual_hold >= 1, "an integer >= 1")
         need("residual_distance_gain", is_num(self.residual_distance_gain) and self.residual_distance_gain >= 0,
              "a number >= 0")
+        need("residual_without", isinstance(self.residual_without, (list, tuple))
+             and all(isinstance(p, str) for p in self.residual_without), "a list of part names")
         need("action_repeat", is_int(self.action_repeat) and self.action_repeat >= 1, "an integer >= 1")
         need("action_repeat", self.action_repeat == self.residual_hold,
              f"the residual's hold ({self.residual_hold}): one decision is held for action_repeat steps")
@@ -298,7 +302,7 @@ class RunConfig:
         if self.residual <= 0:
             return ResidualSpec()
         return ResidualSpec(float(self.residual), str(self.residual_mode), int(self.residual_hold),
-                            float(self.residual_distance_gain))
+                            float(self.residual_distance_gain), tuple(self.residual_without))
 
     @property
     def gamma(self) -> float:
@@ -310,7 +314,7 @@ class RunConfig:
 
     RECIPE_FIELDS = ("algo", "env", "seed", "env_kwargs", "eval_env_kwargs", "n_envs", "policy", "hyperparams",
                      "normalize", "residual", "residual_mode", "residual_hold", "residual_distance_gain",
-                     "action_repeat", "ke_shaping", "backend")
+                     "residual_without", "action_repeat", "ke_shaping", "backend")
 
     def recipe_differences(self, other: RunConfig) -> list[str]:
         """The recipe fields in which ``other`` differs (``'name: a -> b'``)."""
@@ -326,6 +330,8 @@ class RunConfig:
         data = _jsonable(dataclasses.asdict(self))
         if data.get("backend") == "sb3":  # the default: the run files of every SB3 run stay as they were
             del data["backend"]
+        if not data.get("residual_without"):  # the same for a residual with all its parts
+            data.pop("residual_without", None)
         return data
 
     def save(self, run_dir: str | Path) -> Path:
@@ -447,6 +453,8 @@ class RunConfig:
         mode = residual_mode or project.get("residual_mode", res.get("mode", "speed"))
         hold = int(res.get("hold", 1))
         gain = float(project.get("distance_gain", res.get("distance_gain", 0.0)))
+        parts = project.get("residual_without", res.get("without", []))
+        parts = [parts] if isinstance(parts, str) else list(parts or [])
         repeat = int(project.get("action_repeat", wrappers.get(W_REPEAT, {}).get("repeat", 1)))
         if "action_repeat" in project:
             hold = repeat
@@ -481,7 +489,8 @@ class RunConfig:
                    n_envs=n_env, target_timesteps=target, policy=policy, hyperparams=hp,
                    normalize={k: bool(v) for k, v in dict(normalize).items()},
                    residual=scale, residual_mode=mode if scale > 0 else None, residual_hold=hold,
-                   residual_distance_gain=gain, action_repeat=repeat, ke_shaping=ke, eval_freq=eval_freq,
+                   residual_distance_gain=gain, residual_without=parts if scale > 0 else [], action_repeat=repeat,
+                   ke_shaping=ke, eval_freq=eval_freq,
                    checkpoint_freq=ckpt, checkpoint_minutes=ckpt_min, command=command)
 
 

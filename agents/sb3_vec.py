@@ -30,7 +30,8 @@ from agents.wrappers import ke_potential_scale
 class SB3VecEnv(VecEnv):
     def __init__(self, env_id: str, n_envs: int, env_kwargs: dict[str, Any] | None = None,
                  residual: float = 0.0, residual_mode: str = "speed", ke_shaping: bool = False,
-                 gamma: float = 0.99, action_repeat: int = 1, distance_gain: float = 0.0) -> None:
+                 gamma: float = 0.99, action_repeat: int = 1, distance_gain: float = 0.0,
+                 residual_without: tuple[str, ...] | list[str] = ()) -> None:
         self.env_id = env_id
         self.env_kwargs = dict(env_kwargs or {})
         self.env_seconds = 0.0  # [s] wall time spent stepping the env (training throughput)
@@ -43,8 +44,8 @@ class SB3VecEnv(VecEnv):
             raise ValueError(f"action_repeat = {action_repeat!r}; allowed: 1, or an integer >= 1 "
                              "with a residual (which holds its decisions alike)")
         self.action_repeat = action_repeat
-        self.res = Residual(self.venv, residual, residual_mode, hold=action_repeat,
-                            distance_gain=distance_gain) if residual > 0 else None
+        self.res = Residual(self.venv, residual, residual_mode, hold=action_repeat, distance_gain=distance_gain,
+                            without_parts=residual_without) if residual > 0 else None
         obs_space = self.res.observation_space() if self.res else self.venv.single_observation_space
         act_space = self.res.action_space if self.res else self.venv.single_action_space
         super().__init__(n_envs, obs_space, act_space)

@@ -50,9 +50,9 @@ class ResidualOnOTD(gym.Wrapper):
     """OTD plus a learned correction (:mod:`agents.residual`), for one env."""
 
     def __init__(self, env: gym.Env, scale: float, mode: str = "speed", hold: int = 1,
-                 distance_gain: float = 0.0) -> None:
+                 distance_gain: float = 0.0, without: tuple[str, ...] | list[str] = ()) -> None:
         super().__init__(env)
-        self.res = Residual(env, scale, mode, hold, distance_gain)
+        self.res = Residual(env, scale, mode, hold, distance_gain, without_parts=without)
         self.observation_space = self.res.observation_space()
         self.action_space = self.res.action_space
         self._obs: np.ndarray | None = None

@@ -2,7 +2,8 @@
 
     python train.py [--algo {ppo,sac}] [--env ID] [--env-kwargs k=v ...] [--timesteps N]
                     [--seed S] [--n-envs K] [--out DIR] [--resume | --replace]
-                    [--residual SCALE] [--residual-mode MODE] [--hyperparams k=v ...]
+                    [--residual SCALE] [--residual-mode MODE] [--residual-without PART ...]
+                    [--hyperparams k=v ...]
                     [--eval-env-kwargs k=v ...] [--conf-file YML] [--backend {sb3,sbx}] [--no-progress]
 
 With no arguments: the committed lane-change recipe (PPO on ``otd_gym/EVLaneChange-v0``,
@@ -186,6 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="residual scale on top of OTD, in [0, 2] (0: raw torques; see agents/residual.py)")
     p.add_argument("--residual-mode", choices=RESIDUAL_MODES, default=None,
                    help="what the residual corrects (see agents/residual.py)")
+    p.add_argument("--residual-without", nargs="+", default=None, metavar="PART",
+                   help="train the residual without these hand-made parts (the ablation; agents.residual.PARTS: "
+                        "guard, coast, keeper, corridor, turn_hold, grip_floor, yaw_gain)")
     p.add_argument("--hyperparams", nargs="+", action="extend", default=None, metavar="K=V")
     p.add_argument("--conf-file", type=Path, default=None,
                    help="hyperparameter file (default agents/hyperparams/ALGO.yml)")
@@ -221,9 +225,11 @@ def main(argv: list[str] | None = None) -> int:
         recipe = load_recipe(args.conf_file or HYPER / f"{args.algo}.yml", args.env)
         overrides = parse_overrides(args.hyperparams, "--hyperparams")
         for flag, key in (("--timesteps", "n_timesteps"), ("--n-envs", "n_envs"), ("--residual", "residual"),
-                          ("--residual-mode", "residual_mode")):
+                          ("--residual-mode", "residual_mode"), ("--residual-without", "residual_without")):
             if getattr(args, flag[2:].replace("-", "_")) is not None and key in overrides:
                 raise ValueError(f"{flag} and --hyperparams {key}= both given; allowed: one of them")
+        if args.residual_without is not None:
+            overrides["residual_without"] = list(args.residual_without)
         cfg = RunConfig.from_recipe(
             args.algo, args.env, recipe, seed=args.seed,
             overrides=overrides,

@@ -133,7 +133,7 @@ def test_presets_are_the_committed_recipes_and_their_parts():
                                 R.TurnHold(0.05), R.GripFloor(0.3))
     assert (grip.action_size, grip.extra_obs) == (2, 2)
     assert R.preset("plan+yaw-grip", 0.5).keeper.gain == DISTANCE_GAIN  # a run that records no gain
-    assert (R.action_size("plan+yaw-grip"), R.extra_entries("speed", 0.02)) == (2, 1)
+    assert (R.preset("plan+yaw-grip", 0.5).action_size, R.preset("speed", 0.5, distance_gain=0.02).extra_obs) == (2, 1)
     with pytest.raises(dataclasses.FrozenInstanceError):
         grip.keeper = None
     hash(grip)  # frozen: a value
@@ -375,3 +375,55 @@ def test_residual_act_on_a_batch_equals_otd_per_car_to_the_bit(monkeypatch):
             assert got.tobytes() == want.tobytes() and shift_got.tobytes() == venv.unwrapped.core.v_offset.tobytes()
             assert res.observe(x).tobytes() == ref.observe(x).tobytes()
             o, *_ = venv.step(got)
+
+
+def test_a_preset_without_a_part_lacks_that_part_only():
+    """The ablation of issue 24: each hand-made part can be taken out alone; the rest of the
+    spec stays as it is, and a part the spec does not have is refused by name."""
+    from agents import residual as R
+
+    grip = R.preset("plan+yaw-grip", 0.5, distance_gain=0.005)
+    have = [p for p in R.PARTS if R._has(grip, p)]
+    assert have == list(R.PARTS)
+    for part in R.PARTS:
+        spec = R.preset("plan+yaw-grip", 0.5, distance_gain=0.005, without_parts=[part])
+        assert [p for p in R.PARTS if R._has(spec, p)] == [p for p in R.PARTS if p != part
+                                                            and not (part == "keeper" and p == "corridor")]
+        assert spec.name == f"plan+yaw-grip without {part}"
+    assert R.preset("plan+yaw-grip", 0.5, without_parts=["yaw_gain"]).action_size == 1
+    assert R.preset("plan+yaw-grip", 0.5, without_parts=["keeper"]).extra_obs == 1  # the offset, no distance
+    with pytest.raises(ValueError, match="'coast': not a part of 'speed'; allowed: keeper"):
+        R.preset("speed", 0.5, distance_gain=0.02, without_parts=["coast"])
+    with pytest.raises(ValueError, match="allowed: guard, coast"):
+        R.preset("plan+yaw-grip", 0.5, without_parts=["brakes"])
+    with pytest.raises(ValueError, match="not a part"):  # the corridor went with the keeper
+        R.preset("plan+yaw-grip", 0.5, without_parts=["keeper", "corridor"])
+
+
+def test_without_the_guard_or_the_coast_head_the_target_is_unlimited_or_never_coasts():
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents import residual as R
+    from agents.planner import Planner
+
+    obs = _obs(5, speed=10.0, speed_ref=10.0, **{"speed_ref_0.5s": 10.5, "speed_ref_1s": 11.0})
+    shift = np.array([-3.0, -0.2, 0.0, 0.2, 3.0])
+    guarded = R.PlannerTarget().limit_shift(obs, shift)
+    np.testing.assert_array_equal(guarded, Planner.guard(obs, shift))
+    assert not np.array_equal(guarded, shift)
+    np.testing.assert_array_equal(R.PlannerTarget(guard=False).limit_shift(obs, shift), shift)
+    env = gym.make("otd_gym/EVCycle-v0", preview=True)
+    coasts = []
+    for parts in ((), ("coast",)):
+        res = R.Residual(env.unwrapped, 0.5, "plan+yaw-grip", distance_gain=0.005, without_parts=parts)
+        o, _ = env.reset(seed=0)
+        n = 0
+        for _ in range(3000):
+            a = res.act(o, np.zeros(2))
+            moving = o[L.obs_index("speed")] * float(L.OBS_FIELDS_PREVIEW[L.obs_index("speed")][1]) > 1.0
+            n += int(moving and not np.any(a))  # all four motors idle while driving: a coast
+            o, *_ = env.step(a)
+        coasts.append(n)
+    env.close()
+    assert coasts[0] > 0 and coasts[1] == 0
