@@ -133,15 +133,27 @@ def constant_key(c: Sequence[float]) -> str:
     return "(" + ",".join(f"{float(v) + 0.0:g}" for v in c) + ")"
 
 
-def structure_of(model_zip: str | Path) -> str:
-    """What a constant of a run drives, as a key: its residual (scale, mode, hold, keeper gain;
-    raw torques where there is none). Recipes of one structure share their constants' cells
-    (a constant never reads the weights or the observation's normalisation)."""
+def _spec(model_zip: str | Path) -> Any:
     from agents.policy import run_files
     from agents.run_config import RunConfig
 
-    spec = RunConfig.load(run_files(model_zip)[0]).residual_spec
+    return RunConfig.load(run_files(model_zip)[0]).residual_spec
+
+
+def structure_of(model_zip: str | Path, whole: bool = False) -> str:
+    """What a constant of a run drives, as a key: its residual (scale, mode, hold, keeper gain,
+    the parts taken out; raw torques where there is none); ``whole``: the same with every part
+    in (the recipe an ablation takes a part out of). Recipes of one structure share their
+    constants' cells (a constant never reads the weights or the observation's normalisation)."""
+    spec = _spec(model_zip)
+    if whole:
+        spec = replace(spec, without=())
     return repr(spec) if spec.active else "raw torques"
+
+
+def ablated_parts(model_zip: str | Path) -> tuple[str, ...]:
+    """The hand-made parts a run was trained without (``train.py --residual-without``)."""
+    return tuple(_spec(model_zip).without)
 
 
 def recipe_box(model_zip: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -385,6 +397,53 @@ def _fig(row: str, m: dict[str, Any] | None) -> str:
             f" / {_num(m, 'energy_kJ'):.2f}" + dag)
 
 
+def _ablation_rows(res: dict[str, dict[str, Any]], policies: dict[str, str],
+                   ablations: dict[str, tuple[tuple[str, ...], str | None]], verdicts: dict[str, list[dict[str, Any]]],
+                   trace_km: dict[str, float]) -> list[str]:
+    """JUDGE.md's ablation section (issue 24 item 5): each recipe trained without some of its
+    hand-made parts, seed by seed, beside the seeds of the whole recipe."""
+    def cell(row: str, name: str, kind: str) -> str:
+        m = res.get(row, {}).get(name)
+        if m is None:
+            return "–"
+        dag = " †" if m.get("terminated") else ""
+        if kind == "cycle":
+            d = (f", {100 * (_num(m, 'distance_km') / trace_km[row] - 1):+.2f} %" if row in trace_km else "")
+            return f"{_num(m, 'wh_per_km'):.2f}{d}" + ("" if m.get("trace_valid") else " ✗") + dag
+        if kind == "route":
+            return f"{_num(m, 'wh_per_km'):.2f} / {_num(m, 'yaw_rate_rmse'):.5f}" + dag
+        return (f"{_num(m, 'energy_kJ_ke'):.2f} / {_num(m, 'yaw_rate_rmse'):.5f} / "
+                f"{_num(m, 'max_abs_sideslip_rad'):.4f}" + dag)
+
+    def lost(name: str) -> str:
+        v = [x for x in verdicts.get(name, []) if x["floor"] == "1 control and trace"]
+        bad = [x["row"] for x in v if not x["ok"]]
+        return f"{len(v) - len(bad)}/{len(v)}" + (f" ({', '.join(bad)})" if bad else "")
+
+    md = ["", "## Ablations: the recipe trained without a hand-made part", "",
+          "Each ablation is the recipe trained with the same command plus `--residual-without PART` and judged "
+          "on the same rows; beside it the whole recipe's seeds. Rows kept: control and trace kept where otd keeps "
+          "them (floor 1). Cycles: Wh/km, distance against the trace's; routes: Wh/km / yaw-rate RMSE [rad/s]; "
+          "lane change μ 0.55: energy_kJ_ke [kJ] / yaw-rate RMSE [rad/s] / peak sideslip [rad].", "",
+          "| policy | without | rows kept | whole NEDC | whole WLTC 3b | lane change μ 0.55 | route urban | "
+          "route rural | route motorway |", "|---|---|---|---|---|---|---|---|---|"]
+    done: set[str] = set()
+    for recipe, (parts, base) in ablations.items():
+        names = ([] if base is None or base in done else [p for p in policies if recipe_of(p) == base]) + \
+            [p for p in policies if recipe_of(p) == recipe]
+        if base is not None:
+            done.add(base)
+        for name in names:
+            w = "–" if recipe_of(name) == base else ", ".join(parts)
+            md.append(f"| {name} | {w} | {lost(name)} | {cell('nedc', name, 'cycle')} | "
+                      f"{cell('shared_wltc_3b', name, 'cycle')} | {cell(LANE_CHANGE, name, 'lane')} | "
+                      + " | ".join(cell(r, name, "route") for r in ROUTE_ROWS) + " |")
+    md.append("")
+    rows = (("nedc", "cycle"), ("shared_wltc_3b", "cycle"), (LANE_CHANGE, "lane"))
+    md.append("otd: " + "; ".join(f"{r} {cell(r, 'otd', k)}" for r, k in rows))
+    return md
+
+
 def _share_cell(bs: dict[str, Any] | None) -> str:
     if not bs:
         return "pending"
@@ -396,12 +455,15 @@ def _share_cell(bs: dict[str, Any] | None) -> str:
 def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str, Any]]], *,
            baselines: list[str], policies: dict[str, str], recipes: dict[str, Any], runs_dir: Path,
            cmd: str, seconds: float, pending: list[tuple], with_dp: bool, argv_note: str = "",
-           same: dict[str, list[str]] | None = None) -> tuple[str, dict]:
+           same: dict[str, list[str]] | None = None,
+           ablations: dict[str, tuple[tuple[str, ...], str | None]] | None = None) -> tuple[str, dict]:
     """JUDGE.md's text and judge.json's object from the cells there are (``pending``: the jobs
-    not run yet; ``same``: recipe -> the recipes of its structure, which share its constants)."""
+    not run yet; ``same``: recipe -> the recipes of its structure, which share its constants;
+    ``ablations``: recipe -> (the parts it was trained without, the whole recipe judged beside it))."""
     from otd_gym.scenarios.cycles import load_cycle
 
     same = same or {}
+    ablations = ablations or {}
 
     choice: dict[str, dict[str, dict[str, Any]]] = {}  # row -> recipe -> best_constant(...)
     best: dict[str, dict[str, Any]] = {}  # row -> recipe -> metrics of its best constant
@@ -455,6 +517,8 @@ def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str,
             md.append(f"| {name} | {floor} | {sum(x['ok'] for x in items)}/{len(items)} | "
                       f"{'; '.join(bad) if bad else '–'} |")
     for recipe, (zip_path, low, high) in recipes.items():
+        if recipe in ablations:
+            continue
         seeds = [p for p in policies if recipe_of(p) == recipe]
         box = " × ".join(f"[{a:g}, {b:g}]" for a, b in zip(low, high))
         md += ["", f"## {recipe}: {CONST_LABEL} beside the seeds", "",
@@ -489,7 +553,9 @@ def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str,
         for row, runs in res.items():
             md.append(f"| {row} | " + " | ".join(_share_cell((runs.get(s) or {}).get("bound_share"))
                                                 for s in seeds) + " |")
-    labels = [*baselines, *(f"{r} {CONST_LABEL}" for r in recipes), *policies]
+    if ablations:
+        md += _ablation_rows(res, policies, ablations, verdicts, trace_km)
+    labels = [*baselines, *(f"{r} {CONST_LABEL}" for r in recipes if r not in ablations), *policies]
     md += ["", "## Every row", "", "Energy [kJ] / Wh/km (cycles and roads) or energy_kJ_ke [kJ] (manoeuvres: "
            "`ke` plus the kinetic energy short of the trace's end speed) / yaw-rate RMSE [rad/s] / trace valid "
            f"(cycles and roads). The {CONST_LABEL} column is each recipe's best constant on the row (the constant "
@@ -609,6 +675,11 @@ def main(argv: list[str] | None = None) -> int:
             recipes[recipe_of(name)] = (zip_path, *recipe_box(zip_path))
             groups.setdefault(structure_of(zip_path), []).append(recipe_of(name))
     same = {r: members for members in groups.values() for r in members}
+    # an ablation (a recipe trained without some of its parts) is judged against its whole
+    # recipe's seeds, not against constants of its own
+    whole = {structure_of(z): r for r, (z, _, _) in recipes.items() if not ablated_parts(z)}
+    ablations = {r: (ablated_parts(z), whole.get(structure_of(z, whole=True)))
+                 for r, (z, _, _) in recipes.items() if ablated_parts(z)}
     scs = rows()
     known = [s.name for s in scs]
     if args.only:
@@ -642,6 +713,8 @@ def main(argv: list[str] | None = None) -> int:
                 jobs.append(("dp", row, label, "dp", horizon))
         for members in groups.values():
             recipe = members[0]
+            if recipe in ablations:
+                continue
             zip_path, low, high = recipes[recipe]
             got = [old_consts.get(row, {}).get(r, {}) for r in members]
             redo = "constants" in again or any(r in again for r in members)
@@ -660,7 +733,7 @@ def main(argv: list[str] | None = None) -> int:
         note = "" if not kept else (f" Rows outside `--only` are the cells of `{_rel(Path(args.reuse))}` as they were.")
         md, obj = report(res, consts, baselines=baselines, policies=policies, recipes=recipes, runs_dir=runs_dir,
                          cmd=cmd, seconds=time.time() - t0, pending=pending, with_dp=args.with_dp, argv_note=note,
-                         same=same)
+                         same=same, ablations=ablations)
         from otd_gym.evaluate import to_jsonable
 
         (runs_dir / "JUDGE.md").write_text(md)

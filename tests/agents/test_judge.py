@@ -258,6 +258,33 @@ def test_recipes_of_one_structure_share_their_constants(tmp_path, monkeypatch):
     assert J.structure_of(runs / "fast-seed0" / "model.zip") != J.structure_of(runs / "keep-seed0" / "model.zip")
 
 
+def test_an_ablation_runs_no_constants_and_stands_beside_its_whole_recipe(tmp_path, monkeypatch):
+    ran: list[tuple] = []
+
+    def fake(job):
+        ran.append(job)
+        return {"energy_kJ": 21.0, "energy_kJ_ke": 25.5, "wh_per_km": 101.0, "yaw_rate_rmse": 0.006,
+                "trace_valid": True, "terminated": job[2] == "nocorr-seed0", "distance_km": 11.0,
+                "speed_rmse_kmh": 0.5, "max_abs_sideslip_rad": 0.01}
+
+    monkeypatch.setattr(J, "_do", fake)
+    runs = _runs(tmp_path, seeds=(0,))
+    cfg = json.loads((RUN / "config.json").read_text())
+    d = runs / "nocorr-seed0"
+    d.mkdir()
+    (d / "config.json").write_text(json.dumps({**cfg, "residual_without": ["corridor"]}))
+    (d / "model.zip").write_bytes(b"")
+    assert J.ablated_parts(d / "model.zip") == ("corridor",)
+    assert J.structure_of(d / "model.zip", whole=True) == J.structure_of(runs / "sac_gripnoke-seed0" / "model.zip")
+    assert J.main(["--runs", str(runs), "--agents", "otd", "--only", "lane_change_mu055"]) == 0
+    assert {j[2] for j in ran if j[0] == "const"} == {"sac_gripnoke"}
+    md = (runs / "JUDGE.md").read_text()
+    section = md.split("## Ablations")[1].split("##")[0]
+    lines = [ln for ln in section.splitlines() if ln.startswith("| sac_gripnoke-seed0") or ln.startswith("| nocorr")]
+    assert len(lines) == 2 and "| nocorr-seed0 | corridor | 0/1 (lane_change_mu055) |" in lines[1]
+    assert "nocorr constant (no learning)" not in md
+
+
 def test_the_judge_end_to_end_on_one_cheap_row(tmp_path):
     """About 20 s on a loaded 2-core machine: 7 episodes of a 5 s manoeuvre, most of it loading."""
     runs = tmp_path / "runs"
