@@ -176,7 +176,7 @@ class Checkpoints(BaseCallback):
         self.last_step, self.last_t = self.num_timesteps, time.monotonic()
 
     def save(self) -> int:
-        n = self.num_timesteps
+        n = self.model.num_timesteps  # (also where no step ran: a resumed run already at its target)
         vn = self.model.get_vec_normalize_env()
         if vn is not None:
             tmp = self.folder / "tmp_vecnormalize.pkl"

@@ -309,6 +309,8 @@ class ExperimentManager:
             if remaining > 0:
                 self.model.learn(total_timesteps=remaining, callback=callbacks,
                                  reset_num_timesteps=self.checkpoint is None, progress_bar=False, tb_log_name="run")
+            else:  # a resumed run already at its target (stopped past it): saved as it is
+                self.ckpt.init_callback(self.model)
         except KeyboardInterrupt:
             n = self.ckpt.save()
             self.record(n, saved=n)

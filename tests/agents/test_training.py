@@ -127,8 +127,8 @@ def test_resume_extends_a_run_and_keeps_one_set_of_rows(finished, tmp_path):
     assert "--resume" not in cfg["command"] and "--resume" in cfg["history"][1]["command"]
 
 
-def test_a_killed_run_resumes_with_its_time_history_and_rows(tmp_path):
-    out = tmp_path / "r"
+def _killed_run(out: Path) -> None:
+    """A PPO run of 400 000 steps killed (SIGKILL) after its second wall-clock checkpoint."""
     cmd = [sys.executable, str(ROOT / "train.py"), "--out", str(out), "--seed", "1", "--n-envs", "2",
            "--no-progress", "--timesteps", "400000", "--hyperparams", *PPO_SMALL, "eval_freq=1000",
            "checkpoint_freq=1000000", "checkpoint_minutes=0.04"]
@@ -144,6 +144,23 @@ def test_a_killed_run_resumes_with_its_time_history_and_rows(tmp_path):
     finally:
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
+
+
+def test_a_killed_run_resumed_at_a_target_it_has_reached_is_saved_as_it_is(tmp_path):
+    out = tmp_path / "r"
+    _killed_run(out)
+    ckpts = sorted(int(p.stem.split("_")[1]) for p in (out / "checkpoints").glob("ckpt_*_steps.zip"))
+    res = train(out, "--algo", "ppo", "--timesteps", str(ckpts[-1]), "--resume", "--hyperparams", *PPO_SMALL,
+                "eval_freq=1000", "checkpoint_freq=1000000", "checkpoint_minutes=0.04")
+    assert res.returncode == 0, res.stderr[-3000:]
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["status"] == "done" and cfg["timesteps"] == ckpts[-1] and (out / "model.zip").is_file()
+    assert cfg["history"][-1]["steps_from"] == cfg["history"][-1]["steps_to"] == ckpts[-1]
+
+
+def test_a_killed_run_resumes_with_its_time_history_and_rows(tmp_path):
+    out = tmp_path / "r"
+    _killed_run(out)
     killed = json.loads((out / "config.json").read_text())
     ckpts = sorted(int(p.stem.split("_")[1]) for p in (out / "checkpoints").glob("ckpt_*_steps.zip"))
     assert len(ckpts) >= 2 and all(n % 1000000 for n in ckpts)  # wall-clock checkpoints, not step ones
