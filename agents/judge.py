@@ -19,8 +19,14 @@ planner, wrappers) drives with the policy's output replaced by constants of its 
 corner and the centre on every row, and a 5-point grid per axis (recipes with at most 2
 outputs) on the floor rows (:data:`FLOOR_ROWS`, each built-in route). Per row the best of
 them by the row's own criterion (:func:`best_constant`) stands beside the seeds, labelled
-"constant (no learning)". The seeds' own outputs are recorded: per row, the share of steps at
-which each output is within 0.05 of a bound of the box (:func:`bound_share`).
+"constant (no learning)". Recipes of one structure (:func:`structure_of`: the same residual,
+whatever the learner did) share these cells. The seeds' own outputs are recorded: per row, the
+share of steps at which each output is within 0.05 of a bound of the box (:func:`bound_share`).
+
+The ablation of the hand-made parts (issue 24 item 5): a recipe trained without some of its
+parts (``train.py --residual-without PART``, :func:`ablated_parts`) runs no constants; its
+seeds stand in an ablation section beside the seeds of the whole recipe (the one of the same
+structure with every part in).
 
 It then checks the issue's floors for each seed and writes ``JUDGE.md`` and
 ``judge.json`` into ``--runs`` (after every cell, so that a stopped run resumes with
