@@ -498,6 +498,10 @@ def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str,
     for name, zip_path in policies.items():
         cfg = json.loads((Path(zip_path).parent / "config.json").read_text())
         mode = f"residual on OTD, mode `{cfg.get('residual_mode')}`" if cfg.get("residual", 0) else "raw torques"
+        if cfg.get("residual", 0) and cfg.get("residual_hold", 1) > 1:
+            mode += f", one decision per {cfg['residual_hold']} control steps"
+        if cfg.get("residual_without"):
+            mode += f", without {', '.join(cfg['residual_without'])}"
         if not cfg.get("ke_shaping", False):
             mode += " (trained without kinetic-energy shaping)"
         md.append(f"| {name} | {cfg['algo']} | {mode} | {cfg.get('timesteps', 0):,} | "
