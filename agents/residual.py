@@ -18,7 +18,7 @@ part            what it does (each a small class below, with its rule and units)
                 the yaw-moment demand OTD allocates: the yaw path)
 ``keeper``      :class:`DistanceKeeper`: a pull on the target against the distance error,
                 optionally with a :class:`Corridor`, and whether the policy sees the error
-``hold``        :class:`DecisionHold`: the target is decided every k control steps
+``hold``        :class:`DecisionHold`: the policy decides every k control steps (every output held)
 ``turn_hold``   :class:`TurnHold`: in a turn the last target stays (then limited again)
 ``grip_floor``  :class:`GripFloor`: near the friction limit the target is not below the trace
 ==============  ============================================================================
@@ -43,7 +43,8 @@ part            what it does (each a small class below, with its rule and units)
     motors idle).
 
 The presets (:data:`PRESETS`, a run's ``config.json`` ``residual_mode``) are the recipes that
-are committed and reported:
+are committed and reported; :func:`without` takes hand-made parts (:data:`PARTS`) out of one, the
+ablation of ``train.py --residual-without`` (``config.json`` ``residual_without``):
 
 * ``"speed"`` (the ``EVCycle-v0`` specialists): the trace, one output shifting the target by
   ``+-scale`` m/s, held ``hold`` steps (training repeats each decision, :mod:`agents.sb3_vec`):
