@@ -85,6 +85,8 @@ VARIANTS = (
     ("n_envs=8", "sac-mixture", ["n_envs=8"], 1),
     ("n_envs=16 train_freq=4", "sac-mixture", ["n_envs=16", "train_freq=4"], 1),
     ("--backend sbx", "sac-mixture", ["--backend", "sbx"], 1),
+    # one decision per 10 control steps (both outputs held; a timestep is then a decision)
+    ("n_envs=16 action_repeat=10 train_freq=1", "sac-mixture", ["n_envs=16", "action_repeat=10", "train_freq=1"], 1),
     ("n_envs=16", "ppo-lane", ["n_envs=16"], 1),
     ("--backend sbx", "ppo-lane", ["--backend", "sbx"], 1),
 )
