@@ -42,7 +42,8 @@ update in the first one).
 ``--base TREE`` (a checkout of another commit, e.g. ``git worktree add /tmp/base 5ec6780``)
 runs every recipe there too, alternating with this tree, the same command each time.
 ``--variants`` adds the practitioner's knobs on the generalist and PPO's lane-change recipe
-(``train_freq``/``gradient_steps``, batch size, ``n_envs``, the SBX backend), each beside
+(``train_freq``/``gradient_steps``, batch size, ``n_envs``, the SBX backend, decisions held
+``action_repeat`` control steps), each beside
 the recipe as it is: measured only, the recipes stay as they are. ``--threads-check`` times
 SAC gradient steps with 1 and 2 torch threads, alternating in one process. ``uptime`` is printed before and
 after: the figures are only comparable within one run on one machine.
