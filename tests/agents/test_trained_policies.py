@@ -38,14 +38,22 @@ def _id(d: Path) -> str:
 
 def test_thirteen_committed_specialist_runs_and_the_generalists():
     """The reported runs and nothing else: the 13 specialists, every seed of the reported
-    generalist recipe and the two planners it drives with (docs/experiments.md lists the
-    recipes that left the tree)."""
+    generalist recipe, the two planners it drives with and the ablation of its parts
+    (docs/experiments.md lists the recipes that left the tree)."""
     assert len([d for d in RUNS if d.parent.name in HEADLINE]) == 13, [_id(d) for d in RUNS]
     assert {d.parent.name for d in RUNS} <= {*HEADLINE, "generalist"}
     assert [d.name for d in RUNS if d.parent.name == "generalist"] == [f"sac_gripnoke-seed{k}" for k in range(3)]
     generalist = TRAINED / "generalist"
     assert sorted(d.name for d in generalist.iterdir() if d.is_dir()) == [
-        "planner", "planner-coast", "sac_gripnoke-seed0", "sac_gripnoke-seed1", "sac_gripnoke-seed2"]
+        "ablations", "planner", "planner-coast", "sac_gripnoke-seed0", "sac_gripnoke-seed1", "sac_gripnoke-seed2"]
+    # the ablation of the recipe's hand-made parts (docs/generalist.md): the whole recipe's seeds
+    # and one run per part (three without the turn hold), each judged there
+    from agents.residual import PARTS
+
+    abl = sorted(d.name for d in (generalist / "ablations").iterdir() if (d / "model.zip").is_file())
+    assert abl == sorted([f"sac_fast16-seed{k}" for k in range(3)] + [f"sac_fast16_no-{p}-seed0" for p in PARTS]
+                         + [f"sac_fast16_no-turn_hold-seed{k}" for k in (1, 2)])
+    assert (generalist / "ablations" / "JUDGE.md").is_file()
     assert all((generalist / p / "planner.npz").is_file() for p in ("planner", "planner-coast"))
 
 

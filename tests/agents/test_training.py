@@ -272,7 +272,9 @@ def test_a_run_records_its_training_throughput(finished):
     out, res = finished
     h = json.loads((out / "config.json").read_text())["history"][-1]
     assert h["env_steps_per_s"] > 0 and 0.0 < h["env_time_share"] <= 1.0
-    # the steps per second times the minutes are the steps this invocation took
+    # the steps per second times the minutes are the steps this invocation took, to the
+    # rounding of the minutes (3 decimals: +-0.03 s, a tenth of a short run on a fast machine)
     steps = h["steps_to"] - h["steps_from"]
-    assert h["env_steps_per_s"] * h["minutes"] * 60.0 == pytest.approx(steps, rel=0.05)
+    assert h["env_steps_per_s"] * h["minutes"] * 60.0 == pytest.approx(
+        steps, rel=0.05, abs=h["env_steps_per_s"] * 0.0005 * 60.0)
     assert any(line.startswith("throughput: ") for line in res.stdout.splitlines())
