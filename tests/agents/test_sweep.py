@@ -308,7 +308,9 @@ def locked(root: Path, tid: str) -> bool:
 
 @pytest.mark.slow
 def test_killed_sweep_resumes_without_rerunning_the_finished_trial(tmp_path):
-    config = write(tmp_path, "cut", timesteps=3000, search={"learning_rate": {"loguniform": [1.0e-4, 1.0e-3]}})
+    # long enough that the cut trial's train.py, which outlives the killed driver by a moment,
+    # cannot finish in that moment on a fast machine (3000 steps did: 0.6 s of PPO)
+    config = write(tmp_path, "cut", timesteps=20000, search={"learning_rate": {"loguniform": [1.0e-4, 1.0e-3]}})
     out, root = tmp_path / "out", tmp_path / "out" / "cut"
     first, second = root / "cfg0-seed0", root / "cfg0-seed1"
     log = (tmp_path / "driver.log").open("w")
@@ -342,7 +344,7 @@ def test_killed_sweep_resumes_without_rerunning_the_finished_trial(tmp_path):
     assert {f: (first / f).read_bytes() for f in before} == before
     # the cut trial resumed from its checkpoint with the same sampled configuration
     assert json.loads((root / sweep.BOOK / "cfg0-seed1.json").read_text())["params"] == params
-    assert_done(second, 1, 3000)
+    assert_done(second, 1, 20000)
     text = (second / "train.log").read_text()
     assert text.count("start: ") == 1 and text.count("resume: ") == 1 and "resuming from ckpt_" in text
     assert f"learning_rate={sweep.yaml_arg(params['learning_rate'], 'lr')}" in text
