@@ -146,15 +146,18 @@ def _spec(model_zip: str | Path) -> Any:
     return RunConfig.load(run_files(model_zip)[0]).residual_spec
 
 
+def _structure(spec: Any, whole: bool = False) -> str:
+    if whole:
+        spec = replace(spec, without=())
+    return repr(spec) if spec.active else "raw torques"
+
+
 def structure_of(model_zip: str | Path, whole: bool = False) -> str:
     """What a constant of a run drives, as a key: its residual (scale, mode, hold, keeper gain,
     the parts taken out; raw torques where there is none); ``whole``: the same with every part
     in (the recipe an ablation takes a part out of). Recipes of one structure share their
     constants' cells (a constant never reads the weights or the observation's normalisation)."""
-    spec = _spec(model_zip)
-    if whole:
-        spec = replace(spec, without=())
-    return repr(spec) if spec.active else "raw torques"
+    return _structure(_spec(model_zip), whole)
 
 
 def ablated_parts(model_zip: str | Path) -> tuple[str, ...]:
@@ -679,17 +682,19 @@ def main(argv: list[str] | None = None) -> int:
     # one set of constants per structure, run on the first seed of its first recipe (the
     # weights are not used) and shown for every recipe of that structure
     recipes: dict[str, tuple[str, np.ndarray, np.ndarray]] = {}
+    specs: dict[str, Any] = {}  # recipe -> its residual spec (config.json, read once)
     groups: dict[str, list[str]] = {}  # structure -> its recipes
     for name, zip_path in policies.items():
         if recipe_of(name) not in recipes:
             recipes[recipe_of(name)] = (zip_path, *recipe_box(zip_path))
-            groups.setdefault(structure_of(zip_path), []).append(recipe_of(name))
+            specs[recipe_of(name)] = _spec(zip_path)
+            groups.setdefault(_structure(specs[recipe_of(name)]), []).append(recipe_of(name))
     same = {r: members for members in groups.values() for r in members}
     # an ablation (a recipe trained without some of its parts) is judged against its whole
     # recipe's seeds, not against constants of its own
-    whole = {structure_of(z): r for r, (z, _, _) in recipes.items() if not ablated_parts(z)}
-    ablations = {r: (ablated_parts(z), whole.get(structure_of(z, whole=True)))
-                 for r, (z, _, _) in recipes.items() if ablated_parts(z)}
+    whole = {_structure(sp): r for r, sp in specs.items() if not sp.without}
+    ablations = {r: (tuple(sp.without), whole.get(_structure(sp, whole=True)))
+                 for r, sp in specs.items() if sp.without}
     scs = rows()
     known = [s.name for s in scs]
     if args.only:

@@ -374,9 +374,6 @@ def without(spec: PolicySpec, parts: tuple[str, ...] | list[str]) -> PolicySpec:
             spec = replace(spec, outputs=tuple(o for o in spec.outputs if not isinstance(o, YawGain)))
         else:
             spec = replace(spec, **{part: None})
-    if len(set(parts)) != len(parts):
-        raise ValueError(f"residual without = {list(parts)!r}: a part named twice; allowed: each of "
-                         f"{', '.join(PARTS)} once")
     return replace(spec, name=f"{spec.name} without {'+'.join(parts)}") if parts else spec
 
 
