@@ -49,20 +49,23 @@ with ``F_dist`` [N] a disturbance estimate (offset-free MPC): the measured
 ``0.25 s``.
 
 QP (decision variables: the four wheel torques in each of ``n_blocks`` blocks, one
-friction slack per wheel, and one battery-power epigraph variable per wheel and block)
+friction slack per wheel, one battery-power epigraph variable per wheel and block, and
+one speed-band slack)
 -------------------------------------------------------------------------------------
 ::
 
-    min  sum_k h_k [ q_r (r_k - r_ref,k)^2 + q_beta (v_k / u)^2 + q_u (u_k - u_ref,k)^2 ]
-       + sum_b d_b [ q_td (sum_i T_b,i - T_d)^2
+    min  sum_k h_k [ q_r(eta) (r_k - r_ref,k)^2 + q_beta (v_k / u)^2 + q_u (u_k - u*_k)^2 ]
+       + sum_b d_b [ q_td (sum_i T_b,i - T*_d)^2
                      + lam_e sum_i ( 1/2 kappa_i (T_b,i - T_e,i)^2 + p_b,i - s_ref,i T_b,i ) ]
        + q_dT [ |T_0 - T_prev|^2 + sum_b |T_b - T_b-1|^2 ] + rho (sum_i s_i + sum_i s_i^2 / 100)
-    s.t. p_b,i >= s_+,i T_b,i,   p_b,i >= s_-,i T_b,i,   limits below
+       + rho_u (s_u + 10 s_u^2)
+    s.t. p_b,i >= s_+,i T_b,i,   p_b,i >= s_-,i T_b,i,
+         u_lo,k - s_u <= u_k <= u_hi,k + s_u  (every step end),   s_u >= 0,   limits below
 
 over the prediction steps ``k`` (length ``h_k`` [s]) and the blocks ``b`` (duration ``d_b``
 [s]); units: ``q_r`` [1/((rad/s)^2 s)], ``q_beta`` [1/(rad^2 s)], ``q_u`` [1/((m/s)^2 s)],
 ``q_td`` [1/((N m)^2 s)], ``lam_e`` [1/(W s)] (a watt of extra battery power for one second
-costs ``lam_e``), ``q_dT`` [1/(N m)^2], ``rho`` [1/N].
+costs ``lam_e``), ``q_dT`` [1/(N m)^2], ``rho`` [1/N], ``rho_u`` [1/(m/s)].
 
 * ``r_ref,k``: the 2-DOF reference (:func:`otd_gym.control.reference.desired_motion`, the
   same model the observation's ``yaw_rate_ref`` comes from, saturated at ``mu g / u``)
@@ -71,6 +74,21 @@ costs ``lam_e``), ``q_dT`` [1/(N m)^2], ``rho`` [1/N].
 * ``T_d``: the driver's total wheel-torque demand (the pedal). The longitudinal balance
   is soft: the total follows the driver's demand, corrected only as far as the speed error
   of the model asks (at the reference speed with a consistent demand, ``sum T = T_d``).
+* Reach: ``T_lo``, ``T_hi`` [N m], the sums of the applied block's bounds (motor envelope
+  and friction circle at the estimated lateral force, as below), and ``a_lo,hi = (T_lo,hi /
+  r_w - F_res) / m_eq``. The demand and the reference count only as far as the wheels can
+  follow them: ``T*_d = clip(T_d, T_lo, T_hi)`` and ``u*_k = clip(u_ref,k, u + t_k a_lo,
+  u + t_k a_hi)`` (``t_k`` the step end).
+* Speed band (the drive-trace rule, ``+-2 km/h`` about the trace allowing ``+-1 s``):
+  ``u_hi,k = max(u_ref(t_k), u_ref(t_k + 1 s), u + t_k a_lo) + e_b`` and ``u_lo,k =
+  min(u_ref(t_k), u_ref(t_k + 1 s), u + t_k a_hi) - e_b`` with ``e_b = band_kmh`` (default
+  1 km/h, half the rule's), soft with the slack ``s_u`` [m/s]. Near the band's edge the
+  reference, not the pedal, decides the total (a demand inconsistent with the reference,
+  which the env's driver does not give, is overridden).
+* Yaw weight: ``q_r(eta) = q_r_sat + (q_r - q_r_sat) (1 - eta)^3`` with the lateral
+  friction utilisation ``eta = min(1, max(|a_y|, max_k u |r_ref,k|) / (mu g))`` (measured,
+  and the reference's over the horizon; ``mu`` the mean the car reads); defaults ``q_r =
+  1e8`` (free tyres), ``q_r_sat = 1e6`` (saturated).
 * Economy, a convex model of each wheel's battery power ``P_i(T)`` [W] (motor map and
   reducer, :func:`baselines.otd.battery_power`) around the energy-optimal split ``T_e`` of
   ``T_d`` (:func:`otd_gym.control.economy.economy_split`, paper eqs. 23-28):
@@ -110,15 +128,57 @@ Hard limits, every block:
   slack at the estimated ``Fy`` and to the envelope (:meth:`MPC.applied_bounds`), so the
   hard limits hold whatever the solver's accuracy.
 
+Why the yaw weight is scheduled, and why reach and band (issue 24)
+------------------------------------------------------------------
+With one yaw weight ``q_r = 1e6`` and the plain demand and reference, the MPC tracked the
+yaw rate worse than OTD where the car goes straight on a split road: braking 80-10 km/h
+on dry left / snow right (0.00074 against OTD's 0.00008 rad/s) and accelerating 10-80 km/h
+there (0.00022 / 0.00004). Neither demand is reachable: the snow-side wheels sat at their
+friction bound and the demand beyond it, with the speed error it leaves, pulled for every
+N m of the dry side, so the yaw error was left standing: braking, the moment of the two
+sides (6 N m at 60 km/h, 64 N m at 20 km/h; 0.0013 rad/s at the end), accelerating, a yaw
+rate of -0.0002 rad/s at 3-7 N m (the tyres' own asymmetry, which the model's feedback
+corrects only when the weight asks). At ``q_r = 1e6`` a 1 mrad/s error costs about as
+much as 100 N m of unreachable total. On the wet ISO 3888-1 at 60 km/h
+(peak ``a_y`` 0.6 ``mu g``) it was 0.00768 against 0.00562. A 30 times larger yaw weight
+alone (``q_r = 3e7``) gets the wet DLC to 0.00474 and the braking to 0.000073, not the
+acceleration (0.000041), and on the saturated low-mu lane changes the yaw moment then
+comes from braking (the friction circle leaves no room to drive the outer wheels; at the motor
+limits ``-T_gen / eta_g > T_max eta_g``, so the largest moment brakes net), the car
+leaves the speed band (mu 0.55, 50 km/h: speed RMSE 1.90 km/h, 50.2 kJ against OTD's
+40.65) and the peak sideslip grows (0.0152 rad at mu 0.55, 40 km/h against OTD's 0.0129:
+the model holds each wheel's slip ratio over the horizon, so it does not see that braking
+the inner rear wheel costs its lateral force). Hence, each with its own part:
+
+* the yaw weight is high where a yaw moment costs only a redistribution of torque (free
+  tyres) and falls to the old weight where the tyres are saturated, anticipated through
+  the reference over the horizon (the preview of the steer);
+* the reach takes the unreachable part out of the demand and the speed term (on the split
+  road an unreachable total or speed no longer outbids the yaw error);
+* the band keeps the speed when the yaw weight is high: a linear price that the yaw
+  term does not outbid near the band's edge, zero inside it (mu 0.55, 50 km/h: it had
+  left the band even with ``q_r = 1e6``, 1.10 km/h).
+
+Figures (``python -m otd_gym evaluate --agent mpc --env ENV --env-kwargs ...``; the
+split-mu and wet-DLC rows as ``python -m otd_gym scenarios --agents otd,mpc --only
+split_mu_brake,split_mu_accel,dlc_iso3888_1_60_wet``), yaw-rate RMSE mpc / OTD [rad/s]:
+split-mu braking 0.000068 / 0.000080, split-mu acceleration 0.000036 / 0.000039, wet
+ISO 3888-1 60 km/h 0.00473 / 0.00562, lane change mu 0.4 / 50 km/h 0.0159 / 0.0321, mu
+0.55 / 50 km/h 0.0137 / 0.0225 (speed RMSE 0.46 km/h, trace valid, 44.04 kJ; before:
+1.10 km/h, not valid, 45.50 kJ).
+
 Solution
 --------
 The torques of each block enter as the orthonormal modal coordinates ``T_b = H y_b``
 (total, yaw, front-rear, diagonal; :data:`HADAMARD`), which separates the cost's strong
 directions (yaw moment, total) from its weak one (the economy split). Variables are
-scaled (``T_SCALE`` N m, ``P_SCALE`` W). The QP's sparsity is fixed at construction; each
+scaled (``T_SCALE`` N m, ``P_SCALE`` W, ``U_SCALE`` m/s). The QP's sparsity is fixed at construction; each
 step the compiled :func:`qp_kernel` writes the values and ``OSQP.update(q, l, u, Px, Ax)``
 replaces them in place; the solve is warm-started from the previous solution shifted by
-one block (the first from the economy split). ``eps_abs = eps_rel = 1e-3`` (in N m, N, W).
+one block (the first from the economy split). ``eps_abs = eps_rel = 1e-3`` (in N m, N, kW,
+m/s): the epigraph rows are written in kW and the band slack in mm/s (``U_SCALE``), since
+OSQP's relative tolerance scales with the largest row value (rows in W let the torque box
+be off by several N m with the larger yaw weight).
 """
 
 from __future__ import annotations
@@ -142,6 +202,7 @@ from otd_gym.physics.tyre import combined_forces
 
 T_SCALE = 100.0  # [N m] torque unit of the QP's variables (conditioning)
 P_SCALE = 1000.0  # [W] power unit of the epigraph variables
+U_SCALE = 1.0e-3  # [m/s] unit of the speed-band slack (its price then is O(10), like the others)
 
 
 #: columns: total, yaw (right minus left), front minus rear, diagonal; orthonormal
@@ -155,11 +216,11 @@ N_X = 47
 # layout of the constants vector ``c``
 (K_M, K_IZ, K_A, K_B, K_RW, K_MEQ, K_CDA, K_FROLL, K_GEAR, K_ETA, K_BY, K_CY, K_EY, K_KCU,
  K_HCURV, K_TRACK, K_QR, K_QB, K_QU, K_QTD, K_LAM, K_QDT, K_RHO, K_UMIN, K_BX, K_CX,
- K_EX) = range(27)
-N_K = 27
+ K_EX, K_QRSAT, K_EBAND, K_RHOU) = range(30)
+N_K = 30
 # layout of the kernel's ``info`` output
-I_LO, I_HI, I_TE, I_CAP, I_FY, I_CF, I_CR, I_FRES = 0, 4, 8, 12, 16, 20, 21, 22
-N_INFO = 23
+I_LO, I_HI, I_TE, I_CAP, I_FY, I_CF, I_CR, I_FRES, I_ETA, I_QR = 0, 4, 8, 12, 16, 20, 21, 22, 23, 24
+N_INFO = 25
 
 
 @njit(cache=True)
@@ -360,6 +421,34 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, m_nom: np.ndarray, refv: np.ndarray,
         L[k, 1, :] = Lr
     # longitudinal: u_k = u0 - t_k F_res / m_eq + sum_b tau_kb S_b / (r_w m_eq)
     f_res = c[K_CDA] * u_meas * abs(u_meas) + (c[K_FROLL] if u_meas > 0.05 else 0.0) + x[X_FDIST]
+    # what the wheels can deliver now: the applied block's bounds (motor envelope, friction
+    # circle at the estimated lateral force) summed; the demand and the reference speed
+    # count only as far as they are reachable with them
+    fyf0, fyr0 = m * x[X_AY] * b / (a + b), m * x[X_AY] * a / (a + b)
+    sf0, sr0 = max(fz[0] + fz[1], 1.0), max(fz[2] + fz[3], 1.0)
+    sum_hi, sum_lo = 0.0, 0.0
+    for i in range(4):
+        fyi = fyf0 * fz[i] / sf0 if i < 2 else fyr0 * fz[i] / sr0
+        capi = mu[i] * max(fz[i], 0.0)
+        roomi = math.sqrt(max(capi * capi - fyi * fyi, 0.0)) * rw
+        sum_hi += min(hi[i], roomi)
+        sum_lo += max(lo[i], -roomi)
+    td_q = min(max(td, sum_lo), sum_hi)
+    a_hi = (sum_hi / rw - f_res) / c[K_MEQ]  # [m/s^2] the car's reach
+    a_lo = (sum_lo / rw - f_res) / c[K_MEQ]
+    u_free = np.empty(n)  # [m/s] predicted speed at each step end with no torque
+    b_hi = np.empty(n)  # [m/s] the speed band at each step end
+    b_lo = np.empty(n)
+    eb = c[K_EBAND]
+    u_ref1 = np.interp(t_end + 1.0, sp_t, sp_v)  # the reference 1 s on (the trace's tolerance)
+    # the yaw weight falls with the lateral friction utilisation: measured a_y, and the
+    # reference's u r_ref over the horizon
+    eta_y = abs(x[X_AY])
+    for k in range(n):
+        eta_y = max(eta_y, abs(desired_motion(refv, u, d_end[k], mu_mean)[0]) * u)
+    eta_y = min(eta_y / (max(mu_mean, 1e-3) * G), 1.0)
+    q_r_eff = c[K_QRSAT] + (c[K_QR] - c[K_QRSAT]) * (1.0 - eta_y) ** 3
+    info[I_ETA], info[I_QR] = eta_y, q_r_eff
     tau = np.zeros((n, nb))
     acc = np.zeros(nb)
     for k in range(n):
@@ -374,7 +463,7 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, m_nom: np.ndarray, refv: np.ndarray,
     for k in range(n):
         if lateral:
             r_ref = desired_motion(refv, u, d_end[k], mu_mean)[0]
-            wr = h[k] * c[K_QR]
+            wr = h[k] * q_r_eff
             wb = h[k] * c[K_QB] / (u * u)
             er = Y0[k, 1] - r_ref
             ev = Y0[k, 0]
@@ -383,7 +472,11 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, m_nom: np.ndarray, refv: np.ndarray,
                 for j in range(nb):
                     Hm[i, j] += wr * L[k, 1, i] * L[k, 1, j] + wb * L[k, 0, i] * L[k, 0, j]
         wu = h[k] * c[K_QU]
-        eu = u_meas - t_end[k] * f_res / c[K_MEQ] - u_ref[k]
+        u_free[k] = u_meas - t_end[k] * f_res / c[K_MEQ]
+        u_rk = min(max(u_ref[k], u_meas + t_end[k] * a_lo), u_meas + t_end[k] * a_hi)
+        b_hi[k] = max(max(u_ref[k], u_ref1[k]), u_meas + t_end[k] * a_lo) + eb
+        b_lo[k] = min(min(u_ref[k], u_ref1[k]), u_meas + t_end[k] * a_hi) - eb
+        eu = u_free[k] - u_rk
         for i in range(nb):
             gs[i] += wu * tau[k, i] * kk * eu
             for j in range(nb):
@@ -391,7 +484,7 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, m_nom: np.ndarray, refv: np.ndarray,
     for i in range(nb):
         wtd = block_dur[i] * c[K_QTD]
         Hs[i, i] += wtd
-        gs[i] -= wtd * td
+        gs[i] -= wtd * td_q
     kM = np.array([-1.0, 1.0, -1.0, 1.0]) * c[K_TRACK] / (2.0 * rw)  # M_z per wheel torque
     H = np.zeros((nt, nt))
     g = np.zeros(nt)
@@ -524,10 +617,34 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, m_nom: np.ndarray, refv: np.ndarray,
     for k in range(nt):
         for side in range(2):
             row = r1 + 2 * k + side
-            A[row, k] = (s_pos[k % 4] if side == 0 else s_neg[k % 4]) * T_SCALE
-            A[row, nt + 4 + k] = -P_SCALE
+            # in kW, not W: OSQP's relative tolerance scales with the largest row value, and
+            # rows in W (1e4) would let the torque rows (N m) be off by tens of N m
+            A[row, k] = (s_pos[k % 4] if side == 0 else s_neg[k % 4]) * T_SCALE / P_SCALE
+            A[row, nt + 4 + k] = -1.0
             lo_c[row] = -np.inf
             up_c[row] = 0.0
+    # speed band at every step end: b_lo - s_u <= u_k <= b_hi + s_u, s_u >= 0 (z: s_u / U_SCALE)
+    r2 = r1 + 2 * nt
+    isu = 2 * nt + 4
+    for k in range(n):
+        for side in range(2):
+            row = r2 + 2 * k + side
+            for bi in range(nb):
+                for i in range(4):
+                    A[row, 4 * bi + i] = tau[k, bi] * kk * T_SCALE
+            if side == 0:
+                A[row, isu] = -U_SCALE
+                lo_c[row] = -np.inf
+                up_c[row] = b_hi[k] - u_free[k]
+            else:
+                A[row, isu] = U_SCALE
+                lo_c[row] = b_lo[k] - u_free[k]
+                up_c[row] = np.inf
+    A[r2 + 2 * n, isu] = 1.0
+    lo_c[r2 + 2 * n] = 0.0
+    up_c[r2 + 2 * n] = np.inf
+    q[isu] = c[K_RHOU] * U_SCALE
+    P[isu, isu] = 2.0 * 10.0 * c[K_RHOU] * U_SCALE * U_SCALE
     for i in range(4):
         info[I_LO + i] = lo[i]
         info[I_HI + i] = hi[i]
@@ -582,19 +699,25 @@ class MPC(Baseline):
         others share the rest equally), integer in [2, 50]
     n_blocks : torque blocks (move blocking; block 0 is the first step), integer in
         [1, n_steps]
-    q_r, q_beta, q_u, q_td, lam_e, q_dT : cost weights (module docstring), >= 0 (q_r > 0)
+    q_r, q_beta, q_u, q_td, lam_e, q_dT : cost weights (module docstring), >= 0 (q_r > 0);
+        ``q_r`` is the yaw weight at zero lateral friction utilisation
+    q_r_sat : the yaw weight at full lateral utilisation (module docstring), > 0
     n_facets : sides of the friction polygon of the later blocks, even integer in [4, 32]
     rho_slack : price of the friction slack per N of violation [1/N] (the quadratic part
         is ``rho_slack / 100`` [1/N^2]), > 0
+    band_kmh : half-width of the speed band [km/h], in [0, 100]
+    rho_u : price of the speed band's slack per m/s [1/(m/s)] (the quadratic part is
+        ``10 rho_u`` [1/(m/s)^2]), in [0, 1e9] (0: no band)
     """
 
     name = "mpc"
 
     def __init__(self, env: Any, horizon_s: float = 0.5, n_steps: int = 9, n_blocks: int = 4,
-                 q_r: float = 1.0e6, q_beta: float = 1.0 / 0.05**2,
+                 q_r: float = 1.0e8, q_r_sat: float = 1.0e6, q_beta: float = 1.0 / 0.05**2,
                  q_u: float = 1.0 / 0.5**2, q_td: float = 1.0 / 100.0**2,
                  lam_e: float = 1.0e-2, q_dT: float = 1.0 / 200.0**2,
-                 n_facets: int = 16, rho_slack: float = 10.0) -> None:
+                 n_facets: int = 16, rho_slack: float = 10.0, band_kmh: float = 1.0,
+                 rho_u: float = 1.0e4) -> None:
         for name, val, lo, hi in (("n_steps", n_steps, 2, 50), ("n_facets", n_facets, 4, 32)):
             if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or not lo <= val <= hi:
                 raise ValueError(f"MPC {name} = {val!r}; allowed: an integer in [{lo}, {hi}]")
@@ -605,12 +728,15 @@ class MPC(Baseline):
             raise ValueError(f"MPC n_blocks = {n_blocks!r}; allowed: an integer in [1, n_steps = {n_steps}]")
         self.horizon_s = _check_num("horizon_s", horizon_s, 0.3, 2.0)
         self.q_r = _check_num("q_r", q_r, 0.0, 1e12, lo_open=True)
+        self.q_r_sat = _check_num("q_r_sat", q_r_sat, 0.0, 1e12, lo_open=True)
         self.q_beta = _check_num("q_beta", q_beta, 0.0, 1e12)
         self.q_u = _check_num("q_u", q_u, 0.0, 1e12)
         self.q_td = _check_num("q_td", q_td, 0.0, 1e6)
         self.lam_e = _check_num("lam_e", lam_e, 0.0, 1e6)
         self.q_dT = _check_num("q_dT", q_dT, 0.0, 1e6)
         self.rho_slack = _check_num("rho_slack", rho_slack, 0.0, 1e9, lo_open=True)
+        self.band_kmh = _check_num("band_kmh", band_kmh, 0.0, 100.0)
+        self.rho_u = _check_num("rho_u", rho_u, 0.0, 1e9)
         self.n_steps, self.n_blocks, self.n_facets = int(n_steps), int(n_blocks), int(n_facets)
         self.bind(env)
 
@@ -663,6 +789,7 @@ class MPC(Baseline):
         k[K_QR], k[K_QB], k[K_QU], k[K_QTD] = self.q_r, self.q_beta, self.q_u, self.q_td
         k[K_LAM], k[K_QDT], k[K_RHO], k[K_UMIN] = self.lam_e, self.q_dT, self.rho_slack, U_MIN_CONTROL
         k[K_BX], k[K_CX], k[K_EX] = cfg.tyre.bx, cfg.tyre.cx, cfg.tyre.ex
+        k[K_QRSAT], k[K_EBAND], k[K_RHOU] = self.q_r_sat, self.band_kmh / 3.6, self.rho_u
         self._consts = k
         self._setup_qp()
         self.reset()
@@ -678,13 +805,14 @@ class MPC(Baseline):
     def _setup_qp(self) -> None:
         nb, nf = self.n_blocks, self.n_facets
         nt = 4 * nb
-        self.nt, self.nz = nt, 2 * nt + 4  # z = (T / T_SCALE, s, p / P_SCALE)
+        self.nt, self.nz = nt, 2 * nt + 5  # z = (T / T_SCALE, s, p / P_SCALE, s_u / U_SCALE)
         # P pattern: full upper triangle over the torques, diagonal over the slacks
         pr, pc = np.triu_indices(nt)
-        pr = np.concatenate([pr, np.arange(nt, nt + 4)])
-        pc = np.concatenate([pc, np.arange(nt, nt + 4)])
+        pr = np.concatenate([pr, np.arange(nt, nt + 4), [2 * nt + 4]])
+        pc = np.concatenate([pc, np.arange(nt, nt + 4), [2 * nt + 4]])
         self._p_rows, self._p_cols = pr, pc
-        # A rows: [torque box (nt); slack >= 0 (4); polygon (nb * 4 * nf); epigraph (2 nt)],
+        # A rows: [torque box (nt); slack >= 0 (4); polygon (nb * 4 * nf); epigraph (2 nt);
+        # speed band (2 n_steps); s_u >= 0 (1)],
         # in the modal coordinates: a row that touches one torque of block b
         # touches all four coordinates of block b
         def blk_cols(b: int) -> list[int]:
@@ -709,9 +837,17 @@ class MPC(Baseline):
             for side in range(2):
                 rows.append(np.full(5, r1 + 2 * k + side))
                 cols.append(np.array(blk_cols(k // 4) + [nt + 4 + k]))
+        r2, isu = r1 + 2 * nt, 2 * nt + 4
+        for k in range(self.n_steps):  # speed band at each step end: the blocks so far and s_u
+            cs = [c for bb in range(int(self.blk[k]) + 1) for c in blk_cols(bb)] + [isu]
+            for side in range(2):
+                rows.append(np.full(len(cs), r2 + 2 * k + side))
+                cols.append(np.array(cs))
+        rows.append(np.array([r2 + 2 * self.n_steps]))  # s_u >= 0
+        cols.append(np.array([isu]))
         self._a_rows = np.concatenate(rows)
         self._a_cols = np.concatenate(cols)
-        self.n_con = r1 + 2 * nt
+        self.n_con = r2 + 2 * self.n_steps + 1
         self._P = np.zeros((self.nz, self.nz))
         self._q = np.zeros(self.nz)
         self._A = np.zeros((self.n_con, self.nz))
@@ -804,7 +940,7 @@ class MPC(Baseline):
                 "lo": inf[I_LO:I_LO + 4].copy(), "hi": inf[I_HI:I_HI + 4].copy(),
                 "te": inf[I_TE:I_TE + 4].copy(), "cap": inf[I_CAP:I_CAP + 4].copy(),
                 "fy_est": inf[I_FY:I_FY + 4].copy(), "cf": inf[I_CF], "cr": inf[I_CR],
-                "f_res": inf[I_FRES]}
+                "f_res": inf[I_FRES], "eta": inf[I_ETA], "q_r_eff": inf[I_QR]}
 
     def solve(self, o: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, Any]]:
         """Build, update and solve the QP; returns all blocks' torques (nb, 4) [N m] and the data."""
@@ -815,7 +951,7 @@ class MPC(Baseline):
         if self.last_z is not None:
             z0 = self.last_z.copy()
             z0[:self.nt - 4] = self.last_z[4:self.nt]  # shift by one block
-            z0[self.nt + 4:-4] = self.last_z[self.nt + 8:]
+            z0[self.nt + 4:2 * self.nt] = self.last_z[self.nt + 8:2 * self.nt + 4]
             self.solver.warm_start(x=z0)
         else:  # cold start: from the economy split of the demand, every block
             y = HADAMARD.T @ np.clip(d["te"], d["lo"], d["hi"]) / T_SCALE

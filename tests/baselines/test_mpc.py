@@ -238,12 +238,69 @@ def test_prediction_stiffness_follows_the_road_friction(env, base_obs):
     assert cf[0.3, 0.04] < 0.05 * c0[:2].sum()
 
 
+@pytest.mark.parametrize("row, before", [("split_mu_brake", 0.00074), ("split_mu_accel", 0.00022)])
+def test_split_mu_straight_line_yaw_rate_at_least_otd(row, before):
+    """Dry left / snow right, braking 80-10 km/h at 4 m/s^2 (no regeneration) or
+    accelerating 10-80 km/h at 3 m/s^2: beyond the snow side's grip, so the demand and the
+    reference speed are out of reach. With the reach taken out of the demand and the
+    speed term, and the yaw weighted high while the tyres have lateral room, the car goes
+    straight at least as well as OTD's (``before``: the yaw-rate RMSE with one weight and
+    the unreachable demand priced, against OTD's 0.00008 / 0.00004 rad/s)."""
+    from otd_gym.scenario_table import scenarios
+
+    sc = next(s for s in scenarios() if s.name == row)
+    mpc = evaluate("mpc", sc.env_id, sc.env_kwargs)["mean"]
+    otd = evaluate("otd", sc.env_id, sc.env_kwargs)["mean"]
+    assert mpc["yaw_rate_rmse"] <= otd["yaw_rate_rmse"] < before / 5.0
+
+
+def test_yaw_weight_falls_with_the_lateral_friction_utilisation(env, base_obs):
+    """``q_r`` on a straight road (no lateral acceleration, none in the reference over the
+    horizon), ``q_r_sat`` at ``a_y = mu g``, and the reference's lateral acceleration over
+    the horizon (the steer preview) lowers it before the car corners."""
+    agent = MPC(env)
+    o = straight(agent, S.decode(np.asarray(base_obs[0], float), agent.obs_scales), 11.1)
+    mu = float(o["mu_fl"])
+    d = agent.qp_data(o)
+    assert d["eta"] == 0.0 and d["q_r_eff"] == pytest.approx(agent.q_r)
+    agent.reset()
+    d = agent.qp_data(dict(o, accel_y=mu * 9.81))
+    assert d["eta"] == 1.0 and d["q_r_eff"] == pytest.approx(agent.q_r_sat)
+    agent.reset()
+    d = agent.qp_data(dict(o, **{"steer_0.5s": 0.02}))  # straight now, a curve 0.5 s ahead
+    assert 0.1 < d["eta"] < 1.0 and agent.q_r_sat < d["q_r_eff"] < agent.q_r
+
+
+def test_unreachable_demand_does_not_buy_torque_against_the_yaw(env, base_obs):
+    """Braking beyond the wheels' reach on a split road (dry left, snow right; the reference
+    decelerating at 4 m/s^2): the demand and the reference count only as far as the bounds
+    reach, so the dry side brakes as far as the snow side allows without a yaw moment (the
+    model of one weight and the plain demand braked it further: 137 N m of yaw moment)."""
+    agent = MPC(env)
+    o = straight(agent, S.decode(np.asarray(base_obs[0], float), agent.obs_scales), 20.0)
+    for w in ("fr", "rr"):
+        o[f"mu_{w}"] = 0.3
+    for w in ("fl", "rl"):
+        o[f"mu_{w}"] = 1.0
+    o.update({"speed_ref_0.5s": 18.0, "speed_ref_1s": 16.0, "speed_ref_2s": 12.0})
+    o["driver_torque_demand"] = -4000.0
+    o["regen"] = 0.0
+    t, d = agent.solve(o)
+    lo0, _ = agent.applied_bounds(d)
+    assert lo0.sum() > -4000.0  # out of reach
+    snow = -(lo0[1] + lo0[3])  # [N m] what the snow side can brake
+    assert lo0[0] + lo0[2] < -1.2 * snow  # the dry side could brake more
+    assert abs(float(agent.kM @ t[0])) < 0.05 * abs(float(agent.kM @ lo0))
+    assert t[0].sum() < -0.95 * 2.0 * snow  # and the yaw-neutral braking is given
+
+
 @pytest.mark.parametrize("kwargs, name", [
     ({"horizon_s": 0.1}, "horizon_s"), ({"horizon_s": "long"}, "horizon_s"),
     ({"n_steps": 1}, "n_steps"), ({"n_steps": 2.5}, "n_steps"), ({"n_blocks": 0}, "n_blocks"),
     ({"n_blocks": 20}, "n_blocks"), ({"q_r": 0.0}, "q_r"), ({"q_beta": -1.0}, "q_beta"),
     ({"lam_e": float("nan")}, "lam_e"), ({"q_u": True}, "q_u"), ({"n_facets": 7}, "n_facets"),
-    ({"n_facets": 2}, "n_facets"), ({"rho_slack": 0.0}, "rho_slack"),
+    ({"n_facets": 2}, "n_facets"), ({"rho_slack": 0.0}, "rho_slack"), ({"q_r_sat": 0.0}, "q_r_sat"),
+    ({"band_kmh": -1.0}, "band_kmh"), ({"rho_u": float("inf")}, "rho_u"),
 ])
 def test_bad_kwargs_are_named_errors(env, kwargs, name):
     with pytest.raises(ValueError, match=name) as exc:
