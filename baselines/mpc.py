@@ -175,10 +175,12 @@ directions (yaw moment, total) from its weak one (the economy split). Variables 
 scaled (``T_SCALE`` N m, ``P_SCALE`` W, ``U_SCALE`` m/s). The QP's sparsity is fixed at construction; each
 step the compiled :func:`qp_kernel` writes the values and ``OSQP.update(q, l, u, Px, Ax)``
 replaces them in place; the solve is warm-started from the previous solution shifted by
-one block (the first from the economy split). ``eps_abs = eps_rel = 1e-3`` (in N m, N, kW,
-m/s): the epigraph rows are written in kW and the band slack in mm/s (``U_SCALE``), since
-OSQP's relative tolerance scales with the largest row value (rows in W let the torque box
-be off by several N m with the larger yaw weight).
+one block (the first from the economy split). ``eps_abs = eps_rel = 1e-3``, with the rows
+in units that give them values of one size (torque box in N m, friction rows and the
+friction slacks' rows in 10 N (``F_ROW``), epigraph rows in kW, the band in m/s with its
+slack in mm/s (``U_SCALE``)): OSQP's primal tolerance is ``eps_rel`` times the largest row
+value, so rows in W or N let the torque box be off by a few N m (``eps_rel = 1e-4``
+instead costs 3 ms per call on the double lane change).
 """
 
 from __future__ import annotations
@@ -203,6 +205,7 @@ from otd_gym.physics.tyre import combined_forces
 T_SCALE = 100.0  # [N m] torque unit of the QP's variables (conditioning)
 P_SCALE = 1000.0  # [W] power unit of the epigraph variables
 U_SCALE = 1.0e-3  # [m/s] unit of the speed-band slack (its price then is O(10), like the others)
+F_ROW = 10.0  # [N] unit of the friction rows
 
 
 #: columns: total, yaw (right minus left), front minus rear, diagonal; orthonormal
@@ -564,7 +567,7 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, m_nom: np.ndarray, refv: np.ndarray,
         lo_c[k] = lo[k % 4]
         up_c[k] = hi[k % 4]
     for i in range(4):
-        A[nt + i, nt + i] = 1.0
+        A[nt + i, nt + i] = 1.0 / F_ROW
         lo_c[nt + i] = 0.0
         up_c[nt + i] = np.inf
     # friction polygon: Fy = OTD's estimate + the predicted change of the axle force
@@ -606,11 +609,11 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, m_nom: np.ndarray, refv: np.ndarray,
                 row = r0w + (bi * 4 + i) * nf + jf
                 for bj in range(bi):
                     for w in range(4):
-                        A[row, 4 * bj + w] = fs[jf] * dfy_m[i, bj] * kM[w] * T_SCALE
-                A[row, 4 * bi + i] = fc[jf] / rw * T_SCALE
-                A[row, nt + i] = -1.0
+                        A[row, 4 * bj + w] = fs[jf] * dfy_m[i, bj] * kM[w] * T_SCALE / F_ROW
+                A[row, 4 * bi + i] = fc[jf] / rw * T_SCALE / F_ROW
+                A[row, nt + i] = -1.0 / F_ROW
                 lo_c[row] = -np.inf
-                up_c[row] = abs(fc[jf]) * room if bi == 0 else cap * cosn - fs[jf] * fy0
+                up_c[row] = (abs(fc[jf]) * room if bi == 0 else cap * cosn - fs[jf] * fy0) / F_ROW
             info[I_CAP + i] = cap
     # epigraph of each wheel's battery power: p >= s_+ T, p >= s_- T
     r1 = r0w + nb * 4 * nf
@@ -640,7 +643,7 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, m_nom: np.ndarray, refv: np.ndarray,
                 A[row, isu] = U_SCALE
                 lo_c[row] = b_lo[k] - u_free[k]
                 up_c[row] = np.inf
-    A[r2 + 2 * n, isu] = 1.0
+    A[r2 + 2 * n, isu] = U_SCALE
     lo_c[r2 + 2 * n] = 0.0
     up_c[r2 + 2 * n] = np.inf
     q[isu] = c[K_RHOU] * U_SCALE
@@ -717,7 +720,7 @@ class MPC(Baseline):
                  q_u: float = 1.0 / 0.5**2, q_td: float = 1.0 / 100.0**2,
                  lam_e: float = 1.0e-2, q_dT: float = 1.0 / 200.0**2,
                  n_facets: int = 16, rho_slack: float = 10.0, band_kmh: float = 1.0,
-                 rho_u: float = 1.0e4) -> None:
+                 rho_u: float = 3.0e3) -> None:
         for name, val, lo, hi in (("n_steps", n_steps, 2, 50), ("n_facets", n_facets, 4, 32)):
             if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or not lo <= val <= hi:
                 raise ValueError(f"MPC {name} = {val!r}; allowed: an integer in [{lo}, {hi}]")
