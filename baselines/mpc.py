@@ -163,9 +163,13 @@ Figures (``python -m otd_gym evaluate --agent mpc --env ENV --env-kwargs ...``; 
 split-mu and wet-DLC rows as ``python -m otd_gym scenarios --agents otd,mpc --only
 split_mu_brake,split_mu_accel,dlc_iso3888_1_60_wet``), yaw-rate RMSE mpc / OTD [rad/s]:
 split-mu braking 0.000068 / 0.000080, split-mu acceleration 0.000036 / 0.000039, wet
-ISO 3888-1 60 km/h 0.00473 / 0.00562, lane change mu 0.4 / 50 km/h 0.0159 / 0.0321, mu
-0.55 / 50 km/h 0.0137 / 0.0225 (speed RMSE 0.46 km/h, trace valid, 44.04 kJ; before:
-1.10 km/h, not valid, 45.50 kJ).
+ISO 3888-1 60 km/h 0.00474 / 0.00562, lane change mu 0.4 / 50 km/h 0.0157 / 0.0321, mu
+0.55 / 50 km/h 0.0135 / 0.0225 (speed RMSE 0.46 km/h, trace valid, 44.08 kJ; before:
+1.10 km/h, not valid, 45.50 kJ). What it costs: on the FMVSS 126 sine with dwell the peak
+sideslip grows from 0.0464 to 0.0516 rad (OTD 0.0380; it passes, and now keeps the speed
+band), and with the front-left motor failed (mu 0.8 lane change) the yaw-rate RMSE goes
+from 0.0077 to 0.0113 (OTD 0.0126) while the speed comes back into the band (1.11 to
+0.48 km/h).
 
 Solution
 --------
