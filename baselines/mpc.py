@@ -184,7 +184,8 @@ in units that give them values of one size (torque box in N m, friction rows and
 friction slacks' rows in 10 N (``F_ROW``), epigraph rows in kW, the band in m/s with its
 slack in mm/s (``U_SCALE``)): OSQP's primal tolerance is ``eps_rel`` times the largest row
 value, so rows in W or N let the torque box be off by a few N m (``eps_rel = 1e-4``
-instead costs 3 ms per call on the double lane change).
+instead: a median of 3.0 ms per call on the double lane change, some calls at the
+iteration limit, ``python benchmarks/mpc_speed.py --env-id otd_gym/EVDoubleLaneChange-v0``).
 """
 
 from __future__ import annotations
