@@ -89,6 +89,11 @@ VARIANTS = (
     # one decision per 10 control steps (both outputs held; a timestep is then a decision)
     ("n_envs=16 action_repeat=10 train_freq=1", "sac-mixture", ["n_envs=16", "action_repeat=10", "train_freq=1"], 1),
     ("n_envs=16", "ppo-lane", ["n_envs=16"], 1),
+    # PPO's gradient steps: half as many per rollout (batch 500), or the same rollout of
+    # 2,000 steps from 16 cars (n_steps 125), or both
+    ("batch_size=500", "ppo-lane", ["batch_size=500"], 1),
+    ("n_envs=16 n_steps=125", "ppo-lane", ["n_envs=16", "n_steps=125"], 1),
+    ("n_envs=16 n_steps=125 batch_size=500", "ppo-lane", ["n_envs=16", "n_steps=125", "batch_size=500"], 1),
     ("--backend sbx", "ppo-lane", ["--backend", "sbx"], 1),
 )
 
