@@ -432,15 +432,19 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, m_nom: np.ndarray, refv: np.ndarray,
     # what the wheels can deliver now: the applied block's bounds (motor envelope, friction
     # circle at the estimated lateral force) summed; the demand and the reference speed
     # count only as far as they are reachable with them
-    fyf0, fyr0 = m * x[X_AY] * b / (a + b), m * x[X_AY] * a / (a + b)
-    sf0, sr0 = max(fz[0] + fz[1], 1.0), max(fz[2] + fz[3], 1.0)
+    # each wheel's lateral force now: OTD's estimate from a_y, shared by load (the friction
+    # polygon below starts from it too)
+    l_ax = a + b
+    fyf, fyr = m * x[X_AY] * b / l_ax, m * x[X_AY] * a / l_ax
+    sf, sr = max(fz[0] + fz[1], 1.0), max(fz[2] + fz[3], 1.0)
+    share = np.array([fz[0] / sf, fz[1] / sf, fz[2] / sr, fz[3] / sr])
+    fy_est = np.array([fyf * share[0], fyf * share[1], fyr * share[2], fyr * share[3]])
     sum_hi, sum_lo = 0.0, 0.0
     for i in range(4):
-        fyi = fyf0 * fz[i] / sf0 if i < 2 else fyr0 * fz[i] / sr0
-        capi = mu[i] * max(fz[i], 0.0)
-        roomi = math.sqrt(max(capi * capi - fyi * fyi, 0.0)) * rw
-        sum_hi += min(hi[i], roomi)
-        sum_lo += max(lo[i], -roomi)
+        cap = mu[i] * max(fz[i], 0.0)
+        room = math.sqrt(max(cap * cap - fy_est[i] * fy_est[i], 0.0)) * rw
+        sum_hi += min(hi[i], room)
+        sum_lo += max(lo[i], -room)
     td_q = min(max(td, sum_lo), sum_hi)
     a_hi = (sum_hi / rw - f_res) / c[K_MEQ]  # [m/s^2] the car's reach
     a_lo = (sum_lo / rw - f_res) / c[K_MEQ]
@@ -451,9 +455,11 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, m_nom: np.ndarray, refv: np.ndarray,
     u_ref1 = np.interp(t_end + 1.0, sp_t, sp_v)  # the reference 1 s on (the trace's tolerance)
     # the yaw weight falls with the lateral friction utilisation: measured a_y, and the
     # reference's u r_ref over the horizon
+    r_refs = np.empty(n)  # [rad/s] the reference yaw rate at each step end
     eta_y = abs(x[X_AY])
     for k in range(n):
-        eta_y = max(eta_y, abs(desired_motion(refv, u, d_end[k], mu_mean)[0]) * u)
+        r_refs[k] = desired_motion(refv, u, d_end[k], mu_mean)[0]
+        eta_y = max(eta_y, abs(r_refs[k]) * u)
     eta_y = min(eta_y / (max(mu_mean, 1e-3) * G), 1.0)
     q_r_eff = c[K_QRSAT] + (c[K_QR] - c[K_QRSAT]) * (1.0 - eta_y) ** 3
     info[I_ETA], info[I_QR] = eta_y, q_r_eff
@@ -470,10 +476,9 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, m_nom: np.ndarray, refv: np.ndarray,
     kk = 1.0 / (rw * c[K_MEQ])
     for k in range(n):
         if lateral:
-            r_ref = desired_motion(refv, u, d_end[k], mu_mean)[0]
             wr = h[k] * q_r_eff
             wb = h[k] * c[K_QB] / (u * u)
-            er = Y0[k, 1] - r_ref
+            er = Y0[k, 1] - r_refs[k]
             ev = Y0[k, 0]
             for i in range(nb):
                 gm[i] += wr * L[k, 1, i] * er + wb * L[k, 0, i] * ev
@@ -575,13 +580,7 @@ def qp_kernel(x: np.ndarray, c: np.ndarray, m_nom: np.ndarray, refv: np.ndarray,
         A[nt + i, nt + i] = 1.0 / F_ROW
         lo_c[nt + i] = 0.0
         up_c[nt + i] = np.inf
-    # friction polygon: Fy = OTD's estimate + the predicted change of the axle force
-    l_ax = a + b
-    ay = x[X_AY]
-    fyf, fyr = m * ay * b / l_ax, m * ay * a / l_ax
-    sf, sr = max(fz[0] + fz[1], 1.0), max(fz[2] + fz[3], 1.0)
-    share = np.array([fz[0] / sf, fz[1] / sf, fz[2] / sr, fz[3] / sr])
-    fy_est = np.array([fyf * share[0], fyf * share[1], fyr * share[2], fyr * share[3]])
+    # friction polygon: Fy = OTD's estimate (fy_est, above) + the predicted change of the axle force
     cosn = math.cos(math.pi / nf)
     r0w = nt + 4
     dfy_c = np.zeros(4)
