@@ -60,6 +60,24 @@ def _drive(env, policy) -> tuple[dict, float]:
     return dict(info["episode_metrics"]), time.perf_counter() - t0
 
 
+def _teacher(res, dp, own_coast: bool):
+    """The teacher's policy for one car: the speed output that makes the structure's shift before
+    its guard the preview dp's (clipped to the output's range), the yaw output at ``YAW``; with
+    ``own_coast`` all motors idle on the dp's coast arcs. Also the list its outputs go to."""
+    scale = res.spec.shift.scale
+    log: list[float] = []
+
+    def policy(o):
+        want = dp.target_shift(0)  # the preview dp's driver target shift [m/s]
+        base = float(np.asarray(res.plan_offset(o)).reshape(-1)[0]) - float(res.keeper_pull()[0])
+        a0 = float(np.clip((want - base) / scale, -1.0, 1.0))
+        log.append(a0)
+        action = res.act(o, np.array([a0, YAW]))
+        return np.zeros_like(action) if own_coast and dp.coasting(0) else action
+
+    return policy, log
+
+
 def rows_for(cycle: str | None, horizons: list[float]) -> list[dict]:
     from agents.residual import Residual, preset, without
     from baselines.dp import DP
@@ -75,45 +93,16 @@ def rows_for(cycle: str | None, horizons: list[float]) -> list[dict]:
     out.append({"agent": "constant (0, 0)", "metrics": m, "at_bound": float("nan"), "run_s": wall})
 
     for h in horizons:
+        for label, sp, own_coast in (("teacher", spec, False), ("teacher+coast", without(spec, ["coast"]), True)):
+            env = make_env(ENV, kw)
+            res = Residual(env.unwrapped, spec=sp)
+            policy, a0_log = _teacher(res, DP(env, horizon_s=h, cache=False), own_coast)
+            m, wall = _drive(env, policy)
+            out.append({"agent": f"{label} (preview {h:g} s)", "metrics": m,
+                        "at_bound": float(np.mean(np.abs(np.asarray(a0_log)) > 0.95)), "run_s": wall})
         env = make_env(ENV, kw)
-        res = Residual(env.unwrapped, spec=spec)
         dp = DP(env, horizon_s=h, cache=False)
-        scale = spec.shift.scale
-        a0_log: list[float] = []
-
-        def teacher(o, res=res, dp=dp, scale=scale, a0_log=a0_log):
-            want = dp.target_shift(0)  # the preview dp's driver target shift [m/s]
-            base = float(np.asarray(res.plan_offset(o)).reshape(-1)[0]) - float(res.keeper_pull()[0])
-            a0 = float(np.clip((want - base) / scale, -1.0, 1.0))
-            a0_log.append(a0)
-            return res.act(o, np.array([a0, YAW]))
-
-        m, wall = _drive(env, teacher)
-        a = np.asarray(a0_log)
-        out.append({"agent": f"teacher (preview {h:g} s)", "metrics": m,
-                    "at_bound": float(np.mean(np.abs(a) > 0.95)), "run_s": wall})
-
-        # the same without the coast head: the teacher's coast arcs instead (all motors idle)
-        env = make_env(ENV, kw)
-        res = Residual(env.unwrapped, spec=without(spec, ["coast"]))
-        dp = DP(env, horizon_s=h, cache=False)
-        a0_log = []
-
-        def teacher_coast(o, res=res, dp=dp, scale=scale, a0_log=a0_log):
-            want = dp.target_shift(0)
-            base = float(np.asarray(res.plan_offset(o)).reshape(-1)[0]) - float(res.keeper_pull()[0])
-            a0 = float(np.clip((want - base) / scale, -1.0, 1.0))
-            a0_log.append(a0)
-            action = res.act(o, np.array([a0, YAW]))
-            return np.zeros_like(action) if dp.coasting(0) else action
-
-        m, wall = _drive(env, teacher_coast)
-        a = np.asarray(a0_log)
-        out.append({"agent": f"teacher+coast (preview {h:g} s)", "metrics": m,
-                    "at_bound": float(np.mean(np.abs(a) > 0.95)), "run_s": wall})
-
-        env = make_env(ENV, kw)
-        m, wall = _drive(env, lambda o, dp=DP(env, horizon_s=h, cache=False): dp.predict(o)[0])
+        m, wall = _drive(env, lambda o, dp=dp: dp.predict(o)[0])
         out.append({"agent": f"dp (preview {h:g} s)", "metrics": m, "at_bound": float("nan"), "run_s": wall})
     return out
 
@@ -127,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     from otd_gym.scenarios.cycles import load_cycle
 
     horizons = [float(x) for x in args.horizons.split(",") if x]
-    print(f"{'cycle':6s} {'agent':24s} {'Wh/km':>8s} {'kJ':>9s} {'dist %':>7s} {'trace':>5s} {'at bound':>8s} "
+    print(f"{'cycle':6s} {'agent':30s} {'Wh/km':>8s} {'kJ':>9s} {'dist %':>7s} {'trace':>5s} {'at bound':>8s} "
           f"{'run s':>6s}")
     allrows = []
     for name in [c for c in args.cycles.split(",") if c]:
@@ -138,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
             m = r["metrics"]
             dist = 100.0 * (m["distance_km"] / trace_km - 1.0)
             ab = "" if np.isnan(r["at_bound"]) else f"{100 * r['at_bound']:.0f} %"
-            print(f"{name:6s} {r['agent']:24s} {m['wh_per_km']:8.2f} {m['energy_kJ']:9.2f} {dist:+7.2f} "
+            print(f"{name:6s} {r['agent']:30s} {m['wh_per_km']:8.2f} {m['energy_kJ']:9.2f} {dist:+7.2f} "
                   f"{str(bool(m.get('trace_valid'))):>5s} {ab:>8s} {r['run_s']:6.0f}", flush=True)
             allrows.append({"cycle": name, "agent": r["agent"], "wh_per_km": m["wh_per_km"],
                             "energy_kJ": m["energy_kJ"], "distance_pct": dist,
