@@ -85,6 +85,11 @@ VARIANTS = (
     ("batch_size=128", "sac-mixture", ["batch_size=128"], 1),
     ("n_envs=8", "sac-mixture", ["n_envs=8"], 1),
     ("n_envs=16 train_freq=4", "sac-mixture", ["n_envs=16", "train_freq=4"], 1),
+    # half / a quarter as many gradient steps per env step, each on a batch two / four times as
+    # large: every env step is still sampled 16 times on average, as in the recipe
+    ("n_envs=16 train_freq=4 batch_size=512", "sac-mixture", ["n_envs=16", "train_freq=4", "batch_size=512"], 1),
+    ("n_envs=16 train_freq=8 batch_size=1024", "sac-mixture",
+     ["n_envs=16", "train_freq=8", "batch_size=1024"], 1),
     ("--backend sbx", "sac-mixture", ["--backend", "sbx"], 1),
     # one decision per 10 control steps (both outputs held; a timestep is then a decision)
     ("n_envs=16 action_repeat=10 train_freq=1", "sac-mixture", ["n_envs=16", "action_repeat=10", "train_freq=1"], 1),
