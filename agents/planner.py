@@ -216,18 +216,20 @@ class Planner:
         return _mlp(self.coast_weights, (x[..., :len(FEATURES)] - self.mean[:len(FEATURES)])
                     / self.std[:len(FEATURES)]) > 0.0
 
-    def coast(self, obs: np.ndarray, target: np.ndarray | None = None) -> np.ndarray:
+    def coast(self, obs: np.ndarray, target: np.ndarray | None = None, head: bool = True) -> np.ndarray:
         """Whether the car coasts (all motors idle) this step, per observation: the head's
         verdict where the coast guard holds (module docstring). ``target`` [m/s]: the target
         shift the car would drive to otherwise; it coasts only where that is not more than
-        :data:`COAST_MARGIN` above its own speed (a coast that the speed plan agrees with)."""
+        :data:`COAST_MARGIN` above its own speed (a coast that the speed plan agrees with).
+        ``head=False``: the head's verdict is taken as yes (the guard alone decides)."""
         obs = np.asarray(obs, float)
         lo, hi = guard_bounds(obs)
         excess = speed_excess(obs)
         moving = (obs[..., _NOW[0]] > 0.0) & (obs[..., _NOW[2]] > 0.0)
         straight = ((np.abs(obs[..., _RREF]) * _SCALE_RREF < COAST_YAW_RATE)
                     & (np.abs(obs[..., _R] * _SCALE_R - obs[..., _RREF] * _SCALE_RREF) < COAST_YAW_RATE))
-        ok = self.coasting(obs) & moving & straight & (excess > lo + COAST_MARGIN) & (excess < hi)
+        verdict = self.coasting(obs) if head else np.ones(np.shape(obs)[:-1], np.bool_)
+        ok = verdict & moving & straight & (excess > lo + COAST_MARGIN) & (excess < hi)
         if target is not None:
             ok &= np.asarray(target, float) <= excess + COAST_MARGIN
         return ok

@@ -33,8 +33,9 @@ part            what it does (each a small class below, with its rule and units)
    the guard, :meth:`agents.planner.Planner.guard`);
 5. in a turn, the last step's target (limited again) instead (:class:`TurnHold`);
 6. near the friction limit, at least 0 (limited again) (:class:`GripFloor`);
-7. where the coast head and its guard say coast, the car's own speed (the driver's integral
-   does not wind up; :meth:`agents.planner.Planner.coast`);
+7. where the coast head and its guard say coast (the guard alone without the head,
+   ``without=("coast_head",)``), the car's own speed (the driver's integral does not wind up;
+   :meth:`agents.planner.Planner.coast`);
 8. written as the driver's target shift (``EnvCore.v_offset``; the trace, its band and the
    metrics keep the reference) on the decision steps (:class:`DecisionHold`); it takes effect
    from the driver's next demand and never at a standstill;
@@ -147,6 +148,9 @@ class PlannerTarget:
     path: str = str(COAST_DIR)
     coast: bool = True
     use_coast: bool = True  # False: the coast head is not used (the ablation ``without=("coast",)``)
+    # False: the head's verdict is taken as yes, so the coast guard alone decides where the car
+    # coasts (the ablation ``without=("coast_head",)``)
+    coast_head: bool = True
     guard: bool = True  # False: the shift is not limited (the ablation ``without=("guard",)``)
 
     def load(self) -> Planner:
@@ -336,15 +340,17 @@ def _plan_yaw_grip(scale: float, hold: int, distance_gain: float) -> PolicySpec:
 PRESETS = {"speed": _speed, "plan+yaw-grip": _plan_yaw_grip}
 MODES = tuple(PRESETS)
 #: the hand-made parts a spec can be trained and judged without (issue 24's ablation): the
-#: planner's guard and coast head, the distance keeper (and its observation), the keeper's
-#: corridor, the turn hold, the grip floor and the yaw-gain output
-PARTS = ("guard", "coast", "keeper", "corridor", "turn_hold", "grip_floor", "yaw_gain")
+#: planner's guard and coast head (``coast``: no coasting at all; ``coast_head``: the head's
+#: verdict taken as yes, the coast guard alone deciding), the distance keeper (and its
+#: observation), the keeper's corridor, the turn hold, the grip floor and the yaw-gain output
+PARTS = ("guard", "coast", "coast_head", "keeper", "corridor", "turn_hold", "grip_floor", "yaw_gain")
 
 
 def _has(spec: PolicySpec, part: str) -> bool:
     t = spec.target
     return {"guard": isinstance(t, PlannerTarget) and t.guard,
             "coast": isinstance(t, PlannerTarget) and t.use_coast,
+            "coast_head": isinstance(t, PlannerTarget) and t.use_coast and t.coast_head,
             "keeper": spec.keeper is not None,
             "corridor": spec.keeper is not None and spec.keeper.corridor is not None,
             "turn_hold": spec.turn_hold is not None,
@@ -364,8 +370,9 @@ def without(spec: PolicySpec, parts: tuple[str, ...] | list[str]) -> PolicySpec:
             raise ValueError(f"residual without = {part!r}: not a part of {spec.name!r}; allowed: "
                              f"{', '.join(have)}")
         t = spec.target
-        if part in ("guard", "coast"):
-            spec = replace(spec, target=replace(t, **({"guard": False} if part == "guard" else {"use_coast": False})))
+        if part in ("guard", "coast", "coast_head"):
+            flag = {"guard": "guard", "coast": "use_coast", "coast_head": "coast_head"}[part]
+            spec = replace(spec, target=replace(t, **{flag: False}))
         elif part == "keeper":
             spec = replace(spec, keeper=None)
         elif part == "corridor":
@@ -564,8 +571,8 @@ class Residual:
             shift = np.where(s.turn_hold.turning(obs), held, shift)
         if s.grip_floor is not None:
             shift = np.where(s.grip_floor.near(obs), limit(obs, s.grip_floor.floor(shift)), shift)
-        coast = self.planner.coast(obs, shift) if self.planner is not None and self.planner.has_coast \
-            and s.target.use_coast else None
+        coast = self.planner.coast(obs, shift, head=s.target.coast_head) if self.planner is not None \
+            and self.planner.has_coast and s.target.use_coast else None
         if coast is not None and np.any(coast):
             # a coasting car's target is its own speed: the driver's error and integral stay
             # at 0 (no wind-up for the demand after the coast)

@@ -92,6 +92,18 @@ def rows_for(cycle: str | None, horizons: list[float]) -> list[dict]:
     m, wall = _drive(env, lambda o: res.act(o, np.array([0.0, YAW])))
     out.append({"agent": "constant (0, 0)", "metrics": m, "at_bound": float("nan"), "run_s": wall})
 
+    # what a coast decision of its own is worth at the two constant ends: never (the structure
+    # without its coast head) and wherever the coast guard holds (the head's verdict always yes)
+    env = make_env(ENV, kw)
+    res = Residual(env.unwrapped, spec=without(spec, ["coast"]))
+    m, wall = _drive(env, lambda o: res.act(o, np.array([0.0, YAW])))
+    out.append({"agent": "constant (0, 0), never coast", "metrics": m, "at_bound": float("nan"), "run_s": wall})
+    env = make_env(ENV, kw)
+    res = Residual(env.unwrapped, spec=without(spec, ["coast_head"]))
+    m, wall = _drive(env, lambda o: res.act(o, np.array([0.0, YAW])))
+    out.append({"agent": "constant (0, 0), coast at the guard", "metrics": m, "at_bound": float("nan"),
+                "run_s": wall})
+
     for h in horizons:
         for label, sp, own_coast in (("teacher", spec, False), ("teacher+coast", without(spec, ["coast"]), True)):
             env = make_env(ENV, kw)

@@ -387,8 +387,8 @@ def test_a_preset_without_a_part_lacks_that_part_only():
     assert have == list(R.PARTS)
     for part in R.PARTS:
         spec = R.preset("plan+yaw-grip", 0.5, distance_gain=0.005, without_parts=[part])
-        assert [p for p in R.PARTS if R._has(spec, p)] == [p for p in R.PARTS if p != part
-                                                            and not (part == "keeper" and p == "corridor")]
+        gone = {"keeper": ("corridor",), "coast": ("coast_head",)}.get(part, ())  # parts of the part
+        assert [p for p in R.PARTS if R._has(spec, p)] == [p for p in R.PARTS if p != part and p not in gone]
         assert spec.name == f"plan+yaw-grip without {part}"
     assert R.preset("plan+yaw-grip", 0.5, without_parts=["yaw_gain"]).action_size == 1
     assert R.preset("plan+yaw-grip", 0.5, without_parts=["keeper"]).extra_obs == 1  # the offset, no distance
@@ -427,3 +427,30 @@ def test_without_the_guard_or_the_coast_head_the_target_is_unlimited_or_never_co
         coasts.append(n)
     env.close()
     assert coasts[0] > 0 and coasts[1] == 0
+
+
+def test_without_the_coast_head_the_coast_guard_alone_decides():
+    """``without=("coast_head",)``: the head's verdict is taken as yes, so the car coasts
+    wherever the head and the guard would have it coast, and where the guard alone allows it;
+    never where the guard forbids it (a turn, a standstill, a plan that asks for more speed)."""
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents import residual as R
+
+    env = gym.make("otd_gym/EVCycle-v0", preview=True)
+    res = R.Residual(env.unwrapped, 0.5, "plan+yaw-grip", distance_gain=0.005, without_parts=("coast_head",))
+    assert res.spec.target.use_coast and not res.spec.target.coast_head
+    o, _ = env.reset(seed=0)
+    obs = []
+    for _ in range(3000):
+        obs.append(o)
+        o, *_ = env.step(res.act(o, np.zeros(2)))
+    env.close()
+    obs = np.array(obs)
+    target = np.zeros(len(obs))
+    with_head = res.planner.coast(obs, target)
+    guard_only = res.planner.coast(obs, target, head=False)
+    assert np.all(guard_only[with_head])  # every coast of the head's is one of the guard's
+    assert guard_only.sum() > with_head.sum() > 0
+    np.testing.assert_array_equal(res.planner.coast(obs, target + 1.0, head=False), False)  # the plan asks for more

@@ -52,7 +52,8 @@ def test_thirteen_committed_specialist_runs_and_the_generalists():
     from agents.residual import PARTS
 
     abl = sorted(d.name for d in (generalist / "ablations").iterdir() if (d / "model.zip").is_file())
-    assert abl == sorted([f"sac_fast16-seed{k}" for k in range(3)] + [f"sac_fast16_no-{p}-seed0" for p in PARTS]
+    assert abl == sorted([f"sac_fast16-seed{k}" for k in range(3)]
+                         + [f"sac_fast16_no-{p}-seed0" for p in PARTS if p != "coast_head"]
                          + [f"sac_fast16_no-turn_hold-seed{k}" for k in (1, 2)]
                          + [f"sac_no-turn_hold-seed{k}" for k in range(3)])
     assert (generalist / "ablations" / "JUDGE.md").is_file()
