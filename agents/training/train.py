@@ -189,7 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="what the residual corrects (see agents/residual.py)")
     p.add_argument("--residual-without", nargs="+", default=None, metavar="PART",
                    help="train the residual without these hand-made parts (the ablation; agents.residual.PARTS: "
-                        "guard, coast, keeper, corridor, turn_hold, grip_floor, yaw_gain)")
+                        "guard, coast, coast_head, keeper, corridor, turn_hold, grip_floor, yaw_gain)")
     p.add_argument("--hyperparams", nargs="+", action="extend", default=None, metavar="K=V")
     p.add_argument("--conf-file", type=Path, default=None,
                    help="hyperparameter file (default agents/hyperparams/ALGO.yml)")
