@@ -14,6 +14,10 @@ the coast head. For each cycle and horizon one deterministic episode (seed 0,
 
 - ``constant (0, 0)``: the speed output at 0 and the yaw gain at its middle, the best constant
   of this structure on whole NEDC in ``agents/trained/generalist/JUDGE.md``;
+- ``constant (0, 0), never coast`` and ``constant (0, 0), coast at the guard``: the same constant
+  without the coast head's coasting (``without=("coast",)``) and with the head's verdict taken as
+  yes, the coast guard alone deciding (``without=("coast_head",)``): the two constant ends of a
+  coast decision;
 - ``teacher (preview H s)``: the speed output chosen each control step so that the structure's
   target shift before its guard is the preview ``dp``'s own (``baselines.dp.DP.target_shift``:
   its plan's speed and the driver's integral state), clipped to the output's range; the yaw
