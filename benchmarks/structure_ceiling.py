@@ -4,13 +4,13 @@ with the output held at its best constant.
 
 Run from the repository root::
 
-    python benchmarks/structure_ceiling.py [--cycles nedc,wltc] [--horizons 10,20] [--json OUT]
+    python benchmarks/structure_ceiling.py [--cycles nedc,wltc] [--horizons 10,20,40] [--json OUT]
 
 The structure is the residual preset ``plan+yaw-grip`` as the reported recipe builds it (scale
 0.5 m/s, distance keeper 0.005 1/s, the committed coast planner): the distilled planner's target,
 the policy's shift of it, the keeper and corridor, the guard, the turn hold, the grip floor and
 the coast head. For each cycle and horizon one deterministic episode (seed 0,
-``otd_gym/EVCycle-v0`` with the look-ahead, mu 0.8, regen on) is driven three ways:
+``otd_gym/EVCycle-v0`` with the look-ahead, mu 0.8, regen on) is driven these ways:
 
 - ``constant (0, 0)``: the speed output at 0 and the yaw gain at its middle, the best constant
   of this structure on whole NEDC in ``agents/trained/generalist/JUDGE.md``;
@@ -91,22 +91,15 @@ def rows_for(cycle: str | None, horizons: list[float]) -> list[dict]:
     spec = preset("plan+yaw-grip", 0.5, distance_gain=0.005)
     out = []
 
-    env = make_env(ENV, kw)
-    res = Residual(env.unwrapped, spec=spec)
-    m, wall = _drive(env, lambda o: res.act(o, np.array([0.0, YAW])))
-    out.append({"agent": "constant (0, 0)", "metrics": m, "at_bound": float("nan"), "run_s": wall})
-
-    # what a coast decision of its own is worth at the two constant ends: never (the structure
-    # without its coast head) and wherever the coast guard holds (the head's verdict always yes)
-    env = make_env(ENV, kw)
-    res = Residual(env.unwrapped, spec=without(spec, ["coast"]))
-    m, wall = _drive(env, lambda o: res.act(o, np.array([0.0, YAW])))
-    out.append({"agent": "constant (0, 0), never coast", "metrics": m, "at_bound": float("nan"), "run_s": wall})
-    env = make_env(ENV, kw)
-    res = Residual(env.unwrapped, spec=without(spec, ["coast_head"]))
-    m, wall = _drive(env, lambda o: res.act(o, np.array([0.0, YAW])))
-    out.append({"agent": "constant (0, 0), coast at the guard", "metrics": m, "at_bound": float("nan"),
-                "run_s": wall})
+    # the constant, and what a coast decision of its own is worth at its two constant ends: never
+    # (the structure without its coast head) and wherever the coast guard holds (the head's
+    # verdict always yes)
+    for label, sp in (("constant (0, 0)", spec), ("constant (0, 0), never coast", without(spec, ["coast"])),
+                      ("constant (0, 0), coast at the guard", without(spec, ["coast_head"]))):
+        env = make_env(ENV, kw)
+        res = Residual(env.unwrapped, spec=sp)
+        m, wall = _drive(env, lambda o, res=res: res.act(o, np.array([0.0, YAW])))
+        out.append({"agent": label, "metrics": m, "at_bound": float("nan"), "run_s": wall})
 
     for h in horizons:
         for label, sp, own_coast in (("teacher", spec, False), ("teacher+coast", without(spec, ["coast"]), True)):
@@ -126,7 +119,7 @@ def rows_for(cycle: str | None, horizons: list[float]) -> list[dict]:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--cycles", default="nedc,wltc")
-    p.add_argument("--horizons", default="10,20")
+    p.add_argument("--horizons", default="10,20,40")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args(argv)
     from otd_gym.scenarios.cycles import load_cycle
