@@ -24,9 +24,11 @@ whatever the learner did) share these cells. The seeds' own outputs are recorded
 share of steps at which each output is within 0.05 of a bound of the box (:func:`bound_share`).
 
 The ablation of the hand-made parts (issue 24 item 5): a recipe trained without some of its
-parts (``train.py --residual-without PART``, :func:`ablated_parts`) runs no constants; its
-seeds stand in an ablation section beside the seeds of the whole recipe (the one of the same
-structure with every part in).
+parts (``train.py --residual-without PART``, :func:`ablated_parts`) runs the constants of its
+own structure (the parts taken out) at the corners and the centre of its box on the rows of
+the ablation section (:data:`ABLATION_ROWS`) only; its seeds and that best constant stand in
+an ablation section beside the seeds of the whole recipe (the one of the same structure with
+every part in).
 
 It then checks the issue's floors for each seed and writes ``JUDGE.md`` and
 ``judge.json`` into ``--runs`` (after every cell, so that a stopped run resumes with
@@ -80,6 +82,8 @@ TRACE_ROWS = ("nedc", "cycle_", "shared_", "route_")  # rows with a speed trace
 #: constants of the action box run there on a grid, elsewhere at the corners and the centre
 FLOOR_ROWS = ("nedc", "shared_wltc_3b", LANE_CHANGE)
 CYCLE_FLOOR_ROWS = ("nedc", "shared_wltc_3b")
+#: the rows of the ablation section, where an ablated structure's constants run (corners and centre)
+ABLATION_ROWS = (*FLOOR_ROWS, *ROUTE_ROWS)
 GRID = 5  # points per axis of the constants' grid on the floor rows
 GRID_MAX_OUTPUTS = 2  # the grid only for recipes with at most this many outputs
 BOUND_TOL = 0.05  # an output within this of a bound of its box "sits at the bound"
@@ -408,13 +412,25 @@ def _fig(row: str, m: dict[str, Any] | None) -> str:
 
 def _ablation_rows(res: dict[str, dict[str, Any]], policies: dict[str, str],
                    ablations: dict[str, tuple[tuple[str, ...], str | None]], verdicts: dict[str, list[dict[str, Any]]],
-                   trace_km: dict[str, float]) -> list[str]:
+                   trace_km: dict[str, float], best: dict[str, dict[str, Any]] | None = None,
+                   same: dict[str, list[str]] | None = None) -> list[str]:
     """JUDGE.md's ablation section (issue 24 item 5): each recipe trained without some of its
-    hand-made parts, seed by seed, beside the seeds of the whole recipe."""
+    hand-made parts, seed by seed, and the best constant of its own structure (``best``: row ->
+    recipe -> its metrics, with ``constant``), beside the seeds of the whole recipe."""
+    best, same = best or {}, same or {}
+
     def cell(row: str, name: str, kind: str) -> str:
+        if name.endswith(CONST_LABEL):
+            m = best.get(row, {}).get(name[: -len(CONST_LABEL) - 1])
+            if m is None:
+                return "–"
+            return cell_of(row, m, kind) + f" {m['constant']}"
         m = res.get(row, {}).get(name)
         if m is None:
             return "–"
+        return cell_of(row, m, kind)
+
+    def cell_of(row: str, m: dict[str, Any], kind: str) -> str:
         dag = " †" if m.get("terminated") else ""
         if kind == "cycle":
             d = (f", {100 * (_num(m, 'distance_km') / trace_km[row] - 1):+.2f} %" if row in trace_km else "")
@@ -425,6 +441,8 @@ def _ablation_rows(res: dict[str, dict[str, Any]], policies: dict[str, str],
                 f"{_num(m, 'max_abs_sideslip_rad'):.4f}" + dag)
 
     def lost(name: str) -> str:
+        if name.endswith(CONST_LABEL):
+            return "best of the corners and the centre"
         v = [x for x in verdicts.get(name, []) if x["floor"] == "1 control and trace"]
         bad = [x["row"] for x in v if not x["ok"]]
         return f"{len(v) - len(bad)}/{len(v)}" + (f" ({', '.join(bad)})" if bad else "")
@@ -432,14 +450,21 @@ def _ablation_rows(res: dict[str, dict[str, Any]], policies: dict[str, str],
     md = ["", "## Ablations: the recipe trained without a hand-made part", "",
           "Each ablation is the recipe trained with the same command plus `--residual-without PART` and judged "
           "on the same rows; beside it the whole recipe's seeds. Rows kept: control and trace kept where otd keeps "
-          "them (floor 1). Cycles: Wh/km, distance against the trace's; routes: Wh/km / yaw-rate RMSE [rad/s]; "
-          "lane change μ 0.55: energy_kJ_ke [kJ] / yaw-rate RMSE [rad/s] / peak sideslip [rad].", "",
+          "them (floor 1). Beside each ablation's seeds, the best constant of its own structure (the part taken "
+          f"out too; `{CONST_LABEL}`, per row by the row's own criterion, among the corners and the centre of its "
+          "box; the constant after the figures). Cycles: Wh/km, distance against the trace's; routes: Wh/km / "
+          "yaw-rate RMSE [rad/s]; lane change μ 0.55: energy_kJ_ke [kJ] / yaw-rate RMSE [rad/s] / peak sideslip "
+          "[rad].", "",
           "| policy | without | rows kept | whole NEDC | whole WLTC 3b | lane change μ 0.55 | route urban | "
           "route rural | route motorway |", "|---|---|---|---|---|---|---|---|---|"]
     done: set[str] = set()
     for recipe, (parts, base) in ablations.items():
         names = ([] if base is None or base in done else [p for p in policies if recipe_of(p) == base]) + \
             [p for p in policies if recipe_of(p) == recipe]
+        # the structure's constant once, after the first of its recipes (they share the cells)
+        if not done & set(same.get(recipe, [recipe])) and any(recipe in b for b in best.values()):
+            names.append(f"{recipe} {CONST_LABEL}")
+        done.add(recipe)
         if base is not None:
             done.add(base)
         for name in names:
@@ -567,7 +592,7 @@ def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str,
             md.append(f"| {row} | " + " | ".join(_share_cell((runs.get(s) or {}).get("bound_share"))
                                                 for s in seeds) + " |")
     if ablations:
-        md += _ablation_rows(res, policies, ablations, verdicts, trace_km)
+        md += _ablation_rows(res, policies, ablations, verdicts, trace_km, best, same)
     labels = [*baselines, *(f"{r} {CONST_LABEL}" for r in recipes if r not in ablations), *policies]
     md += ["", "## Every row", "", "Energy [kJ] / Wh/km (cycles and roads) or energy_kJ_ke [kJ] (manoeuvres: "
            "`ke` plus the kinetic energy short of the trace's end speed) / yaw-rate RMSE [rad/s] / trace valid "
@@ -728,12 +753,13 @@ def main(argv: list[str] | None = None) -> int:
                 jobs.append(("dp", row, label, "dp", horizon))
         for members in groups.values():
             recipe = members[0]
-            if recipe in ablations:
+            ablated = recipe in ablations  # its constants on the ablation rows only, no grid
+            if ablated and row not in ABLATION_ROWS:
                 continue
             zip_path, low, high = recipes[recipe]
             got = [old_consts.get(row, {}).get(r, {}) for r in members]
             redo = "constants" in again or any(r in again for r in members)
-            for c in constant_set(low, high, is_floor_row(row)):
+            for c in constant_set(low, high, is_floor_row(row) and not ablated):
                 k = constant_key(c)
                 cell = next((g[k] for g in got if k in g), None)
                 if cell is not None and not redo:

@@ -258,14 +258,21 @@ def test_recipes_of_one_structure_share_their_constants(tmp_path, monkeypatch):
     assert J.structure_of(runs / "fast-seed0" / "model.zip") != J.structure_of(runs / "keep-seed0" / "model.zip")
 
 
-def test_an_ablation_runs_no_constants_and_stands_beside_its_whole_recipe(tmp_path, monkeypatch):
+def test_an_ablation_runs_its_own_constants_on_the_ablation_rows_only(tmp_path, monkeypatch):
+    """An ablated structure's constants: the corners and the centre on the ablation section's
+    rows (no grid there), none elsewhere; its best stands beside its seeds, and floor 4 judges
+    the ablation's seeds against it."""
     ran: list[tuple] = []
 
     def fake(job):
         ran.append(job)
-        return {"energy_kJ": 21.0, "energy_kJ_ke": 25.5, "wh_per_km": 101.0, "yaw_rate_rmse": 0.006,
+        base = {"energy_kJ": 21.0, "energy_kJ_ke": 25.5, "wh_per_km": 101.0, "yaw_rate_rmse": 0.006,
                 "trace_valid": True, "terminated": job[2] == "nocorr-seed0", "distance_km": 11.0,
                 "speed_rmse_kmh": 0.5, "max_abs_sideslip_rad": 0.01}
+        if job[0] == "const":
+            a0, a1 = job[4]
+            base.update(energy_kJ_ke=25.0 + a0, yaw_rate_rmse=0.01 - 0.002 * a1 + (0.001 if job[2] == "nocorr" else 0))
+        return base
 
     monkeypatch.setattr(J, "_do", fake)
     runs = _runs(tmp_path, seeds=(0,))
@@ -276,13 +283,23 @@ def test_an_ablation_runs_no_constants_and_stands_beside_its_whole_recipe(tmp_pa
     (d / "model.zip").write_bytes(b"")
     assert J.ablated_parts(d / "model.zip") == ("corridor",)
     assert J.structure_of(d / "model.zip", whole=True) == J.structure_of(runs / "sac_gripnoke-seed0" / "model.zip")
-    assert J.main(["--runs", str(runs), "--agents", "otd", "--only", "lane_change_mu055"]) == 0
-    assert {j[2] for j in ran if j[0] == "const"} == {"sac_gripnoke"}
+    assert J.main(["--runs", str(runs), "--agents", "otd", "--only", "lane_change_mu055,lane_change_mu08"]) == 0
+    const = [j for j in ran if j[0] == "const"]
+    mine = {(j[1], j[4]) for j in const if j[2] == "nocorr"}
+    assert mine == {("lane_change_mu055", c) for c in CORNERS_CENTRE}  # not on lane_change_mu08, no grid
+    assert len([j for j in const if j[2] == "sac_gripnoke"]) == 25 + len(CORNERS_CENTRE)
     md = (runs / "JUDGE.md").read_text()
     section = md.split("## Ablations")[1].split("##")[0]
-    lines = [ln for ln in section.splitlines() if ln.startswith("| sac_gripnoke-seed0") or ln.startswith("| nocorr")]
-    assert len(lines) == 2 and "| nocorr-seed0 | corridor | 0/1 (lane_change_mu055) |" in lines[1]
-    assert "nocorr constant (no learning)" not in md
+    lines = [ln for ln in section.splitlines() if ln.startswith(("| sac_gripnoke-seed0", "| nocorr"))]
+    assert len(lines) == 3 and "| nocorr-seed0 | corridor | 0/2 (lane_change_mu055, lane_change_mu08) |" in lines[1]
+    # the lowest yaw RMSE with energy_kJ_ke <= otd's 25.5: a0 = -1 (ke 24), a1 = 1
+    assert lines[2].startswith("| nocorr constant (no learning) | corridor |") and "(-1,1)" in lines[2]
+    assert "0.00900" in lines[2]  # its own structure's figure, not the whole recipe's 0.008
+    data = json.loads((runs / "judge.json").read_text())
+    assert data["best_constants"]["lane_change_mu055"]["nocorr"]["best"] == "(-1,1)"
+    f4 = [x for x in data["floors"]["nocorr-seed0"] if x["floor"] == "4 beats the best constant"]
+    assert [x["row"] for x in f4] == ["lane_change_mu055"] and "0.00900" in f4[0]["detail"]
+    assert "## nocorr: constant" not in md  # no full constants section for an ablation
 
 
 def test_the_judge_end_to_end_on_one_cheap_row(tmp_path):
