@@ -4,8 +4,9 @@
         [--only ROWS] [--reuse JSON [--rerun AGENTS] [--skip-missing]] [--jobs N]
 
 Every run folder ``<recipe>-seed<k>`` under ``--runs`` (a policy trained on
-``otd_gym/EVMixture-v0``; the committed ones are the reported recipe's seeds,
-``sac_gripnoke-seed0/1/2``, and ``docs/experiments.md`` lists the recipes tried before it)
+``otd_gym/EVMixture-v0``; the committed ones are the seeds of the reported recipes, SAC's
+``sac_gripnoke-seed0/1/2`` and PPO's ``ppo_gripnoke-seed0/1/2`` on one structure, and
+``docs/experiments.md`` lists the recipes tried before them)
 and the baselines drive, one deterministic episode each (seed 0, the same env for every
 agent, the look-ahead option on for all so that every agent sees the same observation):
 
@@ -543,7 +544,8 @@ def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str,
                "`agents/trained/generalist/planner-coast` (all four motors idle where the dp would coast and the "
                "coast guard holds); mode `plan+yaw-grip`, the reported generalist's, learns on top of it."]
     if runs_dir.resolve() == DEFAULT_RUNS.resolve():
-        md += ["", "These are the seeds of the reported recipe; the recipes tried before it, their headline "
+        md += ["", "These are the seeds of the reported recipes (SAC and PPO on one structure, `python train.py "
+               "--algo ALGO --env otd_gym/EVMixture-v0 --seed K`); the recipes tried before them, their headline "
                "figures and the commit that holds their runs are in `docs/experiments.md`."]
     md += ["", "## Floors", "", "Floor 4 compares each seed with the best constant of its own structure "
            "(next section) on the rows where that constant has run.", "",

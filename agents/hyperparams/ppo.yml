@@ -49,6 +49,28 @@ otd_gym/EVCycle-v0:
   callback:
     - agents.training.callbacks.EvalVsOTD: {eval_freq: 50000}
 
-# No otd_gym/EVMixture-v0 entry: no PPO generalist is reported (the reported one is SAC, in
-# sac.yml). The PPO recipes tried on the mixture, their figures and the commit that holds their
-# runs are in docs/experiments.md.
+otd_gym/EVMixture-v0:
+  # the PPO generalist (docs/generalist.md; agents/trained/generalist/ppo_gripnoke-seed0/1/2): the
+  # SAC generalist's env and structure (sac.yml's entry: the look-ahead, a 3x sideslip weight, the
+  # residual on OTD in mode plan+yaw-grip with the distance keeper at 0.005 1/s, no kinetic-energy
+  # shaping), learnt by PPO in three times the steps in half the time.
+  # `python train.py --algo ppo --env otd_gym/EVMixture-v0 --seed K` trains exactly it
+  n_envs: 8
+  n_timesteps: 6000000
+  env_kwargs: {preview: true, w_sideslip: 3.0}
+  env_wrapper:
+    - agents.wrappers.ResidualOnOTD: {scale: 0.5, mode: plan+yaw-grip, distance_gain: 0.005}
+  policy: MlpPolicy
+  n_steps: 512
+  batch_size: 512
+  n_epochs: 5
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: 0.0003
+  ent_coef: 0.0
+  clip_range: 0.2
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(net_arch=[128, 128], log_std_init=-2.0)"
+  normalize: {norm_obs: true, norm_reward: true}
+  callback:
+    - agents.training.callbacks.EvalVsOTD: {eval_freq: 1000000}

@@ -1,6 +1,7 @@
 """The recipe files hold the reported recipes: ``python train.py --algo sac --env
 otd_gym/EVMixture-v0 --seed K`` resolves to exactly the configuration of the committed
-generalist ``sac_gripnoke-seedK`` (in process, nothing trained), and ``python -m
+generalist ``sac_gripnoke-seedK`` and its ``--algo ppo`` twin ``ppo_gripnoke-seedK`` (in
+process, nothing trained), and ``python -m
 rl_zoo3.train`` reads the same entry (a tiny budget, slow)."""
 
 from __future__ import annotations
@@ -56,9 +57,16 @@ def test_train_py_on_the_mixture_trains_the_committed_generalist(monkeypatch, tm
     assert cfg.residual_mode == "plan+yaw-grip" and cfg.ke_shaping is False
 
 
-def test_no_ppo_mixture_entry_as_no_ppo_generalist_is_reported():
-    with pytest.raises(ValueError, match="no entry for 'otd_gym/EVMixture-v0'"):
-        load_recipe(HYPER / "ppo.yml", MIXTURE)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_ppo_entry_on_the_mixture_trains_the_committed_ppo_generalist(monkeypatch, tmp_path, seed):
+    committed = RunConfig.load(GENERALIST / f"ppo_gripnoke-seed{seed}")
+    cfg = resolved(monkeypatch, tmp_path, "--algo", "ppo", "--env", MIXTURE, "--seed", str(seed))
+    assert committed.recipe_differences(cfg) == []
+    assert recipe(cfg) == recipe(committed)
+    # the SAC generalist's env and structure, another learner
+    sac = RunConfig.load(GENERALIST / f"sac_gripnoke-seed{seed}")
+    assert cfg.residual_spec == sac.residual_spec and cfg.env_kwargs == sac.env_kwargs and cfg.ke_shaping is False
+    assert cfg.algo == "ppo" and committed.algo == "ppo"
 
 
 @pytest.mark.slow

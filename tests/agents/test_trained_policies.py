@@ -38,14 +38,15 @@ def _id(d: Path) -> str:
 
 def test_thirteen_committed_specialist_runs_and_the_generalists():
     """The reported runs and nothing else: the 13 specialists, every seed of the reported
-    generalist recipe, the two planners it drives with and the ablation of its parts
+    generalist recipes (SAC and PPO on one structure), the two planners it drives with and the ablation of its parts
     (docs/experiments.md lists the recipes that left the tree)."""
     assert len([d for d in RUNS if d.parent.name in HEADLINE]) == 13, [_id(d) for d in RUNS]
     assert {d.parent.name for d in RUNS} <= {*HEADLINE, "generalist"}
-    assert [d.name for d in RUNS if d.parent.name == "generalist"] == [f"sac_gripnoke-seed{k}" for k in range(3)]
+    seeds = [f"{algo}_gripnoke-seed{k}" for algo in ("ppo", "sac") for k in range(3)]
+    assert [d.name for d in RUNS if d.parent.name == "generalist"] == seeds
     generalist = TRAINED / "generalist"
-    assert sorted(d.name for d in generalist.iterdir() if d.is_dir()) == [
-        "ablations", "planner", "planner-coast", "sac_gripnoke-seed0", "sac_gripnoke-seed1", "sac_gripnoke-seed2"]
+    assert sorted(d.name for d in generalist.iterdir() if d.is_dir()) == ["ablations", "planner", "planner-coast",
+                                                                          *seeds]
     # the ablation of the recipe's hand-made parts (docs/generalist.md): the whole recipe's seeds
     # and one run per part (three without the turn hold), each judged there, and three seeds of the
     # reported recipe's own settings without the turn hold and three without the coast head
@@ -70,7 +71,7 @@ def test_thirteen_committed_specialist_runs_and_the_generalists():
 # energy. The tolerances are twice that and over 30x the measured drift (docs/reproducing.md);
 # a lock-file install (requirements-lock.txt) reproduces the figures to the bit.
 REL_TOL = {
-    "energy_kJ": 0.01, "wh_per_km": 0.01, "distance_km": 1e-3, "speed_rmse_kmh": 0.02,
+    "energy_kJ": 0.01, "energy_kJ_ke": 0.01, "wh_per_km": 0.01, "distance_km": 1e-3, "speed_rmse_kmh": 0.02,
     "yaw_rate_rmse": 0.02, "max_abs_sideslip_rad": 0.02, "path_rmse_m": 0.02,
     "max_abs_lateral_accel_mps2": 0.02, "rmsse_kmh": 0.02,
 }
