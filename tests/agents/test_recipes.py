@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from agents.run_config import RunConfig
-from agents.training.train import HYPER, load_recipe
+from agents.training.train import HYPER
 
 ROOT = Path(__file__).resolve().parents[2]
 MIXTURE = "otd_gym/EVMixture-v0"
