@@ -414,17 +414,20 @@ def _fig(row: str, m: dict[str, Any] | None) -> str:
 def _ablation_rows(res: dict[str, dict[str, Any]], policies: dict[str, str],
                    ablations: dict[str, tuple[tuple[str, ...], str | None]], verdicts: dict[str, list[dict[str, Any]]],
                    trace_km: dict[str, float], best: dict[str, dict[str, Any]] | None = None,
-                   same: dict[str, list[str]] | None = None) -> list[str]:
+                   same: dict[str, list[str]] | None = None,
+                   choice: dict[str, dict[str, Any]] | None = None) -> list[str]:
     """JUDGE.md's ablation section (issue 24 item 5): each recipe trained without some of its
     hand-made parts, seed by seed, and the best constant of its own structure (``best``: row ->
-    recipe -> its metrics, with ``constant``), beside the seeds of the whole recipe."""
-    best, same = best or {}, same or {}
+    recipe -> its metrics, with ``constant``; ``choice``: row -> recipe -> :func:`best_constant`),
+    beside the seeds of the whole recipe."""
+    best, same, choice = best or {}, same or {}, choice or {}
 
     def cell(row: str, name: str, kind: str) -> str:
         if name.endswith(CONST_LABEL):
-            m = best.get(row, {}).get(name[: -len(CONST_LABEL) - 1])
+            recipe = name[: -len(CONST_LABEL) - 1]
+            m = best.get(row, {}).get(recipe)
             if m is None:
-                return "–"
+                return "none qualifies" if recipe in choice.get(row, {}) else "–"
             return cell_of(row, m, kind) + f" {m['constant']}"
         m = res.get(row, {}).get(name)
         if m is None:
@@ -463,7 +466,7 @@ def _ablation_rows(res: dict[str, dict[str, Any]], policies: dict[str, str],
         names = ([] if base is None or base in done else [p for p in policies if recipe_of(p) == base]) + \
             [p for p in policies if recipe_of(p) == recipe]
         # the structure's constant once, after the first of its recipes (they share the cells)
-        if not done & set(same.get(recipe, [recipe])) and any(recipe in b for b in best.values()):
+        if not done & set(same.get(recipe, [recipe])) and any(recipe in c for c in choice.values()):
             names.append(f"{recipe} {CONST_LABEL}")
         done.add(recipe)
         if base is not None:
@@ -594,7 +597,7 @@ def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str,
             md.append(f"| {row} | " + " | ".join(_share_cell((runs.get(s) or {}).get("bound_share"))
                                                 for s in seeds) + " |")
     if ablations:
-        md += _ablation_rows(res, policies, ablations, verdicts, trace_km, best, same)
+        md += _ablation_rows(res, policies, ablations, verdicts, trace_km, best, same, choice)
     labels = [*baselines, *(f"{r} {CONST_LABEL}" for r in recipes if r not in ablations), *policies]
     md += ["", "## Every row", "", "Energy [kJ] / Wh/km (cycles and roads) or energy_kJ_ke [kJ] (manoeuvres: "
            "`ke` plus the kinetic energy short of the trace's end speed) / yaw-rate RMSE [rad/s] / trace valid "
