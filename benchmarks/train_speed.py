@@ -17,7 +17,9 @@ evaluation and saves are skipped. The recipes (the yml entries), named by algo a
 * ``sac-mixture``: the SAC generalist, ``otd_gym/EVMixture-v0``. Its settings are spelt out
   on the command line (look-ahead, sideslip weight, residual mode plan+yaw-grip, distance
   keeper, no kinetic-energy shaping), so that the same command trains the same recipe in a
-  tree from before they were the yml's entry (``--base``).
+  tree from before they were the yml's entry (``--base``);
+* ``ppo-mixture``: the PPO generalist, the ``otd_gym/EVMixture-v0`` entry of ``ppo.yml`` (a tree
+  from before that entry has none: its row there is an error).
 
 The time split comes from timing hooks, exclusive (a part nested in another is counted
 once, in the inner one), wrapped around: the vector env's ``step``/``reset`` (the compiled
@@ -68,6 +70,7 @@ MIXTURE_ARGS = ["--algo", "sac", "--env", "otd_gym/EVMixture-v0", "--env-kwargs"
                 "--hyperparams", "distance_gain=0.005", "ke_shaping=false"]
 RECIPES = {
     "sac-mixture": MIXTURE_ARGS,
+    "ppo-mixture": ["--algo", "ppo", "--env", "otd_gym/EVMixture-v0"],
     "sac-lane": ["--algo", "sac", "--env", "otd_gym/EVLaneChange-v0"],
     "ppo-lane": ["--algo", "ppo", "--env", "otd_gym/EVLaneChange-v0"],
     "sac-cycle": ["--algo", "sac", "--env", "otd_gym/EVCycle-v0"],
