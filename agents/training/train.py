@@ -33,7 +33,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from agents.run_config import BACKENDS, RESIDUAL_MODES
+from agents.run_config import BACKENDS, RESIDUAL_MODES, RESIDUAL_PARTS
 from otd_gym.__main__ import OneLineParser  # the command lines' one parser: errors in one line
 
 ROOT = Path(__file__).resolve().parents[2]  # the checkout: default run directories go to ROOT/runs
@@ -189,7 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="what the residual corrects (see agents/residual.py)")
     p.add_argument("--residual-without", nargs="+", default=None, metavar="PART",
                    help="train the residual without these hand-made parts (the ablation; agents.residual.PARTS: "
-                        "guard, coast, coast_head, keeper, corridor, turn_hold, grip_floor, yaw_gain)")
+                        f"{', '.join(RESIDUAL_PARTS)})")
     p.add_argument("--hyperparams", nargs="+", action="extend", default=None, metavar="K=V")
     p.add_argument("--conf-file", type=Path, default=None,
                    help="hyperparameter file (default agents/hyperparams/ALGO.yml)")

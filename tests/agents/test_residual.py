@@ -118,9 +118,10 @@ def test_grip_floor_is_on_from_its_share_of_the_friction_limit_and_floors_at_the
 def test_presets_are_the_committed_recipes_and_their_parts():
     from agents import residual as R
     from agents.planner import COAST_DIR, DISTANCE_GAIN
-    from agents.run_config import RESIDUAL_MODES
+    from agents.run_config import RESIDUAL_MODES, RESIDUAL_PARTS
 
     assert R.MODES == RESIDUAL_MODES == ("speed", "plan+yaw-grip")
+    assert R.PARTS == RESIDUAL_PARTS  # the command line's list is the residual's
     speed = R.preset("speed", 0.5, hold=10, distance_gain=0.02)
     assert speed == R.PolicySpec("speed", R.TraceTarget(0.5), (R.TargetShift(0.5),), R.DistanceKeeper(0.02),
                                  R.DecisionHold(10))
