@@ -26,7 +26,8 @@ part            what it does (each a small class below, with its rule and units)
 :meth:`Residual.act` applies them in one fixed order, every step, per car:
 
 1. ``s = TargetShift(a_0)`` [m/s] (0 without the output);
-2. plus the source's offset ``p`` [m/s] (the planner's; none for the trace);
+2. plus the source's offset ``p`` [m/s] (the planner's; none for the trace, or without the
+   planner's profile, ``without=("planner",)``);
 3. minus the keeper's pull ``g e`` (plus the corridor's) [m/s], ``e`` the distance driven
    minus the trace's so far [m];
 4. limited by the source (:meth:`TraceTarget.limit`: ``+-scale``; :meth:`PlannerTarget.limit`:
@@ -152,6 +153,9 @@ class PlannerTarget:
     # coasts (the ablation ``without=("coast_head",)``)
     coast_head: bool = True
     guard: bool = True  # False: the shift is not limited (the ablation ``without=("guard",)``)
+    # False: the planner's offset is neither added to the target nor observed; its guard and
+    # coast head (rules on the look-ahead) stay (the ablation ``without=("planner",)``)
+    profile: bool = True
 
     def load(self) -> Planner:
         """The planner, checked for the coast head ``coast`` demands."""
@@ -321,7 +325,8 @@ class PolicySpec:
     def extra_obs(self) -> int:
         """Entries the policy's observation has after the OTD action: the planner's offset
         (planner target), then the distance error / 10 m (an observed keeper)."""
-        return int(isinstance(self.target, PlannerTarget)) + int(self.keeper is not None and self.keeper.observed)
+        return int(isinstance(self.target, PlannerTarget) and self.target.profile) + int(
+            self.keeper is not None and self.keeper.observed)
 
 
 # -- the presets ---------------------------------------------------------------------------
@@ -340,15 +345,17 @@ def _plan_yaw_grip(scale: float, hold: int, distance_gain: float) -> PolicySpec:
 PRESETS = {"speed": _speed, "plan+yaw-grip": _plan_yaw_grip}
 MODES = tuple(PRESETS)
 #: the hand-made parts a spec can be trained and judged without (issue 24's ablation): the
-#: planner's guard and coast head (``coast``: no coasting at all; ``coast_head``: the head's
+#: distilled planner's speed profile (``planner``: its offset neither added nor observed), its
+#: guard and coast head (``coast``: no coasting at all; ``coast_head``: the head's
 #: verdict taken as yes, the coast guard alone deciding), the distance keeper (and its
 #: observation), the keeper's corridor, the turn hold, the grip floor and the yaw-gain output
-PARTS = ("guard", "coast", "coast_head", "keeper", "corridor", "turn_hold", "grip_floor", "yaw_gain")
+PARTS = ("planner", "guard", "coast", "coast_head", "keeper", "corridor", "turn_hold", "grip_floor", "yaw_gain")
 
 
 def _has(spec: PolicySpec, part: str) -> bool:
     t = spec.target
-    return {"guard": isinstance(t, PlannerTarget) and t.guard,
+    return {"planner": isinstance(t, PlannerTarget) and t.profile,
+            "guard": isinstance(t, PlannerTarget) and t.guard,
             "coast": isinstance(t, PlannerTarget) and t.use_coast,
             "coast_head": isinstance(t, PlannerTarget) and t.use_coast and t.coast_head,
             "keeper": spec.keeper is not None,
@@ -370,8 +377,8 @@ def without(spec: PolicySpec, parts: tuple[str, ...] | list[str]) -> PolicySpec:
             raise ValueError(f"residual without = {part!r}: not a part of {spec.name!r}; allowed: "
                              f"{', '.join(have)}")
         t = spec.target
-        if part in ("guard", "coast", "coast_head"):
-            flag = {"guard": "guard", "coast": "use_coast", "coast_head": "coast_head"}[part]
+        if part in ("planner", "guard", "coast", "coast_head"):
+            flag = {"planner": "profile", "guard": "guard", "coast": "use_coast", "coast_head": "coast_head"}[part]
             spec = replace(spec, target=replace(t, **{flag: False}))
         elif part == "keeper":
             spec = replace(spec, keeper=None)
@@ -547,7 +554,7 @@ class Residual:
         planner's offset (planner target) and the distance error / 10 m (an observed keeper;
         ``e`` [m] overrides it, for a last observation whose car has been reset already)."""
         x = augment(obs, self.otd_action(obs))
-        if self.planner is not None:
+        if self.planner is not None and self.spec.target.profile:
             p = np.asarray(self.plan_offset(obs, e), np.float32)
             x = np.concatenate([x, p[..., None]], axis=-1).astype(np.float32)
         if self.spec.keeper is not None and self.spec.keeper.observed:
@@ -559,7 +566,7 @@ class Residual:
         cars coast (None without a coast head), per observation."""
         s = self.spec
         limit = s.target.limit_shift
-        shift = self.plan_offset(obs) if self.planner is not None else None  # 2 (added to 1 below)
+        shift = self.plan_offset(obs) if self.planner is not None and s.target.profile else None  # 2 (+ 1 below)
         if s.shift is not None:  # 1
             out = s.shift(a[..., 0])
             shift = out if shift is None else shift + out

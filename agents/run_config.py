@@ -41,7 +41,8 @@ CONFIG, MODEL, NORM, VECNORM = "config.json", "model.zip", "normalization.npz", 
 ALGOS = ("ppo", "sac")
 RESIDUAL_MODES = ("speed", "plan+yaw-grip")  # agents.residual.PRESETS, the committed and reported recipes
 #: agents.residual.PARTS, for the command line without importing the residual
-RESIDUAL_PARTS = ("guard", "coast", "coast_head", "keeper", "corridor", "turn_hold", "grip_floor", "yaw_gain")
+RESIDUAL_PARTS = ("planner", "guard", "coast", "coast_head", "keeper", "corridor", "turn_hold", "grip_floor",
+                  "yaw_gain")
 STATUSES = ("new", "running", "done")
 # the learner's implementation: stable-baselines3 (PyTorch), or SBX, its JAX port (the optional
 # extra [sbx]; train.py --backend sbx). An SBX run's model.zip holds its policy pickled (flax

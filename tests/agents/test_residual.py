@@ -395,10 +395,43 @@ def test_a_preset_without_a_part_lacks_that_part_only():
     assert R.preset("plan+yaw-grip", 0.5, without_parts=["keeper"]).extra_obs == 1  # the offset, no distance
     with pytest.raises(ValueError, match="'coast': not a part of 'speed'; allowed: keeper"):
         R.preset("speed", 0.5, distance_gain=0.02, without_parts=["coast"])
-    with pytest.raises(ValueError, match="allowed: guard, coast"):
+    assert R.preset("plan+yaw-grip", 0.5, without_parts=["planner"]).extra_obs == 1  # the distance, no offset
+    with pytest.raises(ValueError, match="allowed: planner, guard, coast"):
         R.preset("plan+yaw-grip", 0.5, without_parts=["brakes"])
     with pytest.raises(ValueError, match="not a part"):  # the corridor went with the keeper
         R.preset("plan+yaw-grip", 0.5, without_parts=["keeper", "corridor"])
+
+
+def test_without_the_planner_the_target_is_the_trace_guarded_and_the_offset_unobserved():
+    """``without=("planner",)``: the planner's offset is neither added to the target nor in the
+    policy's observation; the guard, keeper and coast head act as with it."""
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401
+    from agents import residual as R
+    from agents.planner import Planner
+
+    env = gym.make("otd_gym/EVCycle-v0", preview=True)
+    full = R.Residual(env.unwrapped, 0.5, "plan+yaw-grip", distance_gain=0.005)
+    bare = R.Residual(env.unwrapped, 0.5, "plan+yaw-grip", distance_gain=0.005, without_parts=("planner",))
+    o, _ = env.reset(seed=0)
+    offsets, coasts = [], 0
+    for _ in range(1500):
+        x_full, x_bare = full.observe(o), bare.observe(o)
+        assert x_bare.shape[-1] == x_full.shape[-1] - 1
+        np.testing.assert_array_equal(x_bare, np.delete(x_full, -2, axis=-1))  # the offset's entry gone
+        a = np.array([0.3, 0.0])
+        shift, coast = bare.target_shift(o, a)
+        want = Planner.guard(o, 0.15 - bare.keeper_pull())
+        turn, near = bare.spec.turn_hold.turning(o), bare.spec.grip_floor.near(o)
+        if not (turn or near or coast):
+            np.testing.assert_allclose(shift, want.reshape(np.shape(shift)), rtol=0, atol=1e-12)
+        offsets.append(float(np.asarray(full.plan_offset(o)).reshape(-1)[0]))
+        coasts += int(np.any(coast))
+        o, *_ = env.step(bare.act(o, a))
+    env.close()
+    assert np.max(np.abs(offsets)) > 0.1  # the planner would have moved the target here
+    assert coasts > 0  # the coast head still acts
 
 
 def test_without_the_guard_or_the_coast_head_the_target_is_unlimited_or_never_coasts():
