@@ -598,17 +598,25 @@ def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str,
                                                 for s in seeds) + " |")
     if ablations:
         md += _ablation_rows(res, policies, ablations, verdicts, trace_km, best, same, choice)
-    labels = [*baselines, *(f"{r} {CONST_LABEL}" for r in recipes if r not in ablations), *policies]
+    # one column per structure: recipes of one structure share their constants' cells
+    const_cols: dict[str, str] = {}
+    for r in recipes:
+        if r in ablations or any(r in same.get(c, ()) for c in const_cols.values()):
+            continue
+        members = [m for m in same.get(r, [r]) if m in recipes and m not in ablations] or [r]
+        const_cols[f"{' / '.join(members)} {CONST_LABEL}"] = r
+    labels = [*baselines, *const_cols, *policies]
     md += ["", "## Every row", "", "Energy [kJ] / Wh/km (cycles and roads) or energy_kJ_ke [kJ] (manoeuvres: "
            "`ke` plus the kinetic energy short of the trace's end speed) / yaw-rate RMSE [rad/s] / trace valid "
-           f"(cycles and roads). The {CONST_LABEL} column is each recipe's best constant on the row (the constant "
+           f"(cycles and roads). A {CONST_LABEL} column is the best constant of one structure's recipes on the row "
+           "(the constant "
            "after its figures; none qualifies on a manoeuvre where none keeps control at otd's energy_kJ_ke or "
            "less).", "", "| row | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
     for row, runs in res.items():
         cells = []
         for a in labels:
-            if a.endswith(CONST_LABEL):
-                recipe = a[: -len(CONST_LABEL) - 1]
+            if a in const_cols:
+                recipe = const_cols[a]
                 m = best.get(row, {}).get(recipe)
                 if m is None and recipe in choice.get(row, {}):
                     cells.append("none qualifies")
@@ -628,8 +636,7 @@ def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str,
            "|---|---|---|---|---|---|---|---|"]
     if "nedc" in res:
         for a in labels:
-            m = best.get("nedc", {}).get(a[: -len(CONST_LABEL) - 1]) if a.endswith(CONST_LABEL) \
-                else res["nedc"].get(a)
+            m = best.get("nedc", {}).get(const_cols[a]) if a in const_cols else res["nedc"].get(a)
             if m is not None:
                 md.append(f"| {a} | {_num(m, 'energy_kJ'):.2f} | "
                           + " | ".join(f"{_num(m, k):+.2f}" for k in J2951_KEYS) + " |")

@@ -254,7 +254,11 @@ def test_recipes_of_one_structure_share_their_constants(tmp_path, monkeypatch):
     data = json.loads((runs / "judge.json").read_text())
     c = data["constants"]["lane_change_mu08"]
     assert c["fast"] == c["sac_gripnoke"] and set(c) == {"fast", "keep", "sac_gripnoke"}
-    assert "the same cells as sac_gripnoke's" in (runs / "JUDGE.md").read_text()
+    md = (runs / "JUDGE.md").read_text()
+    assert "the same cells as sac_gripnoke's" in md
+    header = next(line for line in md.splitlines() if line.startswith("| row | otd |"))  # the "Every row" table
+    assert header.count("constant (no learning)") == 2  # one column per structure, not per recipe
+    assert "| fast / sac_gripnoke constant (no learning) |" in header and "| keep constant (no learning) |" in header
     assert J.structure_of(runs / "fast-seed0" / "model.zip") != J.structure_of(runs / "keep-seed0" / "model.zip")
 
 
