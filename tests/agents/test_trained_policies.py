@@ -48,14 +48,15 @@ def test_thirteen_committed_specialist_runs_and_the_generalists():
     assert sorted(d.name for d in generalist.iterdir() if d.is_dir()) == ["ablations", "planner", "planner-coast",
                                                                           *seeds]
     # the ablation of the recipe's hand-made parts (docs/generalist.md): the whole recipe's seeds
-    # and one run per part (three without the turn hold), each judged there, and three seeds of the
-    # reported recipe's own settings without the turn hold and three without the coast head
+    # and one run per part (three without the turn hold, three without the planner), each judged
+    # there, and three seeds of the reported recipe's own settings without the turn hold and three
+    # without the coast head
     from agents.residual import PARTS
 
     abl = sorted(d.name for d in (generalist / "ablations").iterdir() if (d / "model.zip").is_file())
     assert abl == sorted([f"sac_fast16-seed{k}" for k in range(3)]
                          + [f"sac_fast16_no-{p}-seed0" for p in PARTS if p != "coast_head"]
-                         + [f"sac_fast16_no-turn_hold-seed{k}" for k in (1, 2)]
+                         + [f"sac_fast16_no-{p}-seed{k}" for p in ("turn_hold", "planner") for k in (1, 2)]
                          + [f"sac_no-{p}-seed{k}" for p in ("turn_hold", "coast_head") for k in range(3)])
     assert (generalist / "ablations" / "JUDGE.md").is_file()
     assert all((generalist / p / "planner.npz").is_file() for p in ("planner", "planner-coast"))
