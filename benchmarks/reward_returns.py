@@ -1,0 +1,105 @@
+"""What the generalist's training reward prefers: the reward's terms summed over episodes of the
+``otd_gym/EVMixture-v0`` trace tasks, for the generalist's structure driven at constant outputs,
+with and without the distilled planner's profile.
+
+Run from the repository root::
+
+    python benchmarks/reward_returns.py [--episodes 20] [--env-kwargs w_speed=0.0 ...]
+
+The env is the recipe's (``EVMixture-v0`` with the look-ahead and a 3x sideslip weight; the other
+weights the env's defaults, or ``--env-kwargs``), with its task weights set to draw only the
+tasks whose energy the floors judge in Wh/km: NEDC windows, synthetic cycles and random roads
+(the lane changes are left out). The structure is the residual preset ``plan+yaw-grip`` as the
+recipe builds it (scale 0.5 m/s, keeper 0.005 1/s, the committed coast planner), and the same
+without the planner's profile (``--residual-without planner``). Each is driven with its output
+held at (0, 0) (the target where the structure puts it) and at (-1, 0) (the lowest target the
+guard allows, where the trained seeds sit), one episode per seed 1000, 1001, ..., the same seeds
+for every case.
+
+Printed per case: the mean return (the undiscounted sum of the reward, as the learner's
+``gamma`` -> 1 sees it), each term's share of it (weight x term, summed over the episode), the
+mean Wh/km over the episodes and, against the last case, the mean paired difference in return
+and the share of episodes on which the case's return is the higher one. A learner maximises
+this return (discounted); a profile that saves energy but that the return ranks lower is one
+no learner of this reward is paid to find.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+TRACE_TASKS = {"nedc_window": 1.0, "random_cycle": 1.0, "random_route": 1.0, "lane_change": 0.0,
+               "double_lane_change": 0.0}
+CASES = (("planner, (0, 0)", (), (0.0, 0.0)), ("planner, (-1, 0)", (), (-1.0, 0.0)),
+         ("no planner, (0, 0)", ("planner",), (0.0, 0.0)), ("no planner, (-1, 0)", ("planner",), (-1.0, 0.0)))
+
+
+def drive(without: tuple[str, ...], const: tuple[float, float], episodes: int,
+          env_kwargs: dict) -> tuple[np.ndarray, dict[str, float], float]:
+    """Per-episode returns, the summed weighted terms per episode and the mean Wh/km."""
+    import gymnasium as gym
+
+    import otd_gym  # noqa: F401  (registers the envs)
+    from agents.residual import Residual
+    from otd_gym.envs import layout as L
+
+    env = gym.make("otd_gym/EVMixture-v0", **{"preview": True, "w_sideslip": 3.0, **env_kwargs},
+                   weights=TRACE_TASKS)
+    w = env.unwrapped.core.cfg.weights
+    res = Residual(env.unwrapped, 0.5, "plan+yaw-grip", 1, 0.005, without_parts=without)
+    a = np.asarray(const, np.float32)
+    returns, terms, whkm = [], dict.fromkeys(L.REWARD_TERMS, 0.0), []
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=1000 + ep)
+        total, done, info = 0.0, False, {}
+        while not done:
+            obs, r, term, trunc, info = env.step(res.act(obs, a))
+            total += float(r)
+            for name, v in info["reward_terms"].items():
+                terms[name] += float(getattr(w, name)) * float(v)
+            done = term or trunc
+        returns.append(total)
+        whkm.append(float(info["episode_metrics"]["wh_per_km"]))
+    env.close()
+    return np.asarray(returns), {k: v / episodes for k, v in terms.items()}, float(np.mean(whkm))
+
+
+def main(argv: list[str] | None = None) -> int:
+    from otd_gym.evaluate import parse_env_kwargs
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--env-kwargs", nargs="*", default=None, metavar="K=V",
+                   help="reward weights of EVMixture-v0 (w_speed=0.0, ...)")
+    args = p.parse_args(argv)
+    if args.episodes < 1:
+        raise SystemExit(f"--episodes = {args.episodes}; allowed: an integer >= 1")
+    kw = parse_env_kwargs(args.env_kwargs)
+    print(f"EVMixture-v0 trace tasks, {args.episodes} episodes (seeds 1000..), env kwargs "
+          f"{ {'preview': True, 'w_sideslip': 3.0, **kw} }")
+    rows = []
+    for label, without, const in CASES:
+        t0 = time.perf_counter()
+        ret, terms, whkm = drive(without, const, args.episodes, kw)
+        rows.append((label, ret))
+        shown = " ".join(f"{k} {v:9.2f}" for k, v in terms.items() if abs(v) > 0.005)
+        print(f"{label:20s} return {ret.mean():9.2f}  Wh/km {whkm:7.2f}  per episode: {shown}  "
+              f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    base_label, base = rows[-1]
+    for label, ret in rows[:-1]:
+        d = ret - base
+        print(f"{label:20s} minus {base_label}: return {d.mean():+9.2f} per episode, higher on "
+              f"{100 * np.mean(d > 0):.0f} % of the episodes")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
