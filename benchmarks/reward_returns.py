@@ -42,6 +42,16 @@ CASES = (("planner, (0, 0)", (), (0.0, 0.0)), ("planner, (-1, 0)", (), (-1.0, 0.
          ("no planner, (0, 0)", ("planner",), (0.0, 0.0)), ("no planner, (-1, 0)", ("planner",), (-1.0, 0.0)))
 
 
+class _Constant:
+    """The structure at a constant output, as an agent of :func:`otd_gym.rollout.rollout`."""
+
+    def __init__(self, res, const: tuple[float, float]) -> None:
+        self.res, self.a = res, np.asarray(const, np.float32)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return self.res.act(obs, self.a), state
+
+
 def drive(without: tuple[str, ...], const: tuple[float, float], episodes: int,
           env_kwargs: dict) -> tuple[np.ndarray, dict[str, float], float]:
     """Per-episode returns, the summed weighted terms per episode and the mean Wh/km."""
@@ -50,24 +60,26 @@ def drive(without: tuple[str, ...], const: tuple[float, float], episodes: int,
     import otd_gym  # noqa: F401  (registers the envs)
     from agents.residual import Residual
     from otd_gym.envs import layout as L
+    from otd_gym.rollout import rollout
 
     env = gym.make("otd_gym/EVMixture-v0", **{"preview": True, "w_sideslip": 3.0, **env_kwargs},
                    weights=TRACE_TASKS)
     w = env.unwrapped.core.cfg.weights
-    res = Residual(env.unwrapped, 0.5, "plan+yaw-grip", 1, 0.005, without_parts=without)
-    a = np.asarray(const, np.float32)
+    agent = _Constant(Residual(env.unwrapped, 0.5, "plan+yaw-grip", 1, 0.005, without_parts=without), const)
     returns, terms, whkm = [], dict.fromkeys(L.REWARD_TERMS, 0.0), []
-    for ep in range(episodes):
-        obs, _ = env.reset(seed=1000 + ep)
-        total, done, info = 0.0, False, {}
-        while not done:
-            obs, r, term, trunc, info = env.step(res.act(obs, a))
-            total += float(r)
+    total = [0.0]
+
+    def on_step(step, obs, action, reward, info):
+        if step:  # the reset's call carries no reward
+            total[0] += reward
             for name, v in info["reward_terms"].items():
                 terms[name] += float(getattr(w, name)) * float(v)
-            done = term or trunc
-        returns.append(total)
-        whkm.append(float(info["episode_metrics"]["wh_per_km"]))
+
+    for ep in range(episodes):
+        total[0] = 0.0
+        episode = rollout(agent, env, seed=1000 + ep, on_step=on_step)
+        returns.append(total[0])
+        whkm.append(float(episode.metrics["wh_per_km"]))
     env.close()
     return np.asarray(returns), {k: v / episodes for k, v in terms.items()}, float(np.mean(whkm))
 
