@@ -52,16 +52,24 @@ CYCLES = {"nedc": None, "wltc": "../shared/data/cycles/wltc_3b.csv"}
 YAW = 0.0  # the yaw gain's output (its middle: the best constant's on whole NEDC)
 
 
+class _Agent:
+    """``policy(obs) -> action`` as an agent of :func:`otd_gym.rollout.rollout`."""
+
+    def __init__(self, policy) -> None:
+        self.policy = policy
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return self.policy(obs), state
+
+
 def _drive(env, policy) -> tuple[dict, float]:
-    """One deterministic episode (seed 0) with ``policy(obs) -> action``; its metrics and wall time."""
+    """One deterministic episode (seed 0) with ``policy(obs) -> action`` through the project's
+    rollout loop; its metrics and wall time."""
+    from otd_gym.rollout import rollout
+
     t0 = time.perf_counter()
-    obs, _ = env.reset(seed=0)
-    done = False
-    info: dict = {}
-    while not done:
-        obs, _, term, trunc, info = env.step(policy(obs))
-        done = term or trunc
-    return dict(info["episode_metrics"]), time.perf_counter() - t0
+    episode = rollout(_Agent(policy), env, seed=0)
+    return dict(episode.metrics), time.perf_counter() - t0
 
 
 def _teacher(res, dp, own_coast: bool):
