@@ -4,6 +4,7 @@ Run from the repository root::
 
     python benchmarks/train_speed.py [--timesteps 30000] [--repeats 2] [--recipes NAME ...]
                                      [--base TREE] [--variants] [--json PATH]
+    python benchmarks/train_speed.py --threads-check | --update-cost
 
 Each measurement is ``python train.py ARGS --timesteps N`` run in a fresh subprocess (the
 code path of a real run: the recipe from ``agents/hyperparams/*.yml``, the native vector env,
@@ -47,8 +48,9 @@ runs every recipe there too, alternating with this tree, the same command each t
 (``train_freq``/``gradient_steps``, batch size, ``n_envs``, the SBX backend, decisions held
 ``action_repeat`` control steps), each beside
 the recipe as it is: measured only, the recipes stay as they are. ``--threads-check`` times
-SAC gradient steps with 1 and 2 torch threads, alternating in one process. ``uptime`` is printed before and
-after: the figures are only comparable within one run on one machine.
+SAC gradient steps with 1 and 2 torch threads, alternating in one process; ``--update-cost`` what one
+SAC gradient step costs at batch 16 to 1,024 (its fixed cost and its arithmetic), SB3 and, where
+installed, SBX. ``uptime`` is printed before and after: the figures are only comparable within one run on one machine.
 """
 
 from __future__ import annotations
@@ -239,16 +241,12 @@ def _worker(tree: Path, argv: list[str], threads: int, out_json: Path) -> None:
     out_json.write_text(json.dumps(rec))
 
 
-def threads_check(rounds: int = 4, steps: int = 50) -> None:
-    """SAC gradient steps of the generalist's size (its observation, two outputs, [128, 128],
-    batch 256) with 1 and 2 torch threads, alternating in one process: ms per gradient step."""
+def _toy_sac(backend: str = "sb3"):
+    """A SAC model of the generalist's size (its observation, two outputs, [128, 128], batch 256,
+    4 envs) on an env of random observations, its replay buffer filled: gradient steps alone."""
     import gymnasium as gym
     import numpy as np
-    import torch
-    from stable_baselines3 import SAC
     from stable_baselines3.common.vec_env import DummyVecEnv
-
-    from agents import speedups
 
     class Toy(gym.Env):
         observation_space = gym.spaces.Box(-1.0, 1.0, (47,), np.float32)
@@ -260,10 +258,29 @@ def threads_check(rounds: int = 4, steps: int = 50) -> None:
         def step(self, action):
             return self.observation_space.sample(), 0.0, False, False, {}
 
-    model = SAC("MlpPolicy", DummyVecEnv([Toy] * 4), batch_size=256, learning_starts=0, device="cpu", seed=0,
-                policy_kwargs={"net_arch": [128, 128]}, train_freq=8, gradient_steps=2)
-    speedups.apply(model)
-    model.learn(1000)
+    kw = dict(batch_size=256, learning_starts=0, seed=0, policy_kwargs={"net_arch": [128, 128]}, train_freq=8,
+              gradient_steps=2)
+    if backend == "sbx":
+        from sbx import SAC as SBXSAC
+
+        model = SBXSAC("MlpPolicy", DummyVecEnv([Toy] * 4), **kw)
+    else:
+        from stable_baselines3 import SAC
+
+        from agents import speedups
+
+        model = SAC("MlpPolicy", DummyVecEnv([Toy] * 4), device="cpu", **kw)
+        speedups.apply(model)
+    model.learn(2000)
+    return model
+
+
+def threads_check(rounds: int = 4, steps: int = 50) -> None:
+    """SAC gradient steps of the generalist's size (:func:`_toy_sac`) with 1 and 2 torch
+    threads, alternating in one process: ms per gradient step."""
+    import torch
+
+    model = _toy_sac()
     print(f"load: {uptime()}")
     for _ in range(rounds):
         line = []
@@ -273,6 +290,34 @@ def threads_check(rounds: int = 4, steps: int = 50) -> None:
             model.train(gradient_steps=steps, batch_size=256)
             line.append(f"{n} thread(s) {1e3 * (time.perf_counter() - t0) / steps:7.2f} ms")
         print("SAC gradient step: " + ", ".join(line), flush=True)
+
+
+def update_cost(rounds: int = 2, steps: int = 100) -> None:
+    """What a SAC gradient step of the generalist's size costs (:func:`_toy_sac`, one torch
+    thread) at batch 16 to 1,024: the time at batch 16 is the step's fixed cost (Python, op
+    dispatch, the optimizers), what grows with the batch its arithmetic. The recipe calls
+    ``train`` with 2 gradient steps each 8 env steps, so it is timed in calls of 2; SBX (SB3's
+    JAX port) beside it where installed, its update compiled before the timing."""
+    import importlib.util
+
+    import torch
+
+    torch.set_num_threads(1)
+    backends = ["sb3"] + (["sbx"] if importlib.util.find_spec("sbx") else [])
+    models = {b: _toy_sac(b) for b in backends}
+    print(f"load: {uptime()}")
+    if "sbx" not in backends:
+        print("sbx not installed: SB3 alone (pip install -c requirements-lock.txt -e \".[sbx]\")")
+    for r in range(rounds):
+        for b, model in models.items():
+            line = []
+            for batch in (16, 64, 256, 1024):
+                model.train(gradient_steps=2, batch_size=batch)  # SBX compiles each batch size once
+                t0 = time.perf_counter()
+                for _ in range(steps // 2):
+                    model.train(gradient_steps=2, batch_size=batch)
+                line.append(f"batch {batch:4d} {1e3 * (time.perf_counter() - t0) / steps:6.2f} ms")
+            print(f"#{r + 1} {b}: SAC gradient step " + ", ".join(line), flush=True)
 
 
 # --------------------------------------------------------------------------------------------
@@ -333,6 +378,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--variants", action="store_true", help="the practitioner's knobs (measured, not adopted)")
     p.add_argument("--only-variants", action="store_true", help="the knobs alone, without the recipes' rows")
     p.add_argument("--threads-check", action="store_true", help="SAC gradient steps with 1 and 2 torch threads")
+    p.add_argument("--update-cost", action="store_true", help="a SAC gradient step's cost at batch 16 to 1,024")
     p.add_argument("--json", type=Path, default=None, help="write every figure to this file")
     p.add_argument("--reprint", type=Path, default=None, help="print the table of a file written by --json")
     p.add_argument("--timeout", type=int, default=900)
@@ -346,6 +392,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.threads_check:
         threads_check()
+        return 0
+    if args.update_cost:
+        update_cost()
         return 0
     if args.reprint:
         reprint(args.reprint)
