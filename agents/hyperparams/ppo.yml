@@ -9,7 +9,9 @@ otd_gym/EVLaneChange-v0:
   policy: MlpPolicy
   n_steps: 250
   batch_size: 250
-  n_epochs: 10
+  # 5 passes over each rollout (10 until a3e3100): six seeds of each learn the same
+  # (docs/training.md, "Speed and the SBX backend"), in about 0.7 x the time
+  n_epochs: 5
   gamma: 0.98
   gae_lambda: 0.95
   learning_rate: 0.0003

@@ -75,6 +75,8 @@ REL_TOL = {
     "energy_kJ": 0.01, "energy_kJ_ke": 0.01, "wh_per_km": 0.01, "distance_km": 1e-3, "speed_rmse_kmh": 0.02,
     "yaw_rate_rmse": 0.02, "max_abs_sideslip_rad": 0.02, "path_rmse_m": 0.02,
     "max_abs_lateral_accel_mps2": 0.02, "rmsse_kmh": 0.02,
+    # a manoeuvre's own figures (eval.json's "manoeuvre_metrics"): yaw and path, as above
+    "peak_yaw_rate": 0.02, "lateral_offset_m": 0.02,
 }
 # The J2951 ratings are differences of two cycle figures in percent, near 0: an absolute
 # tolerance in percentage points (their drift is that of the driven speed, speed_rmse_kmh).
@@ -85,7 +87,10 @@ EXACT = ("trace_valid", "steps", "terminated", "seed")  # a different episode is
 def assert_figures_match(got: dict, want: dict, where: str) -> None:
     for k, w in want.items():
         g = got[k]
-        if k in EXACT or w is None or isinstance(w, bool):
+        if isinstance(w, dict):  # a group of figures (a manoeuvre's own), each with its tolerance
+            assert isinstance(g, dict), f"{where}: {k} = {g!r}, committed {w!r}"
+            assert_figures_match(g, w, f"{where} {k}")
+        elif k in EXACT or w is None or isinstance(w, bool):
             assert g == w or (w is None and (g is None or g != g)), f"{where}: {k} = {g!r}, committed {w!r}"
         elif k in REL_TOL:
             assert g == pytest.approx(w, rel=REL_TOL[k], abs=1e-9), f"{where}: {k} = {g!r}, committed {w!r}"
@@ -146,6 +151,10 @@ def test_the_tolerances_fail_a_real_difference():
             assert_figures_match({**want, **bad}, want, "x")
     with pytest.raises(AssertionError, match="no stated tolerance"):
         assert_figures_match({"new_metric": 1.0}, {"new_metric": 1.0}, "x")
+    nested = {"manoeuvre_metrics": {"peak_yaw_rate": 0.45, "lateral_offset_m": 4.0}}
+    assert_figures_match({"manoeuvre_metrics": {"peak_yaw_rate": 0.452, "lateral_offset_m": 4.02}}, nested, "x")
+    with pytest.raises(AssertionError, match="x manoeuvre_metrics: lateral_offset_m"):
+        assert_figures_match({"manoeuvre_metrics": {"peak_yaw_rate": 0.45, "lateral_offset_m": 4.2}}, nested, "x")
 
 
 @pytest.mark.parametrize("run", RUNS, ids=_id)
