@@ -1,0 +1,101 @@
+"""Where the whole-trace ``dp`` saves its energy on NEDC: the cycle's cruise plateaus, driven as
+pulse and glide, beside the reported generalist's structure at its best constant.
+
+Run from the repository root::
+
+    python benchmarks/cruise_glide.py [--cycle nedc]
+
+One deterministic episode each (seed 0, ``otd_gym/EVCycle-v0``, the look-ahead, mu 0.8, regen
+on): ``dp`` (ORACLE: it knows the whole trace) and the generalist's structure (residual preset
+``plan+yaw-grip`` of ``agents/trained/generalist/sac_gripnoke-seed0``) with its output held at
+(0, 0), its best constant on whole NEDC (``agents/trained/generalist/JUDGE.md``). Each is driven
+through ``python -m otd_gym evaluate``'s own code path with a step trace, and cut at the trace's
+plateaus (a constant reference speed above 0.5 m/s for at least 5 s). Printed per plateau:
+battery energy [kJ], distance [m], the share of its steps with all four motors at zero torque
+(gliding), and the lowest and highest speed [km/h]; then the plateaus' sums and the whole cycle's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+ENV = "otd_gym/EVCycle-v0"
+STRUCTURE = Path(ROOT) / "agents" / "trained" / "generalist" / "sac_gripnoke-seed0" / "model.zip"
+WHEELS = ("fl", "fr", "rl", "rr")
+
+
+def drive(agent: str, cycle: str, agent_kwargs: dict | None) -> dict[str, np.ndarray]:
+    """The step trace of one episode as columns."""
+    from otd_gym.evaluate import evaluate
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "trace.csv"
+        evaluate(agent, ENV, {"cycle": cycle, "preview": True}, agent_kwargs=agent_kwargs, trace=path)
+        data = np.genfromtxt(path, delimiter=",", names=True)
+    cols = ["time_s", "speed_mps", "speed_ref_mps", "battery_energy_J", "station_m",
+            *(f"motor_torque_Nm_{w}" for w in WHEELS)]
+    return {c: np.asarray(data[c], float) for c in cols}
+
+
+def plateaus(t: np.ndarray, ref: np.ndarray, v_min: float = 0.5, min_s: float = 5.0) -> list[tuple[int, int]]:
+    """Index ranges [i, j] of a constant reference speed above ``v_min`` for ``min_s`` or more."""
+    out, i = [], 0
+    while i < len(ref):
+        j = i
+        while j + 1 < len(ref) and ref[j + 1] == ref[i]:
+            j += 1
+        if ref[i] > v_min and t[j] - t[i] >= min_s:
+            out.append((i, j))
+        i = j + 1
+    return out
+
+
+def segment(tr: dict[str, np.ndarray], i: int, j: int) -> tuple[float, float, float, float, float]:
+    """Energy [kJ], distance [m], gliding share, lowest and highest speed [km/h] on steps i..j."""
+    e = (tr["battery_energy_J"][j] - tr["battery_energy_J"][i]) / 1e3
+    d = tr["station_m"][j] - tr["station_m"][i]
+    torque = sum(np.abs(tr[f"motor_torque_Nm_{w}"][i:j + 1]) for w in WHEELS)
+    v = tr["speed_mps"][i:j + 1] * 3.6
+    return e, d, float(np.mean(torque < 1e-9)), float(v.min()), float(v.max())
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--cycle", default="nedc")
+    args = p.parse_args(argv)
+    runs = {"dp [ORACLE]": drive("dp", args.cycle, None),
+            "structure (0, 0) (no learning)": drive(str(STRUCTURE), args.cycle, {"constant": "0,0"})}
+    ref = runs["dp [ORACLE]"]
+    spans = plateaus(ref["time_s"], ref["speed_ref_mps"])
+    names = list(runs)
+    print(f"{args.cycle}: {len(spans)} plateaus; per agent: energy [kJ] / distance [m] / gliding [%] / "
+          f"speed range [km/h]")
+    print(f"{'plateau':<24}" + "".join(f"{n:>44}" for n in names))
+    sums = {n: np.zeros(2) for n in names}
+    for i, j in spans:
+        cells = []
+        for n in names:
+            e, d, g, lo, hi = segment(runs[n], i, j)
+            sums[n] += (e, d)
+            cells.append(f"{e:8.1f} / {d:5.0f} / {100 * g:3.0f} / {lo:5.1f}-{hi:5.1f}")
+        label = f"{ref['time_s'][i]:5.0f}-{ref['time_s'][j]:5.0f} s at {3.6 * ref['speed_ref_mps'][i]:5.1f}"
+        print(f"{label:<24}" + "".join(f"{c:>44}" for c in cells))
+    for n in names:
+        tr = runs[n]
+        whole = (tr["battery_energy_J"][-1] - tr["battery_energy_J"][0]) / 1e3
+        print(f"{n}: plateaus {sums[n][0]:.1f} kJ over {sums[n][1]:.0f} m; whole cycle {whole:.1f} kJ over "
+              f"{tr['station_m'][-1] - tr['station_m'][0]:.0f} m")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
