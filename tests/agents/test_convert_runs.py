@@ -16,11 +16,13 @@ TRAINED = Path(__file__).resolve().parents[2] / "agents" / "trained"
 NEW_IN_FORMAT_2 = ("format", "history", "action_repeat", "eval_freq", "checkpoint_freq", "checkpoint_minutes")
 
 
-@pytest.mark.parametrize("name", ["EVCycle-v0/sac-seed1", "EVLaneChange-v0/ppo-seed2"])
+# committed runs that were trained in run format 1 and converted (their history says so)
+@pytest.mark.parametrize("name", ["EVCycle-v0/sac-seed1", "EVLaneChange-v0/sac-seed2"])
 def test_a_format_1_run_converts_to_the_committed_format_2_files(tmp_path, name):
     run = tmp_path / "run"
     shutil.copytree(TRAINED / name, run)
     committed = RunConfig.load(run)
+    assert committed.history[0]["note"].startswith("converted from run format 1")
     old = {k: v for k, v in committed.to_json().items() if k not in NEW_IN_FORMAT_2}
     (run / "config.json").write_text(json.dumps(old))
     (run / NORM).unlink()
