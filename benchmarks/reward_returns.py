@@ -10,8 +10,10 @@ The env is the recipe's (``EVMixture-v0`` with the look-ahead and a 3x sideslip 
 weights the env's defaults, or ``--env-kwargs``), with its task weights set to draw only the
 tasks whose energy the floors judge in Wh/km: NEDC windows, synthetic cycles and random roads
 (the lane changes are left out). The structure is the residual preset ``plan+yaw-grip`` as the
-recipe builds it (scale 0.5 m/s, keeper 0.005 1/s, the committed coast planner), and the same
-without the planner's profile (``--residual-without planner``). Each is driven with its output
+reported recipe's run ``agents/trained/generalist/sac_gripnoke-seed0`` builds it (scale 0.5 m/s,
+keeper 0.005 1/s, the committed coast planner), and the same without the planner's profile as its
+ablation's run ``ablations/sac_fast16_no-planner-seed0`` builds it (``--residual-without planner``),
+each through the judge's ablation of the learning (``load_policy(..., constant=...)``). Each is driven with its output
 held at (0, 0) (the target where the structure puts it) and at (-1, 0) (the lowest target the
 guard allows, where the trained seeds sit), one episode per seed 1000, 1001, ..., the same seeds
 for every case.
@@ -38,34 +40,29 @@ sys.path.insert(0, ROOT)
 
 TRACE_TASKS = {"nedc_window": 1.0, "random_cycle": 1.0, "random_route": 1.0, "lane_change": 0.0,
                "double_lane_change": 0.0}
-CASES = (("planner, (0, 0)", (), (0.0, 0.0)), ("planner, (-1, 0)", (), (-1.0, 0.0)),
-         ("no planner, (0, 0)", ("planner",), (0.0, 0.0)), ("no planner, (-1, 0)", ("planner",), (-1.0, 0.0)))
+# the structures as their committed runs build them (config.json's residual), the policy's output
+# replaced by the constant: the judge's ablation of the learning (agents.policy.load_policy)
+GENERALIST = os.path.join(ROOT, "agents", "trained", "generalist")
+WITH_PLANNER = os.path.join(GENERALIST, "sac_gripnoke-seed0")
+NO_PLANNER = os.path.join(GENERALIST, "ablations", "sac_fast16_no-planner-seed0")
+CASES = (("planner, (0, 0)", WITH_PLANNER, (0.0, 0.0)), ("planner, (-1, 0)", WITH_PLANNER, (-1.0, 0.0)),
+         ("no planner, (0, 0)", NO_PLANNER, (0.0, 0.0)), ("no planner, (-1, 0)", NO_PLANNER, (-1.0, 0.0)))
 
 
-class _Constant:
-    """The structure at a constant output, as an agent of :func:`otd_gym.rollout.rollout`."""
-
-    def __init__(self, res, const: tuple[float, float]) -> None:
-        self.res, self.a = res, np.asarray(const, np.float32)
-
-    def predict(self, obs, state=None, episode_start=None, deterministic=True):
-        return self.res.act(obs, self.a), state
-
-
-def drive(without: tuple[str, ...], const: tuple[float, float], episodes: int,
+def drive(run: str, const: tuple[float, float], episodes: int,
           env_kwargs: dict) -> tuple[np.ndarray, dict[str, float], float]:
     """Per-episode returns, the summed weighted terms per episode and the mean Wh/km."""
     import gymnasium as gym
 
     import otd_gym  # noqa: F401  (registers the envs)
-    from agents.residual import Residual
+    from agents.policy import load_policy
     from otd_gym.envs import layout as L
     from otd_gym.rollout import rollout
 
     env = gym.make("otd_gym/EVMixture-v0", **{"preview": True, "w_sideslip": 3.0, **env_kwargs},
                    weights=TRACE_TASKS)
     w = env.unwrapped.core.cfg.weights
-    agent = _Constant(Residual(env.unwrapped, 0.5, "plan+yaw-grip", 1, 0.005, without_parts=without), const)
+    agent = load_policy(run, env, constant=const)
     returns, terms, whkm = [], dict.fromkeys(L.REWARD_TERMS, 0.0), []
     total = [0.0]
 
@@ -98,9 +95,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"EVMixture-v0 trace tasks, {args.episodes} episodes (seeds 1000..), env kwargs "
           f"{ {'preview': True, 'w_sideslip': 3.0, **kw} }")
     rows = []
-    for label, without, const in CASES:
+    for label, run, const in CASES:
         t0 = time.perf_counter()
-        ret, terms, whkm = drive(without, const, args.episodes, kw)
+        ret, terms, whkm = drive(run, const, args.episodes, kw)
         rows.append((label, ret))
         shown = " ".join(f"{k} {v:9.2f}" for k, v in terms.items() if abs(v) > 0.005)
         print(f"{label:20s} return {ret.mean():9.2f}  Wh/km {whkm:7.2f}  per episode: {shown}  "
