@@ -9,7 +9,7 @@ One deterministic episode each (seed 0, ``otd_gym/EVCycle-v0``, the look-ahead, 
 on): ``dp`` (ORACLE: it knows the whole trace) and the generalist's structure (residual preset
 ``plan+yaw-grip`` of ``agents/trained/generalist/sac_gripnoke-seed0``) with its output held at
 (0, 0), its best constant on whole NEDC (``agents/trained/generalist/JUDGE.md``). Each is driven
-through ``python -m otd_gym evaluate``'s own code path with a step trace, and cut at the trace's
+through ``python -m otd_gym evaluate``'s own code path, recorded step by step, and cut at the trace's
 plateaus (a constant reference speed above 0.5 m/s for at least 5 s). Printed per plateau:
 battery energy [kJ], distance [m], the share of its steps with all four motors at zero torque
 (gliding), and the lowest and highest speed [km/h]; then the plateaus' sums and the whole cycle's.
@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -30,20 +29,14 @@ sys.path.insert(0, ROOT)
 
 ENV = "otd_gym/EVCycle-v0"
 STRUCTURE = Path(ROOT) / "agents" / "trained" / "generalist" / "sac_gripnoke-seed0" / "model.zip"
-WHEELS = ("fl", "fr", "rl", "rr")
 
 
 def drive(agent: str, cycle: str, agent_kwargs: dict | None) -> dict[str, np.ndarray]:
-    """The step trace of one episode as columns."""
+    """The recorded trace of one episode: one array per info field, the reset's row first."""
     from otd_gym.evaluate import evaluate
 
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "trace.csv"
-        evaluate(agent, ENV, {"cycle": cycle, "preview": True}, agent_kwargs=agent_kwargs, trace=path)
-        data = np.genfromtxt(path, delimiter=",", names=True)
-    cols = ["time_s", "speed_mps", "speed_ref_mps", "battery_energy_J", "station_m",
-            *(f"motor_torque_Nm_{w}" for w in WHEELS)]
-    return {c: np.asarray(data[c], float) for c in cols}
+    res = evaluate(agent, ENV, {"cycle": cycle, "preview": True}, agent_kwargs=agent_kwargs, record=True)
+    return res["traces"][0]
 
 
 def plateaus(t: np.ndarray, ref: np.ndarray, v_min: float = 0.5, min_s: float = 5.0) -> list[tuple[int, int]]:
@@ -63,7 +56,7 @@ def segment(tr: dict[str, np.ndarray], i: int, j: int) -> tuple[float, float, fl
     """Energy [kJ], distance [m], gliding share, lowest and highest speed [km/h] on steps i..j."""
     e = (tr["battery_energy_J"][j] - tr["battery_energy_J"][i]) / 1e3
     d = tr["station_m"][j] - tr["station_m"][i]
-    torque = sum(np.abs(tr[f"motor_torque_Nm_{w}"][i:j + 1]) for w in WHEELS)
+    torque = np.abs(tr["motor_torque_Nm"][i:j + 1]).sum(axis=1)
     v = tr["speed_mps"][i:j + 1] * 3.6
     return e, d, float(np.mean(torque < 1e-9)), float(v.min()), float(v.max())
 
