@@ -6,7 +6,9 @@ For every task folder ``agents/trained/<EnvName-vN>/<algo>-seed<k>/`` it evaluat
 policy (deterministic, seed 0, the same env configuration as the baselines) on the
 headline configuration and on the secondary and generalisation configurations, and writes
 ``REPORT.md``, ``report.json`` and ``learning_curves_<task>.png``. Mean and 95 % interval
-over seeds use Student's t. ``--quick`` skips the generalisation runs.
+over seeds use Student's t. ``--quick`` skips the generalisation runs. The headline also shows,
+per group of runs, the best constant of its own structure (:func:`best_constants`, no learning)
+and says whether every seed beats it.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ TASKS: dict[str, dict[str, Any]] = {
         "env": "otd_gym/EVLaneChange-v0",
         "headline": ("lane change, mu 0.55, 40 km/h", {"mu": 0.55}),
         "metric": "yaw_rate_rmse",
+        "row": "lane_change",  # the judge's row kind for the best constant: a manoeuvre
         "secondary": [("lane change, mu 0.8", {"mu": 0.8})],
         "general": [("lane change, mu 0.3", {"mu": 0.3}), ("lane change, 60 km/h, mu 0.55",
                                                            {"mu": 0.55, "speed_kmh": 60.0})],
@@ -43,11 +46,12 @@ TASKS: dict[str, dict[str, Any]] = {
         "env": "otd_gym/EVCycle-v0",
         "headline": ("whole NEDC, mu 0.8, regen on", {"cycle": "nedc"}),
         "metric": "energy_kJ",
+        "row": "nedc",  # a speed trace
         "secondary": [("whole NEDC, paper mode (regen off)", {"cycle": "nedc", "regen": False})],
         "general": "cycles",
     },
 }
-KEYS = ("energy_kJ", "wh_per_km", "distance_km", "speed_rmse_kmh", "trace_valid", "yaw_rate_rmse",
+KEYS = ("energy_kJ", "energy_kJ_ke", "wh_per_km", "distance_km", "speed_rmse_kmh", "trace_valid", "yaw_rate_rmse",
         "max_abs_sideslip_rad", "path_rmse_m")
 
 
@@ -85,6 +89,31 @@ def run_config(env: str, kwargs: dict, runs: dict[str, list[Path]]) -> dict[str,
     return res
 
 
+def best_constants(env: str, kwargs: dict, runs: dict[str, list[Path]], otd: dict[str, Any],
+                   row: str) -> dict[str, dict[str, Any]]:
+    """Per group of runs, the best constant of its own structure on this configuration: the
+    judge's ablation of the learning (:mod:`agents.judge`): the run's structure with the policy's
+    output held at each corner and the centre of its action box, the best by the row's own
+    criterion (:func:`agents.judge.best_constant`: on a speed trace the lowest Wh/km among those
+    that keep control and the trace, on a manoeuvre the lowest yaw-rate RMSE among those that
+    keep control with ``energy_kJ_ke`` <= otd's). Groups of one structure share the cells."""
+    from agents import judge as J
+
+    out: dict[str, dict[str, Any]] = {}
+    done: dict[str, dict[str, Any]] = {}
+    for group, dirs in runs.items():
+        model = dirs[0] / "model.zip"
+        key = J.structure_of(model)
+        if key not in done:
+            cells = {J.constant_key(c): evaluate(str(model), env, kwargs, episodes=1, seed=0,
+                                                 agent_kwargs={"constant": list(c)})["episodes"][0]
+                     for c in J.constant_set(*J.recipe_box(model), floor_row=False)}
+            best = J.best_constant(row, cells, otd)
+            done[key] = {**best, "metrics": cells.get(best["best"]) if best["best"] else None}
+        out[group] = done[key]
+    return out
+
+
 def _evaluate_run(run: Path, env_id: str, kwargs: dict) -> dict[str, Any]:
     env = make_env(env_id, kwargs)
     try:
@@ -117,6 +146,12 @@ def table(res: dict[str, Any], keys=KEYS) -> list[str]:
         lines.append(f"| **{algo}** (mean ± 95 %, {len(seeds)} seeds) | " + " | ".join(cells) + " |")
         for name, s in seeds.items():
             lines.append(f"| {name} | " + " | ".join(_fmt(_num(s.get(k)), k) for k in keys) + " |")
+    from agents.judge import CONST_LABEL
+
+    for group, b in res.get("constants", {}).items():
+        m = b["metrics"]
+        cells = [_fmt(_num(m.get(k)), k) for k in keys] if m else ["–"] * len(keys)
+        lines.append(f"| {group} {CONST_LABEL} {b['best'] or '(none qualifies)'} | " + " | ".join(cells) + " |")
     for b, row in res["baselines"].items():
         lines.append(f"| {b} | " + " | ".join(_fmt(_num(row.get(k)), k) for k in keys) + " |")
     return lines
@@ -144,6 +179,19 @@ def verdict(task: str, res: dict[str, Any], cycle_distance_km: float | None) -> 
         g, ci = mean_ci(gains)
         lines.append(f"- {algo}: {metric} {g:+.2f} % vs OTD (lower is better; 95 % ± {ci:.2g}); every seed "
                      f"strictly better with the conditions held: **{'yes' if ok_all else 'no'}**")
+        b = res.get("constants", {}).get(algo)
+        if b is not None:
+            # the learned result counts only against its structure's best constant, by that row's criterion
+            key = "wh_per_km" if spec["row"] == "nedc" else "yaw_rate_rmse"
+            if b["metrics"] is None:
+                said = f"no constant of its structure qualifies ({b['criterion']})"
+            else:
+                ref = float(b["metrics"][key])
+                beats = all(float(s[key]) < ref for s in seeds.values())
+                said = (f"every seed's {key} below its structure's best constant {b['best']} ({ref:.5g}; "
+                        f"{b['criterion']}, {b['eligible']} of {b['run']} constants eligible): "
+                        f"**{'yes' if beats else 'no'}**")
+            lines.append(f"- {algo}: {said}")
     return lines
 
 
@@ -232,6 +280,7 @@ def main(argv: list[str] | None = None) -> int:
         md += ["Policies: " + "; ".join(kinds) + ".", ""]
         title, kw = spec["headline"]
         head = run_config(env, kw, runs)
+        head["constants"] = best_constants(env, kw, runs, head["baselines"]["otd"], spec["row"])
         dist = load_cycle("nedc").distance_km if task == "EVCycle-v0" else None
         report[task] = {"headline": {"title": title, "env_kwargs": kw, **head}}
         md += [f"### Headline: {title} (`{env}`, {kw})", "", *table(head), "", *verdict(task, head, dist), ""]

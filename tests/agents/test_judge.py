@@ -59,6 +59,39 @@ def test_report_rewrites_only_the_generalist_section(tmp_path):
     assert text.count("## Generalist: ") == 1 and "### Floors" in text
 
 
+def test_report_shows_each_policy_beside_the_best_constant_of_its_structure(tmp_path):
+    """agents.report's headline: the group's structure at the corners and centre of its action
+    box, the best by the row's criterion (a manoeuvre: the lowest yaw RMSE among the constants
+    that keep control at otd's energy_kJ_ke or less), energy with the kinetic energy given back
+    (energy_kJ_ke), and a verdict against that constant."""
+    import json
+    import shutil
+    from pathlib import Path
+
+    from agents.report import main
+    from otd_gym.evaluate import evaluate
+
+    run = Path(__file__).resolve().parents[2] / "agents" / "trained" / "EVLaneChange-v0" / "ppo-seed0"
+    task = tmp_path / "EVLaneChange-v0"
+    shutil.copytree(run, task / "ppo-seed0", ignore=shutil.ignore_patterns("checkpoints", "tb"))
+    assert main(["--trained", str(tmp_path), "--quick"]) == 0
+    head = json.loads((tmp_path / "report.json").read_text())["EVLaneChange-v0"]["headline"]
+    b = head["constants"]["ppo"]
+    assert b["run"] == 17 and b["best"] is not None  # 2^4 corners and the centre of the raw-torque box
+    otd = head["baselines"]["otd"]
+    assert b["metrics"]["energy_kJ_ke"] <= otd["energy_kJ_ke"] and not b["metrics"]["terminated"]
+    const = [float(v) for v in b["best"].strip("()").split(",")]
+    again = evaluate(str(task / "ppo-seed0" / "model.zip"), "otd_gym/EVLaneChange-v0", {"mu": 0.55},
+                     agent_kwargs={"constant": const})["episodes"][0]
+    assert again["yaw_rate_rmse"] == b["metrics"]["yaw_rate_rmse"]
+    md = (tmp_path / "REPORT.md").read_text()
+    assert "| energy_kJ_ke |" in md and f"| ppo constant (no learning) {b['best']} |" in md
+    seed = head["policies"]["ppo"]["ppo-seed0"]
+    assert seed["yaw_rate_rmse"] < b["metrics"]["yaw_rate_rmse"]
+    assert f"- ppo: every seed's yaw_rate_rmse below its structure's best constant {b['best']}" in md
+    assert "**yes**" in md.split("below its structure's best constant", 1)[1].splitlines()[0]
+
+
 # ---------------------------------------------------------------- the constant ablation (issue 24)
 
 import json  # noqa: E402
