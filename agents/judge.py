@@ -192,24 +192,34 @@ def recipe_box(model_zip: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(box.low, float).ravel(), np.asarray(box.high, float).ravel()
 
 
-def criterion(row: str) -> str:
+#: the distance a cycle floor allows against the trace's (floor 2: within 0.5 %), which a constant
+#: must keep too to be the best of its structure on that cycle
+DISTANCE_TOL = 0.005
+
+
+def criterion(row: str, trace_km: float | None = None) -> str:
     if is_trace_row(row):
-        return "lowest Wh/km among the constants that keep control and the trace"
+        return ("lowest Wh/km among the constants that keep control and the trace"
+                + (f", distance within {100 * DISTANCE_TOL:g} % of the trace's" if trace_km else ""))
     return "lowest yaw-rate RMSE among the constants that keep control with energy_kJ_ke <= otd's"
 
 
-def best_constant(row: str, cells: dict[str, dict[str, Any]], otd: dict[str, Any] | None) -> dict[str, Any]:
+def best_constant(row: str, cells: dict[str, dict[str, Any]], otd: dict[str, Any] | None,
+                  trace_km: float | None = None) -> dict[str, Any]:
     """The best of a recipe's constants on ``row`` by the row's own criterion.
 
     ``cells``: constant key -> metrics. Cycles and routes (a speed trace): the lowest Wh/km
-    among those that keep control and the trace. Manoeuvres: the lowest yaw-rate RMSE among
+    among those that keep control and the trace, and where the trace's distance ``trace_km`` is
+    given (the cycles of floor 2), drive within :data:`DISTANCE_TOL` of it, as the floor asks of a
+    policy: a constant that drives short does not set the bar. Manoeuvres: the lowest yaw-rate RMSE among
     those that keep control with ``energy_kJ_ke`` <= ``otd``'s (any, where otd's is unknown);
     ``lowest_energy`` names the constant of the lowest ``energy_kJ_ke`` beside it. ``best`` is
     None where no constant qualifies."""
     alive = {k: m for k, m in cells.items() if not m.get("terminated")}
-    out: dict[str, Any] = {"criterion": criterion(row), "run": len(cells)}
+    out: dict[str, Any] = {"criterion": criterion(row, trace_km), "run": len(cells)}
     if is_trace_row(row):
-        ok = {k: m for k, m in alive.items() if m.get("trace_valid") is True}
+        ok = {k: m for k, m in alive.items() if m.get("trace_valid") is True and (
+            not trace_km or abs(_num(m, "distance_km") / trace_km - 1.0) <= DISTANCE_TOL)}
         out["best"] = min(ok, key=lambda k: _key(_num(ok[k], "wh_per_km")), default=None)
     else:
         ref = _num(otd, "energy_kJ_ke")
@@ -324,7 +334,8 @@ def floors(res: dict[str, dict[str, dict[str, Any]]], policy: str, trace_km: dic
         otd, pol = res[row]["otd"], res[row][policy]
         r = _num(pol, "wh_per_km") / _num(otd, "wh_per_km")
         dist = _num(pol, "distance_km") / trace_km[row] - 1.0 if row in trace_km else float("nan")
-        add("2 cycle Wh/km <= 0.97 x otd", row, r <= 0.97 and pol.get("trace_valid") is True and abs(dist) <= 0.005,
+        kept = pol.get("trace_valid") is True and abs(dist) <= DISTANCE_TOL
+        add("2 cycle Wh/km <= 0.97 x otd", row, r <= 0.97 and kept,
             f"Wh/km x{r:.4f} of otd, trace_valid {pol.get('trace_valid')}, distance {100 * dist:+.2f} %")
     for row, runs in res.items():
         if row.startswith(("shared_", "route_")):
@@ -503,19 +514,19 @@ def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str,
     same = same or {}
     ablations = ablations or {}
 
+    trace_km = {"nedc": load_cycle("nedc").distance_km}
+    if (SHARED_CYCLES / "wltc_3b.csv").is_file():
+        trace_km["shared_wltc_3b"] = load_cycle(SHARED_CYCLES / "wltc_3b.csv").distance_km
     choice: dict[str, dict[str, dict[str, Any]]] = {}  # row -> recipe -> best_constant(...)
     best: dict[str, dict[str, Any]] = {}  # row -> recipe -> metrics of its best constant
     for row, by_recipe in consts.items():
         for recipe, cells in by_recipe.items():
             if not cells:
                 continue
-            ch = best_constant(row, cells, res.get(row, {}).get("otd"))
+            ch = best_constant(row, cells, res.get(row, {}).get("otd"), trace_km.get(row))
             choice.setdefault(row, {})[recipe] = ch
             if ch["best"] is not None:
                 best.setdefault(row, {})[recipe] = {**cells[ch["best"]], "constant": ch["best"]}
-    trace_km = {"nedc": load_cycle("nedc").distance_km}
-    if (SHARED_CYCLES / "wltc_3b.csv").is_file():
-        trace_km["shared_wltc_3b"] = load_cycle(SHARED_CYCLES / "wltc_3b.csv").distance_km
     planners = [b for b in baselines if b.startswith("planner")]  # no RL, judged as the policies are
     verdicts = {name: floors(res, name, trace_km,
                              {r: b.get(recipe_of(name)) for r, b in best.items()} if name in policies else None)

@@ -90,12 +90,13 @@ def run_config(env: str, kwargs: dict, runs: dict[str, list[Path]]) -> dict[str,
 
 
 def best_constants(env: str, kwargs: dict, runs: dict[str, list[Path]], otd: dict[str, Any],
-                   row: str) -> dict[str, dict[str, Any]]:
+                   row: str, trace_km: float | None = None) -> dict[str, dict[str, Any]]:
     """Per group of runs, the best constant of its own structure on this configuration: the
     judge's ablation of the learning (:mod:`agents.judge`): the run's structure with the policy's
     output held at each corner and the centre of its action box, the best by the row's own
     criterion (:func:`agents.judge.best_constant`: on a speed trace the lowest Wh/km among those
-    that keep control and the trace, on a manoeuvre the lowest yaw-rate RMSE among those that
+    that keep control and the trace, within 0.5 % of the trace's distance ``trace_km`` where given,
+    on a manoeuvre the lowest yaw-rate RMSE among those that
     keep control with ``energy_kJ_ke`` <= otd's). Groups of one structure share the cells."""
     from agents import judge as J
 
@@ -108,7 +109,7 @@ def best_constants(env: str, kwargs: dict, runs: dict[str, list[Path]], otd: dic
             cells = {J.constant_key(c): evaluate(str(model), env, kwargs, episodes=1, seed=0,
                                                  agent_kwargs={"constant": list(c)})["episodes"][0]
                      for c in J.constant_set(*J.recipe_box(model), floor_row=False)}
-            best = J.best_constant(row, cells, otd)
+            best = J.best_constant(row, cells, otd, trace_km)
             done[key] = {**best, "metrics": cells.get(best["best"]) if best["best"] else None}
         out[group] = done[key]
     return out
@@ -158,6 +159,8 @@ def table(res: dict[str, Any], keys=KEYS) -> list[str]:
 
 
 def verdict(task: str, res: dict[str, Any], cycle_distance_km: float | None) -> list[str]:
+    from agents import judge as J
+
     spec = TASKS[task]
     metric = spec["metric"]
     otd = res["baselines"]["otd"]
@@ -169,7 +172,7 @@ def verdict(task: str, res: dict[str, Any], cycle_distance_km: float | None) -> 
             better = float(s[metric]) < float(otd[metric])
             if metric == "energy_kJ":
                 valid = bool(s["trace_valid"]) and cycle_distance_km is not None and \
-                    abs(float(s["distance_km"]) - cycle_distance_km) <= 0.005 * cycle_distance_km
+                    abs(float(s["distance_km"]) - cycle_distance_km) <= J.DISTANCE_TOL * cycle_distance_km
             else:
                 valid = float(s["speed_rmse_kmh"]) <= 2.0 and \
                     float(s["max_abs_sideslip_rad"]) <= float(otd["max_abs_sideslip_rad"])
@@ -280,8 +283,8 @@ def main(argv: list[str] | None = None) -> int:
         md += ["Policies: " + "; ".join(kinds) + ".", ""]
         title, kw = spec["headline"]
         head = run_config(env, kw, runs)
-        head["constants"] = best_constants(env, kw, runs, head["baselines"]["otd"], spec["row"])
         dist = load_cycle("nedc").distance_km if task == "EVCycle-v0" else None
+        head["constants"] = best_constants(env, kw, runs, head["baselines"]["otd"], spec["row"], dist)
         report[task] = {"headline": {"title": title, "env_kwargs": kw, **head}}
         md += [f"### Headline: {title} (`{env}`, {kw})", "", *table(head), "", *verdict(task, head, dist), ""]
         for title2, kw2 in spec["secondary"]:

@@ -129,9 +129,9 @@ def test_the_committed_recipe_has_a_two_output_box():
     assert low.tolist() == [-1.0, -1.0] and high.tolist() == [1.0, 1.0]
 
 
-def c(whkm=100.0, yaw=0.01, ke=25.0, valid=True, term=False):
+def c(whkm=100.0, yaw=0.01, ke=25.0, valid=True, term=False, km=11.0):
     return {"wh_per_km": whkm, "yaw_rate_rmse": yaw, "energy_kJ_ke": ke, "trace_valid": valid, "terminated": term,
-            "energy_kJ": ke - 1.0}
+            "energy_kJ": ke - 1.0, "distance_km": km}
 
 
 def test_the_best_constant_is_the_best_by_the_rows_own_criterion():
@@ -141,6 +141,15 @@ def test_the_best_constant_is_the_best_by_the_rows_own_criterion():
     assert b["best"] == "(0,0)" and b["eligible"] == 2 and b["run"] == 4 and "lowest_energy" not in b
     assert J.best_constant("route_urban", cells, None)["best"] == "(0,0)"
     assert J.best_constant("shared_wltc_3b", {"(1,1)": c(valid=False)}, None)["best"] is None
+
+
+def test_a_constant_that_drives_short_does_not_set_the_cycle_bar():
+    # floor 2 asks a policy for the distance within 0.5 % of the trace's; the best constant is held to it too
+    cells = {"(-1)": c(whkm=102.54, km=10.582), "(1)": c(whkm=103.9, km=11.06), "(0)": c(whkm=103.95, km=11.02)}
+    assert J.best_constant("nedc", cells, None)["best"] == "(-1)"  # the trace's distance unknown: Wh/km alone
+    b = J.best_constant("nedc", cells, None, trace_km=11.0287)
+    assert b["best"] == "(1)" and b["eligible"] == 2 and "0.5 %" in b["criterion"]
+    assert J.best_constant("nedc", {"(-1)": cells["(-1)"]}, None, trace_km=11.0287)["best"] is None
     # a manoeuvre: the lowest yaw RMSE among those with energy_kJ_ke <= otd's; the lowest energy beside it
     cells = {"(-1,1)": c(yaw=0.005, ke=26.4), "(-1,-0.5)": c(yaw=0.009, ke=25.2), "(-1,-1)": c(yaw=0.0125, ke=24.3),
              "(0,1)": c(yaw=0.001, ke=20.0, term=True), "(-0.5,-0.5)": c(yaw=0.0092, ke=25.6)}
