@@ -49,21 +49,25 @@ CASES = (("planner, (0, 0)", WITH_PLANNER, (0.0, 0.0)), ("planner, (-1, 0)", WIT
          ("no planner, (0, 0)", NO_PLANNER, (0.0, 0.0)), ("no planner, (-1, 0)", NO_PLANNER, (-1.0, 0.0)))
 
 
-def drive(run: str, const: tuple[float, float], episodes: int,
-          env_kwargs: dict) -> tuple[np.ndarray, dict[str, float], float]:
-    """Per-episode returns, the summed weighted terms per episode and the mean Wh/km."""
+def trace_env(env_kwargs: dict):
+    """The recipe's ``EVMixture-v0`` on its trace tasks only, ``env_kwargs`` on top."""
     import gymnasium as gym
 
     import otd_gym  # noqa: F401  (registers the envs)
-    from agents.policy import load_policy
+
+    return gym.make("otd_gym/EVMixture-v0", **{"preview": True, "w_sideslip": 3.0, **env_kwargs},
+                    weights=TRACE_TASKS)
+
+
+def episode_returns(agent, env, episodes: int) -> tuple[np.ndarray, dict[str, float], float, float]:
+    """``agent``'s return on each of ``episodes`` episodes (seeds 1000, 1001, ...), the weighted
+    terms summed per episode, the mean of the episodes' Wh/km and the pooled Wh/km (all energy
+    over all distance)."""
     from otd_gym.envs import layout as L
     from otd_gym.rollout import rollout
 
-    env = gym.make("otd_gym/EVMixture-v0", **{"preview": True, "w_sideslip": 3.0, **env_kwargs},
-                   weights=TRACE_TASKS)
     w = env.unwrapped.core.cfg.weights
-    agent = load_policy(run, env, constant=const)
-    returns, terms, whkm = [], dict.fromkeys(L.REWARD_TERMS, 0.0), []
+    returns, terms, whkm, e_kj, d_km = [], dict.fromkeys(L.REWARD_TERMS, 0.0), [], 0.0, 0.0
     total = [0.0]
 
     def on_step(step, obs, action, reward, info):
@@ -74,11 +78,26 @@ def drive(run: str, const: tuple[float, float], episodes: int,
 
     for ep in range(episodes):
         total[0] = 0.0
-        episode = rollout(agent, env, seed=1000 + ep, on_step=on_step)
+        m = rollout(agent, env, seed=1000 + ep, on_step=on_step).metrics
         returns.append(total[0])
-        whkm.append(float(episode.metrics["wh_per_km"]))
-    env.close()
-    return np.asarray(returns), {k: v / episodes for k, v in terms.items()}, float(np.mean(whkm))
+        whkm.append(float(m["wh_per_km"]))
+        e_kj += float(m["energy_kJ"])
+        d_km += float(m["distance_km"])
+    return (np.asarray(returns), {k: v / episodes for k, v in terms.items()}, float(np.mean(whkm)),
+            e_kj / d_km / 3.6)
+
+
+def drive(run: str, const: tuple[float, float], episodes: int,
+          env_kwargs: dict) -> tuple[np.ndarray, dict[str, float], float]:
+    """Per-episode returns, the summed weighted terms per episode and the mean Wh/km."""
+    from agents.policy import load_policy
+
+    env = trace_env(env_kwargs)
+    try:
+        returns, terms, whkm, _ = episode_returns(load_policy(run, env, constant=const), env, episodes)
+    finally:
+        env.close()
+    return returns, terms, whkm
 
 
 def main(argv: list[str] | None = None) -> int:

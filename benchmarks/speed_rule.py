@@ -39,7 +39,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from reward_returns import TRACE_TASKS, WITH_PLANNER  # noqa: E402
+from reward_returns import WITH_PLANNER, episode_returns, trace_env  # noqa: E402
 
 SHARED_WLTC = os.path.join(os.path.dirname(ROOT), "shared", "data", "cycles", "wltc_3b.csv")
 CONSTANTS = ((0.0, 0.0), (-0.5, 0.0), (-1.0, 0.0))
@@ -92,31 +92,13 @@ def cycle_row(label: str, cycle: str, rule_speed: float) -> str:
 
 
 def returns(label: str, episodes: int, env_kwargs: dict, rule_speed: float) -> tuple[np.ndarray, dict, float]:
-    import gymnasium as gym
-
-    import otd_gym  # noqa: F401  (registers the envs)
-    from otd_gym.envs import layout as L
-    from otd_gym.rollout import rollout
-
-    env = gym.make("otd_gym/EVMixture-v0", **{"preview": True, "w_sideslip": 3.0, **env_kwargs}, weights=TRACE_TASKS)
-    w = env.unwrapped.core.cfg.weights
-    agent = make(label, env, rule_speed)
-    out, terms, total, e_kj, d_km = [], dict.fromkeys(L.REWARD_TERMS, 0.0), [0.0], 0.0, 0.0
-
-    def on_step(step, obs, action, reward, info):
-        if step:  # the reset's call carries no reward
-            total[0] += reward
-            for name, v in info["reward_terms"].items():
-                terms[name] += float(getattr(w, name)) * float(v)
-
-    for ep in range(episodes):
-        total[0] = 0.0
-        episode = rollout(agent, env, seed=1000 + ep, on_step=on_step)
-        out.append(total[0])
-        e_kj += float(episode.metrics["energy_kJ"])
-        d_km += float(episode.metrics["distance_km"])
-    env.close()
-    return np.asarray(out), {k: v / episodes for k, v in terms.items()}, e_kj / d_km / 3.6
+    """Per-episode returns, the summed weighted terms per episode and the pooled Wh/km."""
+    env = trace_env(env_kwargs)
+    try:
+        ret, terms, _, pooled = episode_returns(make(label, env, rule_speed), env, episodes)
+    finally:
+        env.close()
+    return ret, terms, pooled
 
 
 def main(argv: list[str] | None = None) -> int:
