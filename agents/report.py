@@ -165,18 +165,21 @@ def verdict(task: str, res: dict[str, Any], cycle_distance_km: float | None) -> 
     metric = spec["metric"]
     otd = res["baselines"]["otd"]
     lines = []
+
+    def held(s: dict[str, Any]) -> bool:
+        """The conditions a seed keeps for its figure to count, against otd and against its constant:
+        the trace and its distance on a cycle, the speed and otd's peak sideslip on a manoeuvre."""
+        if metric == "energy_kJ":
+            return bool(s["trace_valid"]) and cycle_distance_km is not None and \
+                abs(float(s["distance_km"]) - cycle_distance_km) <= J.DISTANCE_TOL * cycle_distance_km
+        return float(s["speed_rmse_kmh"]) <= 2.0 and \
+            float(s["max_abs_sideslip_rad"]) <= float(otd["max_abs_sideslip_rad"])
+
     for algo, seeds in res["policies"].items():
         ok_all = True
         gains = []
         for s in seeds.values():
-            better = float(s[metric]) < float(otd[metric])
-            if metric == "energy_kJ":
-                valid = bool(s["trace_valid"]) and cycle_distance_km is not None and \
-                    abs(float(s["distance_km"]) - cycle_distance_km) <= J.DISTANCE_TOL * cycle_distance_km
-            else:
-                valid = float(s["speed_rmse_kmh"]) <= 2.0 and \
-                    float(s["max_abs_sideslip_rad"]) <= float(otd["max_abs_sideslip_rad"])
-            ok = better and valid
+            ok = float(s[metric]) < float(otd[metric]) and held(s)
             ok_all &= ok
             gains.append(100.0 * (float(s[metric]) / float(otd[metric]) - 1.0))
         g, ci = mean_ci(gains)
@@ -190,10 +193,10 @@ def verdict(task: str, res: dict[str, Any], cycle_distance_km: float | None) -> 
                 said = f"no constant of its structure qualifies ({b['criterion']})"
             else:
                 ref = float(b["metrics"][key])
-                beats = all(float(s[key]) < ref for s in seeds.values())
+                beats = all(float(s[key]) < ref and held(s) for s in seeds.values())
                 said = (f"every seed's {key} below its structure's best constant {b['best']} ({ref:.5g}; "
-                        f"{b['criterion']}, {b['eligible']} of {b['run']} constants eligible): "
-                        f"**{'yes' if beats else 'no'}**")
+                        f"{b['criterion']}, {b['eligible']} of {b['run']} constants eligible), with the "
+                        f"conditions held: **{'yes' if beats else 'no'}**")
             lines.append(f"- {algo}: {said}")
     return lines
 
