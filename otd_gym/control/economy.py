@@ -189,12 +189,18 @@ SHIPPED_DIR = Path(__file__).with_name("economy_tables")
 
 def table_key(model: MotorModel) -> str:
     """Hash of everything :func:`_build` reads: the motor's tables and axis ranges, the
-    grid sizes and the format version (16 hex digits of a SHA-256)."""
+    grid sizes and the format version (16 hex digits of a SHA-256).
+
+    The tables enter rounded to float32 (about 7 significant digits): the default motor's
+    loss map is computed at import, and the last bits of numpy's vectorised math differ
+    between CPUs, so a hash of the float64 bytes would miss the shipped table on a machine
+    other than the one that built it. A motor whose tables differ below float32's resolution
+    gets the same table; the build's own tie tolerance (1e-9 relative, below) is coarser."""
     h = hashlib.sha256()
     h.update(f"{TABLE_FORMAT}|{N_SPEED}|{N_FRAC}|{N_SCAN}|{float(model.speed_max)!r}|"
              f"{float(model.torque_max)!r}|".encode())
     for a in (model.envelope, model.loss):
-        a = np.ascontiguousarray(a, dtype=np.float64)
+        a = np.ascontiguousarray(a, dtype=np.float64).astype(np.float32)
         h.update(repr(a.shape).encode())
         h.update(a.tobytes())
     return h.hexdigest()[:16]

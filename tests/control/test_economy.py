@@ -163,6 +163,10 @@ def test_table_key_follows_the_motor_and_cache_round_trips(model, tmp_path, monk
     other = dataclasses.replace(model, loss=model.loss * 1.1)
     assert E.table_key(other) != E.table_key(model)
     assert E.table_key(dataclasses.replace(model)) == E.table_key(model)
+    # a last-bit difference in the loss map (another CPU's vectorised math) keeps the key
+    # (almost surely: one of ~15k values could sit on a float32 rounding boundary)
+    ulp = dataclasses.replace(model, loss=np.nextafter(model.loss, np.inf))
+    assert E.table_key(ulp) == E.table_key(model)
     monkeypatch.setenv("OTD_GYM_CACHE", str(tmp_path))
     built = E.stored_table(other)
     files = list((tmp_path / "economy").glob("economy_*.npz"))
