@@ -197,6 +197,12 @@ def recipe_box(model_zip: str | Path) -> tuple[np.ndarray, np.ndarray]:
 DISTANCE_TOL = 0.005
 
 
+def keeps_distance(m: dict[str, Any] | None, trace_km: float | None) -> bool:
+    """Whether the episode ``m`` drove within :data:`DISTANCE_TOL` of the trace's distance
+    ``trace_km`` (False where it is unknown)."""
+    return trace_km is not None and abs(_num(m, "distance_km") / trace_km - 1.0) <= DISTANCE_TOL
+
+
 def criterion(row: str, trace_km: float | None = None) -> str:
     if is_trace_row(row):
         return ("lowest Wh/km among the constants that keep control and the trace"
@@ -218,8 +224,8 @@ def best_constant(row: str, cells: dict[str, dict[str, Any]], otd: dict[str, Any
     alive = {k: m for k, m in cells.items() if not m.get("terminated")}
     out: dict[str, Any] = {"criterion": criterion(row, trace_km), "run": len(cells)}
     if is_trace_row(row):
-        ok = {k: m for k, m in alive.items() if m.get("trace_valid") is True and (
-            not trace_km or abs(_num(m, "distance_km") / trace_km - 1.0) <= DISTANCE_TOL)}
+        ok = {k: m for k, m in alive.items()
+              if m.get("trace_valid") is True and (not trace_km or keeps_distance(m, trace_km))}
         out["best"] = min(ok, key=lambda k: _key(_num(ok[k], "wh_per_km")), default=None)
     else:
         ref = _num(otd, "energy_kJ_ke")
@@ -334,7 +340,7 @@ def floors(res: dict[str, dict[str, dict[str, Any]]], policy: str, trace_km: dic
         otd, pol = res[row]["otd"], res[row][policy]
         r = _num(pol, "wh_per_km") / _num(otd, "wh_per_km")
         dist = _num(pol, "distance_km") / trace_km[row] - 1.0 if row in trace_km else float("nan")
-        kept = pol.get("trace_valid") is True and abs(dist) <= DISTANCE_TOL
+        kept = pol.get("trace_valid") is True and keeps_distance(pol, trace_km.get(row))
         add("2 cycle Wh/km <= 0.97 x otd", row, r <= 0.97 and kept,
             f"Wh/km x{r:.4f} of otd, trace_valid {pol.get('trace_valid')}, distance {100 * dist:+.2f} %")
     for row, runs in res.items():

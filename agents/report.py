@@ -170,8 +170,7 @@ def verdict(task: str, res: dict[str, Any], cycle_distance_km: float | None) -> 
         """The conditions a seed keeps for its figure to count, against otd and against its constant:
         the trace and its distance on a cycle, the speed and otd's peak sideslip on a manoeuvre."""
         if metric == "energy_kJ":
-            return bool(s["trace_valid"]) and cycle_distance_km is not None and \
-                abs(float(s["distance_km"]) - cycle_distance_km) <= J.DISTANCE_TOL * cycle_distance_km
+            return bool(s["trace_valid"]) and J.keeps_distance(s, cycle_distance_km)
         return float(s["speed_rmse_kmh"]) <= 2.0 and \
             float(s["max_abs_sideslip_rad"]) <= float(otd["max_abs_sideslip_rad"])
 
@@ -188,7 +187,7 @@ def verdict(task: str, res: dict[str, Any], cycle_distance_km: float | None) -> 
         b = res.get("constants", {}).get(algo)
         if b is not None:
             # the learned result counts only against its structure's best constant, by that row's criterion
-            key = "wh_per_km" if spec["row"] == "nedc" else "yaw_rate_rmse"
+            key = "wh_per_km" if J.is_trace_row(spec["row"]) else "yaw_rate_rmse"
             if b["metrics"] is None:
                 said = f"no constant of its structure qualifies ({b['criterion']})"
             else:

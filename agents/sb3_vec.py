@@ -31,6 +31,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from agents.residual import Residual
+from agents.run_config import KE_SHAPING
 from agents.wrappers import ke_potential_scale
 
 
@@ -58,8 +59,9 @@ class SB3VecEnv(VecEnv):
         super().__init__(n_envs, obs_space, act_space)
         self._actions: np.ndarray | None = None
         self._obs: np.ndarray | None = None
-        if not (isinstance(ke_shaping, bool) or ke_shaping == "undiscounted"):
-            raise ValueError(f"ke_shaping = {ke_shaping!r}; allowed: true, false or 'undiscounted'")
+        if not (isinstance(ke_shaping, bool) or ke_shaping in KE_SHAPING):
+            raise ValueError(f"ke_shaping = {ke_shaping!r}; allowed: true, false or "
+                             + ", ".join(repr(k) for k in KE_SHAPING))
         # the shaping's discount: the algorithm's (potential-based) or 1 (the kinetic energy gained)
         self.gamma = 1.0 if ke_shaping == "undiscounted" else float(gamma)
         self._phi_scale = 0.0
