@@ -42,11 +42,12 @@ STRUCTURE = Path(ROOT) / "agents" / "trained" / "generalist" / "sac_gripnoke-see
 
 
 def drive(agent: str, cycle: str, agent_kwargs: dict | None) -> dict[str, np.ndarray]:
-    """The recorded trace of one episode: one array per info field, the reset's row first."""
+    """The recorded trace of one episode: one array per info field, the reset's row first, and
+    ``kinetic_J`` (:func:`kinetic_J`)."""
     from otd_gym.evaluate import evaluate
 
-    res = evaluate(agent, ENV, {"cycle": cycle, "preview": True}, agent_kwargs=agent_kwargs, record=True)
-    return res["traces"][0]
+    tr = evaluate(agent, ENV, {"cycle": cycle, "preview": True}, agent_kwargs=agent_kwargs, record=True)["traces"][0]
+    return {**tr, "kinetic_J": kinetic_J(tr)}
 
 
 def plateaus(t: np.ndarray, ref: np.ndarray, v_min: float = 0.5, min_s: float = 5.0) -> list[tuple[int, int]]:
@@ -74,7 +75,7 @@ def segment(tr: dict[str, np.ndarray], i: int, j: int) -> tuple[float, float, fl
     """Energy [kJ], energy less the kinetic energy gained [kJ], distance [m], gliding share,
     lowest and highest speed [km/h] on steps i..j."""
     e = (tr["battery_energy_J"][j] - tr["battery_energy_J"][i]) / 1e3
-    ke = kinetic_J(tr)
+    ke = tr["kinetic_J"]
     d = tr["station_m"][j] - tr["station_m"][i]
     torque = np.abs(tr["motor_torque_Nm"][i:j + 1]).sum(axis=1)
     v = tr["speed_mps"][i:j + 1] * 3.6
@@ -123,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         for n in names:
             tr = runs[n]
             e = np.diff(tr["battery_energy_J"])[sel].sum() / 1e3
-            e_net = e - np.diff(kinetic_J(tr))[sel].sum() / 1e3
+            e_net = e - np.diff(tr["kinetic_J"])[sel].sum() / 1e3
             cells.append(f"{e:7.1f} / {e_net:7.1f} / {np.diff(tr['station_m'])[sel].sum():5.0f}")
         print(f"{ph:<24}" + "".join(f"{c:>50}" for c in cells))
     return 0

@@ -49,23 +49,20 @@ CASES = (("planner, (0, 0)", WITH_PLANNER, (0.0, 0.0)), ("planner, (-1, 0)", WIT
          ("no planner, (0, 0)", NO_PLANNER, (0.0, 0.0)), ("no planner, (-1, 0)", NO_PLANNER, (-1.0, 0.0)))
 
 
-def trace_env(env_kwargs: dict):
-    """The recipe's ``EVMixture-v0`` on its trace tasks only, ``env_kwargs`` on top."""
+def trace_returns(make_agent, episodes: int,
+                  env_kwargs: dict) -> tuple[np.ndarray, dict[str, float], float, float]:
+    """The agent ``make_agent(env)`` on the recipe's ``EVMixture-v0`` trace tasks (``env_kwargs``
+    on top): its return on each of ``episodes`` episodes (seeds 1000, 1001, ...), the weighted
+    terms summed per episode, the mean of the episodes' Wh/km and the pooled Wh/km (all energy
+    over all distance)."""
     import gymnasium as gym
 
     import otd_gym  # noqa: F401  (registers the envs)
-
-    return gym.make("otd_gym/EVMixture-v0", **{"preview": True, "w_sideslip": 3.0, **env_kwargs},
-                    weights=TRACE_TASKS)
-
-
-def episode_returns(agent, env, episodes: int) -> tuple[np.ndarray, dict[str, float], float, float]:
-    """``agent``'s return on each of ``episodes`` episodes (seeds 1000, 1001, ...), the weighted
-    terms summed per episode, the mean of the episodes' Wh/km and the pooled Wh/km (all energy
-    over all distance)."""
     from otd_gym.envs import layout as L
     from otd_gym.rollout import rollout
 
+    env = gym.make("otd_gym/EVMixture-v0", **{"preview": True, "w_sideslip": 3.0, **env_kwargs},
+                   weights=TRACE_TASKS)
     w = env.unwrapped.core.cfg.weights
     returns, terms, whkm, e_kj, d_km = [], dict.fromkeys(L.REWARD_TERMS, 0.0), [], 0.0, 0.0
     total = [0.0]
@@ -76,31 +73,23 @@ def episode_returns(agent, env, episodes: int) -> tuple[np.ndarray, dict[str, fl
             for name, v in info["reward_terms"].items():
                 terms[name] += float(getattr(w, name)) * float(v)
 
-    for ep in range(episodes):
-        total[0] = 0.0
-        m = rollout(agent, env, seed=1000 + ep, on_step=on_step).metrics
-        returns.append(total[0])
-        whkm.append(float(m["wh_per_km"]))
-        e_kj += float(m["energy_kJ"])
-        d_km += float(m["distance_km"])
+    try:
+        agent = make_agent(env)
+        for ep in range(episodes):
+            total[0] = 0.0
+            m = rollout(agent, env, seed=1000 + ep, on_step=on_step).metrics
+            returns.append(total[0])
+            whkm.append(float(m["wh_per_km"]))
+            e_kj += float(m["energy_kJ"])
+            d_km += float(m["distance_km"])
+    finally:
+        env.close()
     return (np.asarray(returns), {k: v / episodes for k, v in terms.items()}, float(np.mean(whkm)),
             e_kj / d_km / 3.6)
 
 
-def drive(run: str, const: tuple[float, float], episodes: int,
-          env_kwargs: dict) -> tuple[np.ndarray, dict[str, float], float]:
-    """Per-episode returns, the summed weighted terms per episode and the mean Wh/km."""
-    from agents.policy import load_policy
-
-    env = trace_env(env_kwargs)
-    try:
-        returns, terms, whkm, _ = episode_returns(load_policy(run, env, constant=const), env, episodes)
-    finally:
-        env.close()
-    return returns, terms, whkm
-
-
 def main(argv: list[str] | None = None) -> int:
+    from agents.policy import load_policy
     from otd_gym.evaluate import parse_env_kwargs
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -116,7 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for label, run, const in CASES:
         t0 = time.perf_counter()
-        ret, terms, whkm = drive(run, const, args.episodes, kw)
+        ret, terms, whkm, _ = trace_returns(lambda env, run=run, const=const: load_policy(run, env, constant=const),
+                                            args.episodes, kw)
         rows.append((label, ret))
         shown = " ".join(f"{k} {v:9.2f}" for k, v in terms.items() if abs(v) > 0.005)
         print(f"{label:20s} return {ret.mean():9.2f}  Wh/km {whkm:7.2f}  per episode: {shown}  "

@@ -39,7 +39,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from reward_returns import WITH_PLANNER, episode_returns, trace_env  # noqa: E402
+from reward_returns import WITH_PLANNER, trace_returns  # noqa: E402
 
 SHARED_WLTC = os.path.join(os.path.dirname(ROOT), "shared", "data", "cycles", "wltc_3b.csv")
 CONSTANTS = ((0.0, 0.0), (-0.5, 0.0), (-1.0, 0.0))
@@ -91,16 +91,6 @@ def cycle_row(label: str, cycle: str, rule_speed: float) -> str:
             f"trace {'kept' if m['trace_valid'] else 'LOST'}")
 
 
-def returns(label: str, episodes: int, env_kwargs: dict, rule_speed: float) -> tuple[np.ndarray, dict, float]:
-    """Per-episode returns, the summed weighted terms per episode and the pooled Wh/km."""
-    env = trace_env(env_kwargs)
-    try:
-        ret, terms, _, pooled = episode_returns(make(label, env, rule_speed), env, episodes)
-    finally:
-        env.close()
-    return ret, terms, pooled
-
-
 def main(argv: list[str] | None = None) -> int:
     from otd_gym.evaluate import parse_env_kwargs
 
@@ -129,7 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     got = {}
     for label in labels:
         t0 = time.perf_counter()
-        ret, terms, whkm = returns(label, args.episodes, kw, args.rule_speed)
+        ret, terms, _, whkm = trace_returns(lambda env, label=label: make(label, env, args.rule_speed),
+                                            args.episodes, kw)
         got[label] = ret
         shown = " ".join(f"{k} {v:9.2f}" for k, v in terms.items() if abs(v) > 0.005)
         print(f"{label:12s} return {ret.mean():9.2f}  pooled Wh/km {whkm:7.2f}  per episode: {shown}  "
