@@ -262,10 +262,16 @@ def load_model(model_zip: Path, cfg: RunConfig, env: Any, device: str = "cpu") -
     ``torch.load(weights_only=True)``, every pickled ``data`` entry replaced)."""
     import stable_baselines3 as sb3
 
-    if cfg.backend != "sb3":
-        raise RunFilesError(f"{model_zip}: an {cfg.backend.upper()} run (train.py --backend {cfg.backend}): its "
-                            "policy is stored pickled, which this loader does not unpickle; its evaluation is "
-                            "the one train.py wrote (eval.json)")
+    try:
+        with zipfile.ZipFile(model_zip) as z:
+            has_weights = "policy.pth" in z.namelist()
+    except (OSError, zipfile.BadZipFile):
+        has_weights = True  # _zip_data below names what is wrong with the file
+    if not has_weights and cfg.backend != "sb3":
+        raise RunFilesError(f"{model_zip}: the {cfg.backend.upper()} model in its own format (its policy pickled), "
+                            "which this loader does not unpickle; train.py saves an SBX run's model.zip as the "
+                            "stable-baselines3 model of the same networks (agents.sbx_export.sb3_twin)")
+    # an SBX run's model.zip is its stable-baselines3 twin: the same loader
     cls = getattr(sb3, cfg.algo.upper())
     objects = _custom_objects(model_zip, cfg, env)
     try:

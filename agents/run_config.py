@@ -45,8 +45,9 @@ RESIDUAL_PARTS = ("planner", "guard", "coast", "coast_head", "keeper", "corridor
                   "yaw_gain")
 STATUSES = ("new", "running", "done")
 # the learner's implementation: stable-baselines3 (PyTorch), or SBX, its JAX port (the optional
-# extra [sbx]; train.py --backend sbx). An SBX run's model.zip holds its policy pickled (flax
-# parameters), which the loader here refuses to unpickle: it is evaluated inside train.py only.
+# extra [sbx]; train.py --backend sbx). An SBX run's model.zip is the stable-baselines3 model of
+# the same networks (agents.sbx_export.sb3_twin), loaded like any other; its SBX state (pickled
+# flax train states) lies in checkpoints/ for --resume only.
 BACKENDS = ("sb3", "sbx")
 
 # the project's single-env wrappers and callback as RL Zoo names them in the yml files

@@ -96,6 +96,13 @@ VARIANTS = (
     ("n_envs=16 train_freq=8 batch_size=1024", "sac-mixture",
      ["n_envs=16", "train_freq=8", "batch_size=1024"], 1),
     ("--backend sbx", "sac-mixture", ["--backend", "sbx"], 1),
+    # the recipe's 2 gradient steps per 32 env steps, from 16 cars (4x fewer calls of the env,
+    # the residual and the policy per env step), SB3 and SBX
+    ("n_envs=16 train_freq=2", "sac-mixture", ["n_envs=16", "train_freq=2"], 1),
+    ("--backend sbx n_envs=16 train_freq=2", "sac-mixture", ["--backend", "sbx", "n_envs=16", "train_freq=2"], 1),
+    # the same ratio, 8 gradient steps in one compiled SBX call per 128 env steps
+    ("--backend sbx n_envs=16 train_freq=8 gradient_steps=8", "sac-mixture",
+     ["--backend", "sbx", "n_envs=16", "train_freq=8", "gradient_steps=8"], 1),
     # one decision per 10 control steps (both outputs held; a timestep is then a decision)
     ("n_envs=16 action_repeat=10 train_freq=1", "sac-mixture", ["n_envs=16", "action_repeat=10", "train_freq=1"], 1),
     ("n_envs=16", "ppo-lane", ["n_envs=16"], 1),

@@ -327,20 +327,19 @@ class ExperimentManager:
         out, c = self.out, self.cfg
         n = self.ckpt.save()  # the final state as a checkpoint too (a larger target resumes from it)
         tmp = out / "tmp_model.zip"
-        self.model.save(str(tmp))
+        if c.backend == "sbx":  # the stable-baselines3 model of the same networks: loadable without a pickle
+            from agents.sbx_export import sb3_twin
+
+            sb3_twin(self.model).save(str(tmp))
+        else:
+            self.model.save(str(tmp))
         tmp.replace(out / MODEL)
         self.venv.save(str(out / VECNORM))
         NormStats.from_vecnormalize(self.venv).save(out / NORM)
         self.record(n, saved=n, status="done")
         env = make_env(c.env, c.eval_env_kwargs)
         try:
-            if c.backend == "sb3":
-                agent = load_policy(out, env)  # the saved files, as `evaluate --agent` reads them
-            else:  # its model.zip holds a pickled policy, which load_policy refuses: the live model
-                from agents.policy import SB3Agent
-
-                agent = SB3Agent.from_model(self.model, NormStats.from_vecnormalize(self.venv) if c.norm_obs
-                                            else None, c, env)
+            agent = load_policy(out, env)  # the saved files, as `evaluate --agent` reads them
             result = evaluate(agent, c.env, c.eval_env_kwargs, episodes=1, seed=c.seed)
         finally:
             env.close()
@@ -364,9 +363,7 @@ class ExperimentManager:
             f"{c.algo} on {c.env} {c.eval_env_kwargs}, seed {c.seed}: {steps}, {c.train_minutes} min",
             comparison_table(comparison), verdict(comparison["policy"], comparison["otd"]),
             *self._throughput_line(),
-            f"run: {self.out}", (f"evaluate: {evaluate_command(c, self.out)}" if c.backend == "sb3" else
-                                 f"evaluation: {self.out / 'eval.json'} ({c.backend.upper()} run: evaluate "
-                                 "does not load its pickled policy)")])
+            f"run: {self.out}", f"evaluate: {evaluate_command(c, self.out)}"])
 
     def _throughput_line(self) -> list[str]:
         h = self.cfg.history[-1] if self.cfg.history else {}

@@ -195,7 +195,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="hyperparameter file (default agents/hyperparams/ALGO.yml)")
     p.add_argument("--backend", choices=BACKENDS, default="sb3",
                    help="the learner: stable-baselines3 (default) or SBX, its JAX port (optional extra [sbx]; "
-                        "other numerics and initialisation, so not the committed runs' learner)")
+                        "other numerics and initialisation; its model.zip is the stable-baselines3 model of the "
+                        "same networks, agents.sbx_export)")
     p.add_argument("--no-progress", action="store_true")
     return p
 

@@ -1,6 +1,7 @@
 """The optional SBX backend (the extra ``[sbx]``): ``train.py --backend sbx`` trains a recipe and
-evaluates the live model, and RL Zoo trains every recipe with SBX's algorithms by its documented
-route (``python -m agents.training.zoo_sbx``). Skipped where sbx-rl is not installed; slow."""
+saves a model.zip that the project's loader reads, and RL Zoo trains every recipe with SBX's
+algorithms by its documented route (``python -m agents.training.zoo_sbx``). Skipped where
+sbx-rl is not installed; slow."""
 
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ def _run(cmd: list[str]) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize("algo,env", [("sac", MIXTURE), ("ppo", "otd_gym/EVLaneChange-v0")])
-def test_train_py_backend_sbx_trains_the_recipe_and_evaluates_the_live_model(tmp_path, algo, env):
+def test_train_py_backend_sbx_saves_a_model_that_evaluate_loads(tmp_path, algo, env):
     out = tmp_path / "run"
     n = 256 if algo == "ppo" else 400
     small = [f"{k}={v}" for k, v in SMALL[algo].items()]
@@ -41,14 +42,18 @@ def test_train_py_backend_sbx_trains_the_recipe_and_evaluates_the_live_model(tmp
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["backend"] == "sbx" and cfg["status"] == "done" and cfg["timesteps"] >= n
     assert (out / "eval.json").is_file() and (out / "evaluations.csv").is_file()
-    assert "(SBX run: evaluate does not load its pickled policy)" in res.stdout
-    # the project's loader refuses the pickled policy with a message that says why
+    assert "evaluate: python -m otd_gym evaluate --agent" in res.stdout
+    # model.zip is the stable-baselines3 twin (agents.sbx_export): the project's loader reads it,
+    # and its evaluation is the one train.py wrote from the same files (one venv: to the bit)
     from agents.policy import load_policy
-    from agents.run_config import RunFilesError
-    from otd_gym.evaluate import make_env
+    from otd_gym.evaluate import evaluate, make_env
 
-    with pytest.raises(RunFilesError, match="SBX run .* policy is stored pickled"):
-        load_policy(out, make_env(env, json.loads((out / "config.json").read_text())["eval_env_kwargs"]))
+    agent = load_policy(out, make_env(env, cfg["eval_env_kwargs"]))
+    assert type(agent.model).__module__.startswith("stable_baselines3")
+    got = evaluate(agent, env, cfg["eval_env_kwargs"], episodes=1, seed=cfg["seed"])
+    assert got["mean"] == json.loads((out / "eval.json").read_text())["mean"]
+    # the SBX state stays for --resume: its own checkpoint format
+    assert list((out / "checkpoints").glob("*.zip"))
 
 
 @pytest.mark.parametrize("algo,env", RECIPES)
