@@ -3,7 +3,7 @@
 Run from the repository root::
 
     python benchmarks/train_speed.py [--timesteps 30000] [--repeats 2] [--recipes NAME ...]
-                                     [--base TREE] [--variants] [--json PATH]
+                                     [--base TREE] [--variants | --knob TEXT ...] [--json PATH]
     python benchmarks/train_speed.py --threads-check | --update-cost
 
 Each measurement is ``python train.py ARGS --timesteps N`` run in a fresh subprocess (the
@@ -47,7 +47,9 @@ runs every recipe there too, alternating with this tree, the same command each t
 ``--variants`` adds the practitioner's knobs on the generalist and PPO's lane-change recipe
 (``train_freq``/``gradient_steps``, batch size, ``n_envs``, the SBX backend, decisions held
 ``action_repeat`` control steps), each beside
-the recipe as it is: measured only, the recipes stay as they are. ``--threads-check`` times
+the recipe as it is: measured only, the recipes stay as they are; ``--knob TEXT`` runs only the
+knobs whose label contains TEXT, and with ``--base`` their rate is also given against the recipe's
+at the base. ``--threads-check`` times
 SAC gradient steps with 1 and 2 torch threads, alternating in one process; ``--update-cost`` what one
 SAC gradient step costs at batch 16 to 1,024 (its fixed cost and its arithmetic), SB3 and, where
 installed, SBX. ``uptime`` is printed before and after: the figures are only comparable within one run on one machine.
@@ -384,6 +386,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--base", type=Path, default=None, help="another checkout, run alternately with this one")
     p.add_argument("--variants", action="store_true", help="the practitioner's knobs (measured, not adopted)")
     p.add_argument("--only-variants", action="store_true", help="the knobs alone, without the recipes' rows")
+    p.add_argument("--knob", action="append", default=None, metavar="TEXT",
+                   help="only the knobs whose label contains TEXT (repeatable); implies --variants")
     p.add_argument("--threads-check", action="store_true", help="SAC gradient steps with 1 and 2 torch threads")
     p.add_argument("--update-cost", action="store_true", help="a SAC gradient step's cost at batch 16 to 1,024")
     p.add_argument("--json", type=Path, default=None, help="write every figure to this file")
@@ -414,13 +418,15 @@ def main(argv: list[str] | None = None) -> int:
             trees = [("base", args.base.resolve())] if args.base else []
             for tag, tree in [*trees, ("here", ROOT)]:
                 plan.append((f"{name} [{tag}]", tree, [*RECIPES[name], *steps], 1))
-    if args.variants or args.only_variants:
+    if args.variants or args.only_variants or args.knob:
         for name in args.recipes:
-            knobs = [v for v in VARIANTS if v[1] == name]
+            knobs = [v for v in VARIANTS if v[1] == name and (not args.knob or any(t in v[0] for t in args.knob))]
             if not knobs:
                 continue
-            # the recipe as it is, measured beside its knobs in the same repeat
-            plan.append((f"{name} [here] recipe", ROOT, [*RECIPES[name], *steps], 1))
+            # the recipe as it is, measured beside its knobs in the same repeat (once: a --base
+            # run has it already)
+            if args.only_variants or not any(x[0] == f"{name} [here]" for x in plan):
+                plan.append((f"{name} [here] recipe", ROOT, [*RECIPES[name], *steps], 1))
             for label, _, extra, threads in knobs:
                 hp = [x for x in extra if "=" in x]
                 more = [x for x in extra if x not in hp]  # train.py flags (--backend sbx)
@@ -451,16 +457,21 @@ def main(argv: list[str] | None = None) -> int:
 
 def ratios(results: list[dict], recipes: list[str], repeats: int) -> None:
     print("ratio here / base (steps/s over learn's wall time, with the evaluation, over its CPU time; per repeat, "
-          "back to back):")
+          "back to back; a knob's row against the recipe at the base):")
     for name in recipes:
-        for r in range(repeats):
-            b = next((x for x in results if x["label"] == f"{name} [base]" and x["repeat"] == r), None)
-            h = next((x for x in results if x["label"] == f"{name} [here]" and x["repeat"] == r), None)
-            if b and h and "error" not in b and "error" not in h:
+        labels = [f"{name} [here]"] + sorted({x["label"] for x in results
+                                             if x["label"].startswith(f"{name} [here] ") and
+                                             x["label"] != f"{name} [here] recipe"})
+        for label in labels:
+            for r in range(repeats):
+                b = next((x for x in results if x["label"] == f"{name} [base]" and x["repeat"] == r), None)
+                h = next((x for x in results if x["label"] == label and x["repeat"] == r), None)
+                if not (b and h and "error" not in b and "error" not in h):
+                    continue
                 rb, rh = b["timesteps"] / b["learn_s"], h["timesteps"] / h["learn_s"]
                 cb, ch = b["timesteps"] / b["learn_cpu_s"], h["timesteps"] / h["learn_cpu_s"]
                 eb, eh = with_eval(b), with_eval(h)
-                print(f"  {name} #{r + 1}: wall {rh:.0f} / {rb:.0f} = x{rh / rb:.2f}; "
+                print(f"  {label.replace(' [here]', '')} #{r + 1}: wall {rh:.0f} / {rb:.0f} = x{rh / rb:.2f}; "
                       f"with evaluation {eh:.0f} / {eb:.0f} = x{eh / eb:.2f}; "
                       f"cpu {ch:.0f} / {cb:.0f} = x{ch / cb:.2f}")
 
