@@ -52,8 +52,15 @@ def test_train_py_backend_sbx_saves_a_model_that_evaluate_loads(tmp_path, algo, 
     assert type(agent.model).__module__.startswith("stable_baselines3")
     got = evaluate(agent, env, cfg["eval_env_kwargs"], episodes=1, seed=cfg["seed"])
     assert got["mean"] == json.loads((out / "eval.json").read_text())["mean"]
-    # the SBX state stays for --resume: its own checkpoint format
-    assert list((out / "checkpoints").glob("*.zip"))
+    # the SBX state stays for --resume, in SBX's own format, which the loader refuses by name
+    import shutil
+
+    from agents.run_config import RunFilesError
+
+    ckpt = sorted((out / "checkpoints").glob("ckpt_*_steps.zip"))[-1]
+    shutil.copy(ckpt, out / "model.zip")
+    with pytest.raises(RunFilesError, match="SBX model in its own format"):
+        load_policy(out, make_env(env, cfg["eval_env_kwargs"]))
 
 
 @pytest.mark.parametrize("algo,env", RECIPES)
