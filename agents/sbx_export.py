@@ -59,7 +59,9 @@ def _linears(module: Any) -> list[Any]:
 
 
 def _hidden(stack: list[tuple[np.ndarray, np.ndarray]], n_heads: int) -> list[int]:
-    return [int(k.shape[1]) for k, _ in stack[:len(stack) - n_heads]]
+    """The hidden layers' widths: each kernel's last axis (``(in, out)``, or ``(n_critics, in, out)``
+    for the vmapped critic), the ``n_heads`` output layers left out."""
+    return [int(k.shape[-1]) for k, _ in stack[:len(stack) - n_heads]]
 
 
 def _spaces_env(model: Any) -> Any:
@@ -105,7 +107,7 @@ def _sac_twin(model: Any) -> Any:
     q_stack = _dense_stack(q["VmapContinuousCritic_0"], "SBX SAC critic")
     qt_stack = _dense_stack(pol.qf_state.target_params["params"]["VmapContinuousCritic_0"], "SBX SAC target critic")
     n_critics = int(q_stack[0][0].shape[0])
-    net = {"pi": _hidden(actor, 2), "qf": [int(k.shape[-1]) for k, _ in q_stack[:-1]]}
+    net = {"pi": _hidden(actor, 2), "qf": _hidden(q_stack, 1)}
     twin = sb3.SAC("MlpPolicy", _spaces_env(model), buffer_size=1, learning_starts=model.learning_starts,
                    batch_size=model.batch_size, tau=model.tau, gamma=model.gamma,
                    learning_rate=float(model.lr_schedule(1.0)), train_freq=model.train_freq,

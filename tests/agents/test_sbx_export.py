@@ -16,7 +16,7 @@ from agents.sbx_export import SBXExportError, sb3_twin  # noqa: E402
 ATOL = 1e-5
 
 
-class Box3(gym.Env):
+class Box5(gym.Env):
     """Observations in a 5-dim box, 2 actions, a reward that depends on both (so training moves
     every weight)."""
 
@@ -42,7 +42,7 @@ def test_sac_twin_acts_and_estimates_as_the_sbx_model():
     import torch
     from sbx import SAC
 
-    m = SAC("MlpPolicy", Box3(), learning_starts=50, batch_size=32, policy_kwargs={"net_arch": [24, 16]}, seed=0)
+    m = SAC("MlpPolicy", Box5(), learning_starts=50, batch_size=32, policy_kwargs={"net_arch": [24, 16]}, seed=0)
     m.learn(400)
     twin = sb3_twin(m)
     obs = _obs()
@@ -70,7 +70,7 @@ def test_ppo_twin_acts_and_values_as_the_sbx_model():
     import torch
     from sbx import PPO
 
-    m = PPO("MlpPolicy", Box3(), n_steps=128, batch_size=32, n_epochs=2, policy_kwargs={"net_arch": [24, 16]},
+    m = PPO("MlpPolicy", Box5(), n_steps=128, batch_size=32, n_epochs=2, policy_kwargs={"net_arch": [24, 16]},
             seed=0)
     m.learn(512)
     twin = sb3_twin(m)
@@ -89,7 +89,7 @@ def test_ppo_twin_acts_and_values_as_the_sbx_model():
 def test_a_network_without_a_twin_is_a_named_error():
     from sbx import SAC
 
-    m = SAC("MlpPolicy", Box3(), policy_kwargs={"net_arch": [8], "layer_norm": True}, seed=0)
+    m = SAC("MlpPolicy", Box5(), policy_kwargs={"net_arch": [8], "layer_norm": True}, seed=0)
     with pytest.raises(SBXExportError, match="layer_norm=True"):
         sb3_twin(m)
     with pytest.raises(SBXExportError, match="not an SBX model"):
