@@ -174,8 +174,11 @@ def _worker(tree: Path, argv: list[str], threads: int, out_json: Path) -> None:
         if base.res is not None:
             for name in ("act", "observe", "distance_error"):
                 setattr(base.res, name, clock.wrap(getattr(base.res, name), "residual"))
-        venv.step_wait = clock.wrap(venv.step_wait, "wrappers")
-        venv.reset = clock.wrap(venv.reset, "wrappers")
+        # on the outer wrapper's class, not the instance: the checkpoints pickle VecNormalize,
+        # and a timed closure on the instance would go into the pickle (and cannot)
+        outer = type(venv)
+        outer.step_wait = clock.wrap(outer.step_wait, "wrappers")
+        outer.reset = clock.wrap(outer.reset, "wrappers")
         first = {}
         train = model.train
 
@@ -213,6 +216,10 @@ def _worker(tree: Path, argv: list[str], threads: int, out_json: Path) -> None:
                     rec["steady_steps_per_s"] = (model.num_timesteps - first["n"]) / max(t1 - first["t"], 1e-9)
 
         model.learn = timed_learn
+        # the checkpoints save the model: its timed methods (instance attributes) stay out
+        excluded = model._excluded_save_params
+        hooked = ["train", "learn", "_sample_action", "_excluded_save_params"]
+        model._excluded_save_params = lambda: [*excluded(), *hooked]
         self._bench = rec
         return model
 
