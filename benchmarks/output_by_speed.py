@@ -26,15 +26,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-TOL = 0.05  # the judge's distance to a bound (agents.judge.bound_share)
-
 
 def by_speed(run: str, cycle: str, edges: list[float]) -> list[dict]:
-    """One row per speed bin: ``lo``, ``hi`` [m/s], ``steps``, and per output ``mean``,
-    ``low`` and ``high`` (shares of the bin's steps within :data:`TOL` of each bound)."""
+    """One row per speed bin: ``lo``, ``hi`` [m/s], and per output ``mean`` and the judge's
+    :func:`agents.judge.bound_share` of the bin's steps (``steps``, ``low``, ``high``)."""
     import gymnasium as gym
 
     import otd_gym  # noqa: F401  (registers the envs)
+    from agents.judge import bound_share
     from otd_gym.agent_registry import make_agent
     from otd_gym.envs import layout as L
     from otd_gym.rollout import rollout
@@ -63,10 +62,8 @@ def by_speed(run: str, cycle: str, edges: list[float]) -> list[dict]:
         m = (v > lo if lo == 0.0 else v >= lo) & (v < hi)
         if not m.any():
             continue
-        x = a[m]
-        rows.append({"lo": lo, "hi": hi, "steps": int(m.sum()), "mean": x.mean(axis=0).tolist(),
-                     "low": np.mean(x <= box.low + TOL, axis=0).tolist(),
-                     "high": np.mean(x >= box.high - TOL, axis=0).tolist()})
+        rows.append({"lo": lo, "hi": hi, "mean": a[m].mean(axis=0).tolist(),
+                     **bound_share(a[m], box.low, box.high)})
     return rows
 
 

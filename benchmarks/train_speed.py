@@ -469,9 +469,10 @@ def ratios(results: list[dict], recipes: list[str], repeats: int) -> None:
         labels = [f"{name} [here]"] + sorted({x["label"] for x in results
                                              if x["label"].startswith(f"{name} [here] ") and
                                              x["label"] != f"{name} [here] recipe"})
+        base = [next((x for x in results if x["label"] == f"{name} [base]" and x["repeat"] == r), None)
+                for r in range(repeats)]
         for label in labels:
-            for r in range(repeats):
-                b = next((x for x in results if x["label"] == f"{name} [base]" and x["repeat"] == r), None)
+            for r, b in enumerate(base):
                 h = next((x for x in results if x["label"] == label and x["repeat"] == r), None)
                 if not (b and h and "error" not in b and "error" not in h):
                     continue

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -46,6 +47,7 @@ def test_train_py_backend_sbx_saves_a_model_that_evaluate_loads(tmp_path, algo, 
     # model.zip is the stable-baselines3 twin (agents.sbx_export): the project's loader reads it,
     # and its evaluation is the one train.py wrote from the same files (one venv: to the bit)
     from agents.policy import load_policy
+    from agents.run_config import RunFilesError
     from otd_gym.evaluate import evaluate, make_env
 
     agent = load_policy(out, make_env(env, cfg["eval_env_kwargs"]))
@@ -53,10 +55,6 @@ def test_train_py_backend_sbx_saves_a_model_that_evaluate_loads(tmp_path, algo, 
     got = evaluate(agent, env, cfg["eval_env_kwargs"], episodes=1, seed=cfg["seed"])
     assert got["mean"] == json.loads((out / "eval.json").read_text())["mean"]
     # the SBX state stays for --resume, in SBX's own format, which the loader refuses by name
-    import shutil
-
-    from agents.run_config import RunFilesError
-
     ckpt = sorted((out / "checkpoints").glob("ckpt_*_steps.zip"))[-1]
     shutil.copy(ckpt, out / "model.zip")
     with pytest.raises(RunFilesError, match="SBX model in its own format"):
