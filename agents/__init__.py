@@ -8,7 +8,7 @@
 * :mod:`agents.wrappers`: single-env wrappers (residual, action repeat, shaping) for RL Zoo;
 * :mod:`agents.sb3_vec`: the native vector env as a stable-baselines3 ``VecEnv``;
 * :mod:`agents.training`: ``train.py``'s command line, run builder, callbacks and curves;
-* :mod:`agents.report`: ``agents/trained/REPORT.md``; :mod:`agents.convert_runs`: run
-  format 1 to 2;
+* :mod:`agents.report`: ``agents/trained/REPORT.md``; :mod:`agents.convert_runs`: a run's
+  statistics as plain arrays, RL Zoo log folders as runs;
 * ``agents/hyperparams``: the recipes (RL Zoo format); ``agents/trained``: the committed runs.
 """

@@ -1,15 +1,11 @@
-"""Convert run directories to the current run format (once), and RL Zoo log folders.
+"""Write a run's observation statistics as plain arrays (once), and convert RL Zoo log folders.
 
     python -m agents.convert_runs [RUN_DIR ...]      (default: agents/trained/*/*)
     python -m agents.convert_runs ZOO_LOG_DIR [--out RUN_DIR]
 
-Format 1 (``train.py`` before :mod:`agents.run_config`) kept the residual's hold and
-distance gain only when set, no ``action_repeat``, no evaluation or checkpoint interval and
-no history, and kept the observation statistics only in the pickled ``vecnormalize.pkl``.
-This script writes each ``config.json`` in format 2 (the interval inferred from the first
-row of ``evaluations.csv``; one history entry holding the recorded command, steps and
-minutes) and writes ``normalization.npz`` from ``vecnormalize.pkl``. A directory already in
-format 2 only gets a missing ``normalization.npz``.
+A train.py run directory without ``normalization.npz`` gets it from its ``vecnormalize.pkl``.
+(The converter of run format 1, ``train.py`` before :mod:`agents.run_config`, to format 2 lived
+until commit 5c5e4db; every committed run is in format 2.)
 
 An RL Zoo log folder (``python -m rl_zoo3.train ... -f LOG`` writes
 ``LOG/ALGO/ENV_N/ENV.zip`` and ``LOG/ALGO/ENV_N/ENV/{config.yml,args.yml,vecnormalize.pkl}``)
@@ -28,8 +24,6 @@ file runs.
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import pickle
 import shutil
 import sys
@@ -40,14 +34,12 @@ import numpy as np
 
 from agents.run_config import (
     CONFIG,
-    FORMAT,
     MODEL,
     NORM,
     VECNORM,
     NormStats,
     RunConfig,
     RunFilesError,
-    typed,
     zoo_params_dir,
 )
 
@@ -115,45 +107,9 @@ def read_vecnormalize(path: Path) -> NormStats:
         raise RunFilesError(f"{path}: observation statistics that are not numbers ({exc})") from None
 
 
-def _first_eval_step(run_dir: Path) -> int | None:
-    path = run_dir / "evaluations.csv"
-    if not path.is_file():
-        return None
-    with path.open() as fh:
-        rows = list(csv.DictReader(fh))
-    return int(float(rows[0]["timesteps"])) if rows else None
-
-
-def from_format1(data: dict[str, Any], run_dir: Path) -> RunConfig:
-    """A format-1 ``config.json`` (a dict) as a :class:`RunConfig`."""
-    hold = int(data.get("residual_hold", 1) or 1)
-    freq = _first_eval_step(run_dir) or 50000
-    minutes = float(data.get("train_minutes", 0.0) or 0.0)
-    steps = int(data["timesteps"])
-    return RunConfig(
-        algo=str(data["algo"]), env=str(data["env"]), seed=int(data["seed"]),
-        env_kwargs=typed(dict(data["env_kwargs"])), eval_env_kwargs=typed(dict(data["eval_env_kwargs"])),
-        n_envs=int(data["n_envs"]), target_timesteps=int(data["target_timesteps"]),
-        policy=str(data.get("policy", "MlpPolicy")), hyperparams=typed(dict(data["hyperparams"])),
-        normalize={k: bool(v) for k, v in dict(data["normalize"]).items()},
-        residual=float(data.get("residual", 0.0) or 0.0), residual_mode=data.get("residual_mode"),
-        residual_hold=hold, residual_distance_gain=float(data.get("residual_distance_gain", 0.0) or 0.0),
-        action_repeat=hold, ke_shaping=bool(data.get("ke_shaping", False)), eval_freq=freq,
-        checkpoint_freq=freq, command=str(data["command"]), timesteps=steps, train_minutes=minutes,
-        status=str(data.get("status", "done")),
-        history=[{"command": str(data["command"]), "started_utc": None, "steps_from": 0, "steps_to": steps,
-                  "minutes": minutes, "status": str(data.get("status", "done")),
-                  "note": "converted from run format 1, which kept one record for all invocations"}],
-    )
-
-
 def convert(run_dir: Path) -> list[str]:
     """Convert one run directory; returns what was written."""
     done = []
-    data = json.loads((run_dir / CONFIG).read_text())
-    if data.get("format") != FORMAT:
-        from_format1(data, run_dir).save(run_dir)
-        done.append(CONFIG)
     cfg = RunConfig.load(run_dir)
     if cfg.norm_obs and not (run_dir / NORM).is_file():
         if not (run_dir / VECNORM).is_file():

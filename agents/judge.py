@@ -552,8 +552,7 @@ def report(res: dict[str, dict[str, Any]], consts: dict[str, dict[str, dict[str,
         if cfg.get("residual_without"):
             mode += f", without {', '.join(cfg['residual_without'])}"
         ke = cfg.get("ke_shaping", False)
-        mode += (" (trained without kinetic-energy shaping)" if not ke else
-                 " (trained with the undiscounted kinetic-energy shaping)" if ke == "undiscounted" else "")
+        mode += " (trained without kinetic-energy shaping)" if not ke else ""
         md.append(f"| {name} | {cfg['algo']} | {mode} | {cfg.get('timesteps', 0):,} | "
                   f"{float(cfg.get('train_minutes', 0.0)):.1f} |")
     if "planner" in baselines:

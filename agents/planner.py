@@ -54,15 +54,6 @@ The agents ``planner`` and ``planner-coast`` (OTD driving this profile, nothing 
 residual's composition with no learned output. This module imports no residual (the
 residual reads the planner, never the other way round).
 
-``--distance-input`` fits a 14th input, the distance lead on the trace (the dp profile's when
-fitting, the car's when driving). It fitted better (held-out RMSE 0.333 m/s against the
-offsets' RMS 0.631, 200 synthetic cycles) but drifts in closed loop, like the first try on the
-full observation: on whole NEDC it drove 4087.17 kJ with the trace valid at a 0.02 1/s keeper,
-4074.10 kJ with the trace lost at 0.005 and 4263.27 kJ (+2.0 % distance) with none, all worse
-than the committed 13-input planner (``python -m agents.planner --distance-input --out
-runs/planner-v2``, then the agent with ``--agent-kwargs path=runs/planner-v2 distance_gain=G``). It is kept
-as an option, not committed as a planner.
-
 Build the planner (4 minutes here; it is committed with its report)::
 
     python -m agents.planner --out agents/trained/generalist/planner
@@ -127,9 +118,8 @@ def guard_bounds(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class Planner:
-    """The distilled planner (module docstring): a tanh MLP on :data:`FEATURES` and, for a
-    planner built with ``--distance-input``, the car's distance lead on the trace [m] as a
-    14th input (:attr:`uses_distance`)."""
+    """The distilled planner (module docstring): a tanh MLP on :data:`FEATURES`, with an
+    optional coast head on the same inputs."""
 
     def __init__(self, weights: list[np.ndarray], mean: np.ndarray, std: np.ndarray,
                  meta: dict[str, Any] | None = None, coast_weights: list[np.ndarray] | None = None) -> None:
@@ -142,9 +132,8 @@ class Planner:
                              "look-ahead inputs with one output")
         self.coast_weights = [np.asarray(w, np.float64) for w in cw]
         width = weights[0].shape[1]
-        if width not in (len(FEATURES), len(FEATURES) + 1) or mean.shape != (width,):
-            raise ValueError(f"planner input width {width}; allowed: {len(FEATURES)} "
-                             f"({', '.join(FEATURES)}) or {len(FEATURES) + 1} (those and the distance lead)")
+        if width != len(FEATURES) or mean.shape != (width,):
+            raise ValueError(f"planner input width {width}; allowed: {len(FEATURES)} ({', '.join(FEATURES)})")
         self.weights = [np.asarray(w, np.float64) for w in weights]
         self.mean = np.asarray(mean, np.float64)
         self.std = np.asarray(std, np.float64)
@@ -185,21 +174,9 @@ class Planner:
                              f"{L.N_OBS_PREVIEW} (an env made with preview=True)")
         return obs[..., FEATURE_INDEX]
 
-    @property
-    def uses_distance(self) -> bool:
-        """Whether the planner reads the distance lead (built with ``--distance-input``)."""
-        return self.weights[0].shape[1] == len(FEATURES) + 1
-
-    def offset(self, obs: np.ndarray, lead: np.ndarray | float | None = None) -> np.ndarray:
-        """The planned offset from the trace [m/s], per observation; ``lead`` [m] is the
-        distance driven minus the trace's so far, per observation (needed, and only read,
-        when :attr:`uses_distance`)."""
+    def offset(self, obs: np.ndarray) -> np.ndarray:
+        """The planned offset from the trace [m/s], per observation."""
         x = self.features(obs).astype(np.float64)
-        if self.uses_distance:
-            if lead is None:
-                raise ValueError("planner: this planner reads the distance lead; allowed: offset(obs, lead)")
-            lead = np.asarray(lead, np.float64).reshape(np.shape(x)[:-1])
-            x = np.concatenate([x, lead[..., None]], axis=-1)
         return SHIFT_MAX * np.tanh(_mlp(self.weights, (x - self.mean) / self.std))
 
     @property
@@ -244,13 +221,11 @@ class Planner:
         return np.clip(shift, lo - back, hi - back)
 
 
-def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH, log: Any = None,
-            distance: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH,
+            log: Any = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Look-ahead features and dp offsets of the traces of ``seeds`` (``kind``: "nedc" for
     120 s NEDC windows, "random" for synthetic 200 s cycles); the env steps with OTD (the
-    features depend on the trace only). With ``distance`` a last column holds the dp
-    profile's distance lead on the trace so far [m] (the env's distance-error convention:
-    the sum of ``(v - v_ref) dt`` over the steps taken). Returns X, y, the coast labels (the
+    features depend on the trace only). Returns X, y, the coast labels (the
     coming control step lies in one of the dp profile's coast arcs, as
     :meth:`baselines.dp.DP.coasting` reads them) and the number of traces skipped (no
     feasible dp profile inside the shrunk band)."""
@@ -288,12 +263,7 @@ def collect(kind: str, seeds: range, margin_kmh: float = DP_MARGIN_KMH, log: Any
             obs, _, term, trunc, _ = env.step(dp.otd.predict(obs)[0])
             done = term or trunc
             feats.append(obs[FEATURE_INDEX])
-        x = np.array(feats, np.float32)
-        if distance:
-            steps = np.arange(1, n + 1)
-            lead = np.concatenate([[0.0], np.cumsum((sol.speed_at(steps * dt) - vref[steps]) * dt)])
-            x = np.concatenate([x, lead[: len(x), None].astype(np.float32)], axis=1)
-        xs.append(x)
+        xs.append(np.array(feats, np.float32))
         ys.append(target[: len(feats)].astype(np.float32))
         cs.append(coast[: len(feats)])
         if log is not None:
@@ -394,9 +364,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--random-cycles", type=int, default=200, help="synthetic 200 s cycles (seeds 0..N-1)")
     ap.add_argument("--epochs", type=int, default=15)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--distance-input", action="store_true",
-                    help="a 14th input: the distance lead on the trace (the dp profile's when fitting, "
-                         "the car's when driving)")
     ap.add_argument("--coast", action="store_true",
                     help="a second head: where the dp coasts (all motors idle); see the module docstring")
     args = ap.parse_args(argv)
@@ -412,7 +379,7 @@ def main(argv: list[str] | None = None) -> int:
     parts, skipped = [], {}
     for kind, n in (("nedc", args.nedc_windows), ("random", args.random_cycles)):
         if n:
-            x, y, c, s = collect(kind, range(n), log=sys.stdout, distance=args.distance_input)
+            x, y, c, s = collect(kind, range(n), log=sys.stdout)
             parts.append((x, y, c))
             skipped[kind] = s
     x, y, c = (np.concatenate([p[j] for p in parts]) for j in range(3))
@@ -425,7 +392,7 @@ def main(argv: list[str] | None = None) -> int:
     cmd = "python -m agents.planner " + " ".join(argv if argv is not None else sys.argv[1:])
     planner.meta = {"command": cmd.strip(), "nedc_windows": args.nedc_windows,
                     "random_cycles": args.random_cycles, "skipped": skipped, "dp_margin_kmh": DP_MARGIN_KMH,
-                    "features": list(FEATURES) + (["distance_lead_m"] if args.distance_input else []),
+                    "features": list(FEATURES),
                     "hidden": list(HIDDEN), "coast_head": bool(args.coast), "minutes": round(minutes, 2), **stats}
     path = planner.save(args.out)
     (Path(args.out) / "report.json").write_text(json.dumps(planner.meta, indent=1) + "\n")

@@ -536,12 +536,9 @@ class Residual:
         self._memo_otd = (obs.copy(), a.copy())
         return a
 
-    def plan_offset(self, obs: np.ndarray, e: Any = None) -> np.ndarray:
-        """The planner's offset [m/s] for observation(s) (a planner that reads the distance
-        lead gets the cars' distance error, or ``e`` [m]). The 13-input planner's last offset
-        is kept, as OTD's action is (:meth:`otd_action`)."""
-        if self.planner.uses_distance:
-            return self.planner.offset(obs, self.distance_error() if e is None else np.asarray(e, float))
+    def plan_offset(self, obs: np.ndarray) -> np.ndarray:
+        """The planner's offset [m/s] for observation(s). The last one is kept, as OTD's
+        action is (:meth:`otd_action`)."""
         obs = np.asarray(obs, np.float32)
         if self._memo_plan is not None and _same(self._memo_plan[0], obs):
             return self._memo_plan[1].copy()
@@ -555,7 +552,7 @@ class Residual:
         ``e`` [m] overrides it, for a last observation whose car has been reset already)."""
         x = augment(obs, self.otd_action(obs))
         if self.planner is not None and self.spec.target.profile:
-            p = np.asarray(self.plan_offset(obs, e), np.float32)
+            p = np.asarray(self.plan_offset(obs), np.float32)
             x = np.concatenate([x, p[..., None]], axis=-1).astype(np.float32)
         if self.spec.keeper is not None and self.spec.keeper.observed:
             x = self._with_distance(x, e)

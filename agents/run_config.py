@@ -18,7 +18,7 @@ A run directory (``train.py --out DIR``, ``agents/trained/<env>/<run>/``) holds
 :meth:`RunConfig.from_recipe` builds a configuration from an RL-Zoo hyperparameter file
 entry plus command-line overrides; :meth:`RunConfig.load` is the one reader of
 ``config.json`` (format :data:`FORMAT`); a file in an older format is a named error that
-says how to convert it (``python -m agents.convert_runs``). :meth:`RunConfig.from_zoo` reads
+names the commit whose ``agents.convert_runs`` converts it (5c5e4db). :meth:`RunConfig.from_zoo` reads
 the configuration of an RL Zoo log folder (``config.yml``, ``args.yml``) the same way.
 """
 
@@ -54,9 +54,6 @@ BACKENDS = ("sb3", "sbx")
 W_RESIDUAL = "agents.wrappers.ResidualOnOTD"
 W_REPEAT = "agents.wrappers.ActionRepeat"
 W_SHAPING = "agents.wrappers.KineticEnergyShaping"
-#: the values of ``ke_shaping`` beside true and false: "undiscounted" adds Phi(s') - Phi(s), the
-#: kinetic energy gained (agents.sb3_vec)
-KE_SHAPING = ("undiscounted",)
 CB_EVAL = "agents.training.callbacks.EvalVsOTD"
 WRAPPER_KWARGS = {W_RESIDUAL: ("scale", "mode", "hold", "distance_gain", "without"), W_REPEAT: ("repeat",),
                   W_SHAPING: ("gamma",)}
@@ -247,7 +244,7 @@ class RunConfig:
     residual_distance_gain: float = 0.0
     residual_without: list[str] = field(default_factory=list)  # written to config.json only where not empty
     action_repeat: int = 1
-    ke_shaping: bool | str = False  # KE_SHAPING: false, true (gamma Phi(s') - Phi(s)) or "undiscounted"
+    ke_shaping: bool = False  # the potential-based shaping gamma Phi(s') - Phi(s) (agents.sb3_vec)
     eval_freq: int = 50000
     checkpoint_freq: int = 50000
     checkpoint_minutes: float = 2.0
@@ -293,8 +290,7 @@ class RunConfig:
         need("action_repeat", is_int(self.action_repeat) and self.action_repeat >= 1, "an integer >= 1")
         need("action_repeat", self.action_repeat == self.residual_hold,
              f"the residual's hold ({self.residual_hold}): one decision is held for action_repeat steps")
-        need("ke_shaping", isinstance(self.ke_shaping, bool) or self.ke_shaping in KE_SHAPING,
-             "true, false or " + ", ".join(repr(k) for k in KE_SHAPING))
+        need("ke_shaping", isinstance(self.ke_shaping, bool), "true or false")
         need("eval_freq", is_int(self.eval_freq) and self.eval_freq >= 1, "an integer >= 1")
         need("checkpoint_freq", is_int(self.checkpoint_freq) and self.checkpoint_freq >= 1, "an integer >= 1")
         need("checkpoint_minutes", is_num(self.checkpoint_minutes) and self.checkpoint_minutes > 0, "a number > 0")
@@ -353,8 +349,8 @@ class RunConfig:
             raise RunFilesError(f"{where}: not a JSON object")
         if data.get("format") != FORMAT:
             raise RunFilesError(f"{where}: run format {data.get('format', 1)!r}, this loader reads format "
-                                f"{FORMAT}; convert the run once with: python -m agents.convert_runs "
-                                f"{Path(where).parent}")
+                                f"{FORMAT}; convert the run once with python -m agents.convert_runs "
+                                f"{Path(where).parent} at commit 5c5e4db (the last with the converter)")
         names = [f.name for f in dataclasses.fields(cls)]
         required = [f.name for f in dataclasses.fields(cls)
                     if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
@@ -467,8 +463,7 @@ class RunConfig:
         if "action_repeat" in project:
             hold = repeat
         shaping = wrappers.get(W_SHAPING)
-        ke = project.get("ke_shaping", shaping is not None)
-        ke = ke if ke in KE_SHAPING else bool(ke)
+        ke = bool(project.get("ke_shaping", shaping is not None))
         if shaping is not None and "gamma" in shaping and float(shaping["gamma"]) != float(hp.get("gamma", 0.99)):
             raise RecipeError(f"{W_SHAPING}: gamma = {shaping['gamma']!r}; allowed: the algorithm's gamma "
                               f"({hp.get('gamma', 0.99)!r}), which the shaping's potential must use")

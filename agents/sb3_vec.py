@@ -13,12 +13,7 @@ energy term's units (Ng, Harada & Russell 1999: the optimal policy is unchanged)
 energy term then prices losses and road load rather than the kinetic energy lent to the
 car and paid back later: a short-horizon learner is otherwise paid for slowing down now.
 Its per-step part ``(gamma - 1) Phi(s')`` is large against the energy term (about 10 per step
-at 25 m/s in ``EVMixture-v0``'s units, where the energy term is about 0.5). ``ke_shaping =
-"undiscounted"`` adds ``Phi(s') - Phi(s)`` instead: the kinetic energy gained, so that each
-step's energy term is the battery energy less the kinetic energy stored, its losses and road
-load; summed over an episode that is the battery energy less the kinetic energy gained from
-start to end, but under discounting it is not the potential-based form, so the optimal policy
-of the discounted return may differ.
+at 25 m/s in ``EVMixture-v0``'s units, where the energy term is about 0.5).
 """
 
 from __future__ import annotations
@@ -31,13 +26,12 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from agents.residual import Residual
-from agents.run_config import KE_SHAPING
 from agents.wrappers import ke_potential_scale
 
 
 class SB3VecEnv(VecEnv):
     def __init__(self, env_id: str, n_envs: int, env_kwargs: dict[str, Any] | None = None,
-                 residual: float = 0.0, residual_mode: str = "speed", ke_shaping: bool | str = False,
+                 residual: float = 0.0, residual_mode: str = "speed", ke_shaping: bool = False,
                  gamma: float = 0.99, action_repeat: int = 1, distance_gain: float = 0.0,
                  residual_without: tuple[str, ...] | list[str] = ()) -> None:
         self.env_id = env_id
@@ -59,11 +53,9 @@ class SB3VecEnv(VecEnv):
         super().__init__(n_envs, obs_space, act_space)
         self._actions: np.ndarray | None = None
         self._obs: np.ndarray | None = None
-        if not (isinstance(ke_shaping, bool) or ke_shaping in KE_SHAPING):
-            raise ValueError(f"ke_shaping = {ke_shaping!r}; allowed: true, false or "
-                             + ", ".join(repr(k) for k in KE_SHAPING))
-        # the shaping's discount: the algorithm's (potential-based) or 1 (the kinetic energy gained)
-        self.gamma = 1.0 if ke_shaping == "undiscounted" else float(gamma)
+        if not isinstance(ke_shaping, bool):
+            raise ValueError(f"ke_shaping = {ke_shaping!r}; allowed: true or false")
+        self.gamma = float(gamma)  # the shaping's discount: the algorithm's (potential-based)
         self._phi_scale = 0.0
         if ke_shaping:
             # Phi = w_e (m u^2 / 2) / (P_ref dt), u from the observation (scale 30 m/s)

@@ -181,7 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="run directory (default runs/<env>/<algo>-seed<seed>)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true", help="continue the run in --out (a finished one is left alone)")
-    g.add_argument("--replace", "--force", dest="replace", action="store_true",
+    g.add_argument("--replace", dest="replace", action="store_true",
                    help="clear a used run directory first")
     p.add_argument("--residual", type=_residual_scale, default=None,
                    help="residual scale on top of OTD, in [0, 2] (0: raw torques; see agents/residual.py)")

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 
-def _planner(width: int = 8, seed: int = 0, distance: bool = False):
+def _planner(width: int = 8, seed: int = 0):
     from agents.planner import FEATURES, Planner
 
     rng = np.random.default_rng(seed)
-    n = len(FEATURES) + int(distance)
+    n = len(FEATURES)
     w = [rng.normal(0, 0.5, (width, n)), rng.normal(0, 0.1, width), rng.normal(0, 0.5, (1, width)), np.zeros(1)]
     return Planner(w, rng.normal(0, 0.1, n), np.ones(n))
 
@@ -170,31 +170,11 @@ def test_distance_keeper_takes_the_runs_gain_and_the_agent_its_own():
         PlannerAgent(env.unwrapped, distance_gain=-0.01)
 
 
-def test_distance_input_planner_reads_the_cars_distance_lead():
-    import gymnasium as gym
-
-    import otd_gym  # noqa: F401
+def test_planner_refuses_another_input_width():
     from agents.planner import Planner
-    from agents.residual import Residual, planner_spec
 
-    p = _planner(distance=True)
-    assert p.uses_distance and not _planner().uses_distance
-    env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=120.0)
-    obs, _ = env.reset(seed=0)
-    with pytest.raises(ValueError, match="distance lead"):
-        p.offset(obs)
-    assert p.offset(obs, 0.0) != pytest.approx(float(p.offset(obs, 30.0)))  # the lead is read
-    batch = np.tile(obs, (3, 1))
-    assert np.allclose(p.offset(batch, np.array([0.0, 5.0, 30.0]))[[0, 2]], [p.offset(obs, 0.0), p.offset(obs, 30.0)])
-    r = Residual(env.unwrapped, spec=planner_spec(), planner=p)
-    for _ in range(1500):
-        obs, *_ = env.step(r.act(obs, np.zeros(0)))
-    e = float(r.distance_error()[0])
-    assert e != 0.0
-    assert r.observe(obs)[-1] == pytest.approx(float(p.offset(obs, e)), abs=1e-6)
-    assert r.observe(obs, e=e + 30.0)[-1] == pytest.approx(float(p.offset(obs, e + 30.0)), abs=1e-6)
-    with pytest.raises(ValueError, match="input width"):
-        Planner([np.zeros((4, 15)), np.zeros(4), np.zeros((1, 4)), np.zeros(1)], np.zeros(15), np.ones(15))
+    with pytest.raises(ValueError, match="input width 14; allowed: 13"):
+        Planner([np.zeros((4, 14)), np.zeros(4), np.zeros((1, 4)), np.zeros(1)], np.zeros(14), np.ones(14))
 
 def _coast_planner(verdict: float = 1.0):
     """A planner whose coast head says ``verdict`` (> 0: coast) everywhere."""

@@ -56,7 +56,7 @@ def test_an_old_format_config_is_a_named_error(tmp_path):
     run = tmp_path / "run"
     shutil.copytree(LANE, run)
     (run / "config.json").write_text('{"algo": "ppo", "env": "otd_gym/EVLaneChange-v0"}')
-    with pytest.raises(RunFilesError, match=r"run format 1.*python -m agents\.convert_runs"):
+    with pytest.raises(RunFilesError, match=r"run format 1.*python -m agents\.convert_runs .* at commit 5c5e4db"):
         load_policy(run, make_env("otd_gym/EVLaneChange-v0"))
 
 

@@ -231,9 +231,8 @@ def test_kinetic_energy_shaping_telescopes():
 
     kw = {"cycle": "ece15", "window_s": 20.0}
     total = {}
-    # "undiscounted" at the algorithm's gamma 0.99 adds what True adds at gamma 1: Phi(s') - Phi(s)
-    for shaped, gamma in ((False, 1.0), (True, 1.0), ("undiscounted", 0.99)):
-        env = SB3VecEnv("otd_gym/EVCycle-v0", 1, kw, ke_shaping=shaped, gamma=gamma)
+    for shaped in (False, True):
+        env = SB3VecEnv("otd_gym/EVCycle-v0", 1, kw, ke_shaping=shaped, gamma=1.0)
         env.seed(3)
         obs = env.reset()
         u0 = float(obs[0, 0]) * 30.0
@@ -248,9 +247,8 @@ def test_kinetic_energy_shaping_telescopes():
         phi = env._phi_scale / 30.0**2 if shaped else None
     # with gamma = 1 the shaping sums to Phi(end) - Phi(start), Phi = w_e m u^2 / 2 / (P_ref dt)
     assert total[True] - total[False] == pytest.approx(phi * (u_end**2 - u0**2), rel=1e-5, abs=1e-6)
-    assert total["undiscounted"] == pytest.approx(total[True], rel=1e-6)
     assert phi > 0
-    with pytest.raises(ValueError, match="ke_shaping = 'yes'; allowed: true, false or 'undiscounted'"):
+    with pytest.raises(ValueError, match="ke_shaping = 'yes'; allowed: true or false"):
         SB3VecEnv("otd_gym/EVCycle-v0", 1, kw, ke_shaping="yes")
 
 
