@@ -117,6 +117,18 @@ def guard_bounds(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return v.min(axis=-1) - w - v[..., 0], v.max(axis=-1) + w - v[..., 0]
 
 
+#: what the guard and the coast guard read of an observation: its bounds and the car's speed excess
+Bounds = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def bounds(obs: np.ndarray) -> Bounds:
+    """``(lo, hi, excess)`` per observation: :func:`guard_bounds` and :func:`speed_excess` of the
+    observation in float64, as :meth:`Planner.guard` and :meth:`Planner.coast` read them (computed
+    once where one step applies the guard several times)."""
+    obs = np.asarray(obs, float)
+    return (*guard_bounds(obs), speed_excess(obs))
+
+
 class Planner:
     """The distilled planner (module docstring): a tanh MLP on :data:`FEATURES`, with an
     optional coast head on the same inputs."""
@@ -193,15 +205,16 @@ class Planner:
         return _mlp(self.coast_weights, (x[..., :len(FEATURES)] - self.mean[:len(FEATURES)])
                     / self.std[:len(FEATURES)]) > 0.0
 
-    def coast(self, obs: np.ndarray, target: np.ndarray | None = None, head: bool = True) -> np.ndarray:
+    def coast(self, obs: np.ndarray, target: np.ndarray | None = None, head: bool = True,
+              at: Bounds | None = None) -> np.ndarray:
         """Whether the car coasts (all motors idle) this step, per observation: the head's
         verdict where the coast guard holds (module docstring). ``target`` [m/s]: the target
         shift the car would drive to otherwise; it coasts only where that is not more than
         :data:`COAST_MARGIN` above its own speed (a coast that the speed plan agrees with).
-        ``head=False``: the head's verdict is taken as yes (the guard alone decides)."""
+        ``head=False``: the head's verdict is taken as yes (the guard alone decides). ``at``: the
+        observation's :func:`bounds`, where the caller has them already."""
         obs = np.asarray(obs, float)
-        lo, hi = guard_bounds(obs)
-        excess = speed_excess(obs)
+        lo, hi, excess = bounds(obs) if at is None else at
         moving = (obs[..., _NOW[0]] > 0.0) & (obs[..., _NOW[2]] > 0.0)
         straight = ((np.abs(obs[..., _RREF]) * _SCALE_RREF < COAST_YAW_RATE)
                     & (np.abs(obs[..., _R] * _SCALE_R - obs[..., _RREF] * _SCALE_RREF) < COAST_YAW_RATE))
@@ -212,11 +225,10 @@ class Planner:
         return ok
 
     @staticmethod
-    def guard(obs: np.ndarray, shift: np.ndarray) -> np.ndarray:
-        """``shift`` [m/s] limited to the guard (module docstring), per observation."""
-        lo, hi = guard_bounds(obs)
-        obs = np.asarray(obs, float)
-        excess = speed_excess(obs)
+    def guard(obs: np.ndarray, shift: np.ndarray, at: Bounds | None = None) -> np.ndarray:
+        """``shift`` [m/s] limited to the guard (module docstring), per observation (``at``: the
+        observation's :func:`bounds`, where the caller has them already)."""
+        lo, hi, excess = bounds(obs) if at is None else at
         back = np.minimum(0.0, excess - lo) + np.maximum(0.0, excess - hi)  # < 0 below, > 0 above
         return np.clip(shift, lo - back, hi - back)
 

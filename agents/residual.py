@@ -88,7 +88,16 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from agents.planner import AGENT_DISTANCE_GAIN, COAST_DIR, DEFAULT_DIR, DISTANCE_GAIN, Planner, speed_excess
+from agents.planner import (
+    AGENT_DISTANCE_GAIN,
+    COAST_DIR,
+    DEFAULT_DIR,
+    DISTANCE_GAIN,
+    Bounds,
+    Planner,
+    bounds,
+    speed_excess,
+)
 from otd_gym.envs import spaces as S
 from otd_gym.params import G
 
@@ -131,8 +140,8 @@ class TraceTarget:
 
     limit: float
 
-    def limit_shift(self, obs: np.ndarray, shift: np.ndarray) -> np.ndarray:
-        """``shift`` [m/s] clipped to ``+-limit``."""
+    def limit_shift(self, obs: np.ndarray, shift: np.ndarray, at: Bounds | None = None) -> np.ndarray:
+        """``shift`` [m/s] clipped to ``+-limit`` (``at`` is not read)."""
         return np.clip(shift, -self.limit, self.limit)
 
 
@@ -168,9 +177,10 @@ class PlannerTarget:
             raise ValueError(f"residual: the planner has no coast head; allowed: one built with "
                              f"`python -m agents.planner --coast` (default {COAST_DIR})")
 
-    def limit_shift(self, obs: np.ndarray, shift: np.ndarray) -> np.ndarray:
-        """``shift`` [m/s] limited to the guard (as it is without one)."""
-        return Planner.guard(obs, shift) if self.guard else shift
+    def limit_shift(self, obs: np.ndarray, shift: np.ndarray, at: Bounds | None = None) -> np.ndarray:
+        """``shift`` [m/s] limited to the guard (as it is without one); ``at``: the observation's
+        :func:`agents.planner.bounds`, where the caller has them already."""
+        return Planner.guard(obs, shift, at) if self.guard else shift
 
 
 @dataclass(frozen=True)
@@ -562,20 +572,24 @@ class Residual:
         """Steps 1-7 of the module docstring: the driver's target shift [m/s] and where the
         cars coast (None without a coast head), per observation."""
         s = self.spec
-        limit = s.target.limit_shift
+        at = bounds(obs) if self.planner is not None else None  # the guard's reading, once per step
+
+        def limit(sh: np.ndarray) -> np.ndarray:
+            return s.target.limit_shift(obs, sh, at)
+
         shift = self.plan_offset(obs) if self.planner is not None and s.target.profile else None  # 2 (+ 1 below)
         if s.shift is not None:  # 1
             out = s.shift(a[..., 0])
             shift = out if shift is None else shift + out
         if s.keeper is not None:  # 3
             shift = shift - self.keeper_pull().reshape(np.shape(shift))
-        shift = limit(obs, shift)  # 4
+        shift = limit(shift)  # 4
         if s.turn_hold is not None:
-            held = limit(obs, self.core.v_offset.reshape(np.shape(shift)))
+            held = limit(self.core.v_offset.reshape(np.shape(shift)))
             shift = np.where(s.turn_hold.turning(obs), held, shift)
         if s.grip_floor is not None:
-            shift = np.where(s.grip_floor.near(obs), limit(obs, s.grip_floor.floor(shift)), shift)
-        coast = self.planner.coast(obs, shift, head=s.target.coast_head) if self.planner is not None \
+            shift = np.where(s.grip_floor.near(obs), limit(s.grip_floor.floor(shift)), shift)
+        coast = self.planner.coast(obs, shift, head=s.target.coast_head, at=at) if self.planner is not None \
             and self.planner.has_coast and s.target.use_coast else None
         if coast is not None and np.any(coast):
             # a coasting car's target is its own speed: the driver's error and integral stay
