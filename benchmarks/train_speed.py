@@ -4,7 +4,7 @@ Run from the repository root::
 
     python benchmarks/train_speed.py [--timesteps 30000] [--repeats 2] [--recipes NAME ...]
                                      [--base TREE] [--variants | --knob TEXT ...] [--json PATH]
-    python benchmarks/train_speed.py --threads-check | --update-cost
+    python benchmarks/train_speed.py --threads-check | --update-cost | --residual-step [--base TREE]
 
 Each measurement is ``python train.py ARGS --timesteps N`` run in a fresh subprocess (the
 code path of a real run: the recipe from ``agents/hyperparams/*.yml``, the native vector env,
@@ -52,7 +52,11 @@ knobs whose label contains TEXT, and with ``--base`` their rate is also given ag
 at the base. ``--threads-check`` times
 SAC gradient steps with 1 and 2 torch threads, alternating in one process; ``--update-cost`` what one
 SAC gradient step costs at batch 16 to 1,024 (its fixed cost and its arithmetic), SB3 and, where
-installed, SBX. ``uptime`` is printed before and after: the figures are only comparable within one run on one machine.
+installed, SBX. ``--residual-step`` times the SAC generalist's vector env step with its residual
+(4 cars, the same seeded random outputs, no learner) here and, with ``--base``, in that tree,
+alternating, each in a fresh process, and prints a digest of every step's observations, rewards
+and target shifts: equal digests are the same trajectory to the bit. ``uptime`` is printed before
+and after: the figures are only comparable within one run on one machine.
 """
 
 from __future__ import annotations
@@ -291,6 +295,44 @@ def _toy_sac(backend: str = "sb3"):
     return model
 
 
+#: run in a tree's root by --residual-step: the SAC generalist's env and residual (SB3VecEnv, the
+#: recipe's env and residual settings) stepped with seeded random outputs, no learner
+RESIDUAL_STEP = """
+import hashlib, sys, time
+import numpy as np
+sys.path.insert(0, ".")
+from agents.sb3_vec import SB3VecEnv
+env = SB3VecEnv("otd_gym/EVMixture-v0", 4, {"preview": True, "w_sideslip": 3.0}, residual=0.5,
+                residual_mode="plan+yaw-grip", distance_gain=0.005)
+env.seed(0)
+env.reset()
+rng, h = np.random.default_rng(0), hashlib.sha256()
+N = int(sys.argv[1])
+def run(n):
+    for _ in range(n):
+        env.step_async(rng.uniform(-1, 1, (4, 2)).astype(np.float32))
+        o, r, d, i = env.step_wait()
+        h.update(o.tobytes()); h.update(np.asarray(r).tobytes()); h.update(env.res.core.v_offset.tobytes())
+run(500)
+t0 = time.perf_counter()
+run(N)
+print(f"{1e3 * (time.perf_counter() - t0) / N:.3f} {h.hexdigest()}")
+"""
+
+
+def residual_step(base: Path | None, rounds: int = 3, steps: int = 6000) -> None:
+    """``--residual-step``: ms per vector step (4 cars) and the trajectory's digest, per tree."""
+    trees = [("here", ROOT)] + ([("base", base.resolve())] if base else [])
+    print(f"load before: {uptime()}")
+    print(f"SAC generalist env + residual, 4 cars, {steps} vector steps after 500, seeded random outputs")
+    for r in range(rounds):
+        for name, tree in trees:
+            out = subprocess.run([sys.executable, "-c", RESIDUAL_STEP, str(steps)], cwd=tree,
+                                 capture_output=True, text=True, check=True).stdout.split()
+            print(f"  #{r + 1} {name:4s} {out[0]} ms/step  digest {out[1][:16]}", flush=True)
+    print(f"load after: {uptime()}")
+
+
 def threads_check(rounds: int = 4, steps: int = 50) -> None:
     """SAC gradient steps of the generalist's size (:func:`_toy_sac`) with 1 and 2 torch
     threads, alternating in one process: ms per gradient step."""
@@ -397,6 +439,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="only the knobs whose label contains TEXT (repeatable); implies --variants")
     p.add_argument("--threads-check", action="store_true", help="SAC gradient steps with 1 and 2 torch threads")
     p.add_argument("--update-cost", action="store_true", help="a SAC gradient step's cost at batch 16 to 1,024")
+    p.add_argument("--residual-step", action="store_true",
+                   help="the SAC generalist's env + residual step here (and at --base) and its digest")
     p.add_argument("--json", type=Path, default=None, help="write every figure to this file")
     p.add_argument("--reprint", type=Path, default=None, help="print the table of a file written by --json")
     p.add_argument("--timeout", type=int, default=900)
@@ -413,6 +457,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.update_cost:
         update_cost()
+        return 0
+    if args.residual_step:
+        residual_step(args.base)
         return 0
     if args.reprint:
         reprint(args.reprint)
