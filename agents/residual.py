@@ -59,10 +59,10 @@ ablation of ``train.py --residual-without`` (``config.json`` ``residual_without`
 * ``"plan+yaw-grip"`` (the generalist, ``agents/trained/generalist/sac_gripnoke-seed*``): the
   coast planner (``agents/trained/generalist/planner-coast``, needs ``preview=True``), output 0
   the target shift ``+-scale`` on top of the planner's offset, output 1 the yaw gain; the
-  keeper ``g = distance_gain`` (:data:`agents.planner.DISTANCE_GAIN` where a run records none)
-  with a corridor of :data:`CORRIDOR_FRAC_GRIP` per metre of the trace so far plus
-  :data:`CORRIDOR_M`; the turn hold and the grip floor. The policy sees the planner's offset
-  and ``e / 10 m`` as its last two entries. The turn hold: a car that slows in a turn
+  keeper ``g = distance_gain`` (> 0; the recipe's 0.005) with a corridor of
+  :data:`CORRIDOR_FRAC_GRIP` per metre of the trace so far plus :data:`CORRIDOR_M`; the turn hold
+  and the grip floor. The policy sees the planner's offset and ``e / 10 m`` as its last two
+  entries. The turn hold: a car that slows in a turn
   sideslips more (load moves off the rear axle, and below the speed where the steady-state
   sideslip changes sign a slower car has more of it), and a target that only may not fall
   would keep every upward spike of the policy's output to the turn's end. The grip floor: on
@@ -92,7 +92,6 @@ from agents.planner import (
     AGENT_DISTANCE_GAIN,
     COAST_DIR,
     DEFAULT_DIR,
-    DISTANCE_GAIN,
     Bounds,
     Planner,
     bounds,
@@ -346,9 +345,8 @@ def _speed(scale: float, hold: int, distance_gain: float) -> PolicySpec:
 
 
 def _plan_yaw_grip(scale: float, hold: int, distance_gain: float) -> PolicySpec:
-    gain = distance_gain if distance_gain > 0 else DISTANCE_GAIN  # the gain of runs recorded without one
     return PolicySpec("plan+yaw-grip", PlannerTarget(str(COAST_DIR), coast=True), (TargetShift(scale), YawGain()),
-                      DistanceKeeper(gain, Corridor()), DecisionHold(hold), TurnHold(), GripFloor())
+                      DistanceKeeper(distance_gain, Corridor()), DecisionHold(hold), TurnHold(), GripFloor())
 
 
 #: residual_mode -> the spec of the committed, reported recipe that uses it
@@ -416,6 +414,10 @@ def preset(mode: str, scale: float, hold: int = 1, distance_gain: float = 0.0,
         raise ValueError(f"residual hold = {hold!r}; allowed: an integer >= 1 (control steps per decision)")
     if not (isinstance(distance_gain, (int, float)) and 0.0 <= distance_gain <= 1.0):
         raise ValueError(f"residual distance_gain = {distance_gain!r}; allowed: 0, or in (0, 1] 1/s")
+    if mode == "plan+yaw-grip" and distance_gain == 0 and "keeper" not in without_parts:
+        raise ValueError("residual distance_gain = 0 for mode 'plan+yaw-grip'; allowed: (0, 1] 1/s, its "
+                         "distance keeper's gain (the recipe's 0.005), or the mode without its keeper "
+                         "(without_parts=['keeper'], train.py --residual-without keeper)")
     return without(PRESETS[mode](float(scale), hold, float(distance_gain)), without_parts)
 
 

@@ -142,24 +142,24 @@ def test_distance_keeper_takes_the_runs_gain_and_the_agent_its_own():
     import gymnasium as gym
 
     import otd_gym  # noqa: F401
-    from agents.planner import AGENT_DISTANCE_GAIN, COAST_DIR, DISTANCE_GAIN, Planner
+    from agents.planner import AGENT_DISTANCE_GAIN, COAST_DIR, Planner
     from agents.residual import PlannerAgent, Residual
 
     env = gym.make("otd_gym/EVCycle-v0", preview=True, cycle="nedc", window_s=120.0)
     planner = Planner.load(COAST_DIR)
-    legacy = Residual(env.unwrapped, 0.5, "plan+yaw-grip", planner=planner)
+    strong = Residual(env.unwrapped, 0.5, "plan+yaw-grip", distance_gain=0.02, planner=planner)
     weak = Residual(env.unwrapped, 0.5, "plan+yaw-grip", distance_gain=0.005, planner=planner)
-    assert legacy.plan_gain == DISTANCE_GAIN and weak.plan_gain == 0.005
-    assert weak.observation_space().shape == legacy.observation_space().shape  # no extra entry
+    assert strong.plan_gain == 0.02 and weak.plan_gain == 0.005
+    assert weak.observation_space().shape == strong.observation_space().shape  # no extra entry
     agent = PlannerAgent(env.unwrapped)
     obs, _ = env.reset(seed=0)
     for _ in range(3500):  # into the 32 km/h cruise of NEDC, the car off the trace's distance
         obs, *_ = env.step(agent.predict(obs)[0])
-    e = float(legacy.distance_error()[0])
+    e = float(strong.distance_error()[0])
     assert abs(e) > 0.05
-    wants = [float(Planner.guard(obs, planner.offset(obs) - g * e)) for g in (DISTANCE_GAIN, 0.005)]
+    wants = [float(Planner.guard(obs, planner.offset(obs) - g * e)) for g in (0.02, 0.005)]
     assert wants[0] != pytest.approx(wants[1])  # the two gains ask for different targets here
-    for r, g in ((legacy, DISTANCE_GAIN), (weak, 0.005)):
+    for r, g in ((strong, 0.02), (weak, 0.005)):
         r.act(obs, np.zeros(2))
         want = Planner.guard(obs, planner.offset(obs) - g * e)  # inside the corridor: the proportional pull
         assert env.unwrapped.core.v_offset[0] == pytest.approx(float(want))
@@ -243,7 +243,7 @@ def test_coast_head_round_trips_and_the_coast_idles_the_motors(tmp_path):
         obs, *_ = env.step(a)
     assert seen == {True, False}
     with pytest.raises(ValueError, match="no coast head"):
-        Residual(env.unwrapped, spec=preset("plan+yaw-grip", 0.5), planner=_planner())
+        Residual(env.unwrapped, spec=preset("plan+yaw-grip", 0.5, distance_gain=0.005), planner=_planner())
     _planner().save(tmp_path / "plain")
     with pytest.raises(ValueError, match="no coast head"):
         CoastPlannerAgent(env.unwrapped, path=tmp_path / "plain")

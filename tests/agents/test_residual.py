@@ -117,7 +117,7 @@ def test_grip_floor_is_on_from_its_share_of_the_friction_limit_and_floors_at_the
 # -- the spec and its presets ------------------------------------------------------------------
 def test_presets_are_the_committed_recipes_and_their_parts():
     from agents import residual as R
-    from agents.planner import COAST_DIR, DISTANCE_GAIN
+    from agents.planner import COAST_DIR
     from agents.run_config import RESIDUAL_MODES, RESIDUAL_PARTS
 
     assert R.MODES == RESIDUAL_MODES == ("speed", "plan+yaw-grip")
@@ -133,8 +133,10 @@ def test_presets_are_the_committed_recipes_and_their_parts():
                                 R.DistanceKeeper(0.005, R.Corridor(0.004, 2.0, 0.05)), R.DecisionHold(1),
                                 R.TurnHold(0.05), R.GripFloor(0.3))
     assert (grip.action_size, grip.extra_obs) == (2, 2)
-    assert R.preset("plan+yaw-grip", 0.5).keeper.gain == DISTANCE_GAIN  # a run that records no gain
-    assert (R.preset("plan+yaw-grip", 0.5).action_size, R.preset("speed", 0.5, distance_gain=0.02).extra_obs) == (2, 1)
+    with pytest.raises(ValueError, match="distance_gain = 0 for mode 'plan\\+yaw-grip'; allowed: \\(0, 1\\]"):
+        R.preset("plan+yaw-grip", 0.5)  # its keeper has no gain of its own to fall back on
+    assert R.preset("plan+yaw-grip", 0.5, without_parts=["keeper"]).keeper is None
+    assert R.preset("speed", 0.5, distance_gain=0.02).extra_obs == 1
     with pytest.raises(dataclasses.FrozenInstanceError):
         grip.keeper = None
     hash(grip)  # frozen: a value
@@ -393,13 +395,14 @@ def test_a_preset_without_a_part_lacks_that_part_only():
         gone = {"keeper": ("corridor",), "coast": ("coast_head",)}.get(part, ())  # parts of the part
         assert [p for p in R.PARTS if R._has(spec, p)] == [p for p in R.PARTS if p != part and p not in gone]
         assert spec.name == f"plan+yaw-grip without {part}"
-    assert R.preset("plan+yaw-grip", 0.5, without_parts=["yaw_gain"]).action_size == 1
+    assert R.preset("plan+yaw-grip", 0.5, distance_gain=0.005, without_parts=["yaw_gain"]).action_size == 1
     assert R.preset("plan+yaw-grip", 0.5, without_parts=["keeper"]).extra_obs == 1  # the offset, no distance
     with pytest.raises(ValueError, match="'coast': not a part of 'speed'; allowed: keeper"):
         R.preset("speed", 0.5, distance_gain=0.02, without_parts=["coast"])
-    assert R.preset("plan+yaw-grip", 0.5, without_parts=["planner"]).extra_obs == 1  # the distance, no offset
+    bare = R.preset("plan+yaw-grip", 0.5, distance_gain=0.005, without_parts=["planner"])
+    assert bare.extra_obs == 1  # the distance, no offset
     with pytest.raises(ValueError, match="allowed: planner, guard, coast"):
-        R.preset("plan+yaw-grip", 0.5, without_parts=["brakes"])
+        R.preset("plan+yaw-grip", 0.5, distance_gain=0.005, without_parts=["brakes"])
     with pytest.raises(ValueError, match="not a part"):  # the corridor went with the keeper
         R.preset("plan+yaw-grip", 0.5, without_parts=["keeper", "corridor"])
 

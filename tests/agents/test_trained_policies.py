@@ -196,10 +196,13 @@ def test_every_seed_of_some_algorithm_beats_otd(task):
     runs = _runs(task)
     env_id, kw = HEADLINE[task]
     otd = evaluate("otd", env_id, kw, episodes=1, seed=0)["mean"]
-    winners = []
+    winner = None
     for algo, dirs in runs.items():
+        if len(dirs) < 3:
+            continue
         env = make_env(env_id, kw)
-        results = [evaluate(load_policy(d, env), env_id, kw, episodes=1, seed=0)["mean"] for d in dirs]
-        if len(dirs) >= 3 and all(_beats(task, m, otd) for m in results):
-            winners.append(algo)
-    assert winners, f"no algorithm with >= 3 seeds beats OTD on every seed in {task}"
+        # seed by seed, up to the first that does not beat OTD; one such algorithm is enough
+        if all(_beats(task, evaluate(load_policy(d, env), env_id, kw, episodes=1, seed=0)["mean"], otd) for d in dirs):
+            winner = algo
+            break
+    assert winner is not None, f"no algorithm with >= 3 seeds beats OTD on every seed in {task}"
