@@ -254,32 +254,48 @@ def _scenarios() -> dict[str, Scenario]:
     return {sc.name: sc for sc in rows()}
 
 
+def drive(agent: str, env: Any, constant: Sequence[float] | None = None, record: bool = False,
+          on_step: Any = None, seed: int = 0) -> tuple[dict[str, Any], np.ndarray]:
+    """One deterministic episode (from ``reset(seed)``; the judge's cells use 0) of ``agent`` on
+    ``env`` (left open): its metrics (the episode's, the manoeuvre's and ``terminated``) and, with
+    ``record``, the policy's own outputs, one row per step, with their ``bound_share`` in the
+    metrics (empty without). ``constant``: the ablation of a policy's learning; ``on_step``:
+    :func:`otd_gym.rollout.rollout`'s hook. An agent with no output of its own to record is a
+    ValueError."""
+    from otd_gym.agent_registry import make_agent
+    from otd_gym.rollout import rollout
+
+    pol = make_agent(agent, env, **({} if constant is None else {"constant": [float(c) for c in constant]}))
+    outs: list[np.ndarray] = []
+    if record:
+        if not hasattr(pol, "on_output"):
+            raise ValueError(f"{agent!r} is not a trained policy (no output to observe); allowed: a train.py "
+                             "run folder or its model.zip")
+        pol.on_output = outs.append
+    episode = rollout(pol, env, seed=seed, on_step=on_step)
+    metrics: dict[str, Any] = dict(episode.metrics)
+    metrics.update(episode.manoeuvre_metrics)
+    metrics["terminated"] = episode.terminated
+    if record:
+        box = pol.model.action_space
+        metrics["bound_share"] = bound_share(outs, box.low, box.high)
+    return metrics, (np.asarray(outs, float).reshape(len(outs), -1) if outs else np.zeros((0, 0)))
+
+
 def run_cell(row: str, agent: str, constant: Sequence[float] | None = None, record: bool = False) -> dict[str, Any]:
     """One deterministic episode (seed 0) of ``agent`` on ``row`` (the scenario table's
     ``run_one`` without its series): its metrics (JSON-ready). ``constant``: the ablation of a
-    policy's learning; ``record``: add ``bound_share`` from the policy's own outputs."""
+    policy's learning; ``record``: add ``bound_share`` from the policy's own outputs (:func:`drive`)."""
     import gymnasium as gym
 
-    from otd_gym.agent_registry import make_agent
     from otd_gym.evaluate import to_jsonable
-    from otd_gym.rollout import rollout
 
     sc = _scenarios()[row]
     env = gym.make(sc.env_id, **sc.env_kwargs)
     if sc.wrapper is not None:
         env = sc.wrapper(env)
     try:
-        pol = make_agent(agent, env, **({} if constant is None else {"constant": [float(c) for c in constant]}))
-        outs: list[np.ndarray] = []
-        if record:
-            pol.on_output = outs.append
-        episode = rollout(pol, env, seed=0)
-        metrics: dict[str, Any] = dict(episode.metrics)
-        metrics.update(episode.manoeuvre_metrics)
-        metrics["terminated"] = episode.terminated
-        if record:
-            box = pol.model.action_space
-            metrics["bound_share"] = bound_share(outs, box.low, box.high)
+        metrics, _ = drive(agent, env, constant, record)
     finally:
         env.close()
     return to_jsonable(metrics)

@@ -40,8 +40,6 @@ import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 CKPT = re.compile(r"ckpt_(\d+)_steps\.zip$")
@@ -83,12 +81,10 @@ def one(run: str, steps: int, model: str, vecnorm: str, label: str, kwargs: dict
 
     import otd_gym  # noqa: F401  (registers the envs)
     from agents.convert_runs import read_vecnormalize
-    from agents.judge import bound_share
+    from agents.judge import drive
     from agents.run_config import CONFIG, MODEL, NORM
     from otd_gym import metrics as M
-    from otd_gym.agent_registry import make_agent
     from otd_gym.envs import layout as L
-    from otd_gym.rollout import rollout
 
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
@@ -97,14 +93,10 @@ def one(run: str, steps: int, model: str, vecnorm: str, label: str, kwargs: dict
         read_vecnormalize(Path(vecnorm)).save(d / NORM)
         env = gym.make("otd_gym/EVCycle-v0", **kwargs)
         try:
-            pol = make_agent(str(d), env)
-            outs: list[np.ndarray] = []
-            pol.on_output = lambda a: outs.append(np.asarray(a, float).reshape(-1))
-            m = rollout(pol, env, seed=seed).metrics
+            m, _ = drive(str(d), env, record=True, seed=seed)
+            share = m["bound_share"]
             # the trace's distance on the env's grid, as the residual's keeper counts it
             ref_km = float(env.unwrapped.core.state[0, L.C_ACC + M.A_DIST_REF]) / 1000.0
-            box = pol.model.action_space
-            share = bound_share(np.array(outs), box.low, box.high)
         finally:
             env.close()
     return {"run": run, "steps": steps, "task": label, "energy_kJ": float(m["energy_kJ"]),

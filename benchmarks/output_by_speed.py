@@ -33,28 +33,21 @@ def by_speed(run: str, cycle: str, edges: list[float]) -> list[dict]:
     import gymnasium as gym
 
     import otd_gym  # noqa: F401  (registers the envs)
-    from agents.judge import bound_share
-    from otd_gym.agent_registry import make_agent
+    from agents.judge import bound_share, drive, recipe_box
     from otd_gym.envs import layout as L
-    from otd_gym.rollout import rollout
 
     env = gym.make("otd_gym/EVCycle-v0", cycle=cycle, preview=True)
     j = L.obs_index("speed_ref")
     scale = float(L.OBS_FIELDS_PREVIEW[j][1])
+    v_now: list[float] = []
     try:
-        pol = make_agent(run, env)
-        if not hasattr(pol, "on_output"):
-            raise SystemExit(f"output_by_speed: {run!r} is not a trained policy (no output to observe); "
-                             "allowed: a train.py run folder or its model.zip")
-        outs: list[np.ndarray] = []
-        v_now: list[float] = []
-        pol.on_output = lambda a: outs.append(np.asarray(a, float).reshape(-1))
         # the observation each predict sees is the one the step before returned (step 0: the reset)
-        rollout(pol, env, seed=0, on_step=lambda k, obs, *_: v_now.append(float(obs[j]) * scale))
-        box = pol.model.action_space
+        _, a = drive(run, env, record=True, on_step=lambda k, obs, *_: v_now.append(float(obs[j]) * scale))
+    except ValueError as exc:
+        raise SystemExit(f"output_by_speed: {exc}") from None
     finally:
         env.close()
-    a = np.array(outs)
+    low, high = recipe_box(run)
     v = np.array(v_now[: len(a)])
     bounds = [0.0, *edges, np.inf]
     rows = []
@@ -63,7 +56,7 @@ def by_speed(run: str, cycle: str, edges: list[float]) -> list[dict]:
         if not m.any():
             continue
         rows.append({"lo": lo, "hi": hi, "mean": a[m].mean(axis=0).tolist(),
-                     **bound_share(a[m], box.low, box.high)})
+                     **bound_share(a[m], low, high)})
     return rows
 
 
