@@ -201,8 +201,7 @@ class Planner:
         x = self.features(obs).astype(np.float64)
         if not self.has_coast:
             return np.zeros(np.shape(x)[:-1], np.bool_)
-        return _mlp(self.coast_weights, (x[..., :len(FEATURES)] - self.mean[:len(FEATURES)])
-                    / self.std[:len(FEATURES)]) > 0.0
+        return _mlp(self.coast_weights, (x - self.mean) / self.std) > 0.0  # the offset's inputs, normalised alike
 
     def coast(self, obs: np.ndarray, target: np.ndarray | None = None, head: bool = True,
               at: Bounds | None = None) -> np.ndarray:
