@@ -347,7 +347,7 @@ def fit_coast(x: np.ndarray, c: np.ndarray, mean: np.ndarray, std: np.ndarray, e
     from torch import nn
 
     rng = np.random.default_rng(seed + 1)
-    xn = torch.tensor((x[:, :len(FEATURES)] - mean[:len(FEATURES)]) / std[:len(FEATURES)], dtype=torch.float32)
+    xn = torch.tensor((x - mean) / std, dtype=torch.float32)
     ct = torch.tensor(np.asarray(c, np.float32))
     bce = nn.BCEWithLogitsLoss()
     truth_all = np.asarray(c).astype(bool)
