@@ -52,7 +52,10 @@ knobs whose label contains TEXT, and with ``--base`` their rate is also given ag
 at the base. ``--threads-check`` times
 SAC gradient steps with 1 and 2 torch threads, alternating in one process; ``--update-cost`` what one
 SAC gradient step costs at batch 16 to 1,024 (its fixed cost and its arithmetic), SB3 and, where
-installed, SBX. ``--residual-step`` times the SAC generalist's vector env step with its residual
+installed, SBX, and the rate the SAC generalist recipe could reach if everything but its gradient
+steps took no time (its ``gradient_steps`` per ``train_freq`` x ``n_envs`` env steps at its batch
+size): a ceiling set by the recipe's update arithmetic, not by the code around it.
+``--residual-step`` times the SAC generalist's vector env step with its residual
 (4 cars, the same seeded random outputs, no learner) here and, with ``--base``, in that tree,
 alternating, each in a fresh process, and prints a digest of every step's observations, rewards
 and target shifts: equal digests are the same trajectory to the bit. ``uptime`` is printed before
@@ -363,9 +366,14 @@ def update_cost(rounds: int = 2, steps: int = 100) -> None:
     torch.set_num_threads(1)
     backends = ["sb3"] + (["sbx"] if importlib.util.find_spec("sbx") else [])
     models = {b: _toy_sac(b) for b in backends}
+    from agents.run_config import read_zoo_yaml
+
+    recipe = read_zoo_yaml(ROOT / "agents" / "hyperparams" / "sac.yml")["otd_gym/EVMixture-v0"]
+    per_env_step = recipe["gradient_steps"] / (recipe["train_freq"] * recipe["n_envs"])
     print(f"load: {uptime()}")
     if "sbx" not in backends:
         print("sbx not installed: SB3 alone (pip install -c requirements-lock.txt -e \".[sbx]\")")
+    costs: dict[str, float] = {}
     for r in range(rounds):
         for b, model in models.items():
             line = []
@@ -374,8 +382,15 @@ def update_cost(rounds: int = 2, steps: int = 100) -> None:
                 t0 = time.perf_counter()
                 for _ in range(steps // 2):
                     model.train(gradient_steps=2, batch_size=batch)
-                line.append(f"batch {batch:4d} {1e3 * (time.perf_counter() - t0) / steps:6.2f} ms")
+                cost = (time.perf_counter() - t0) / steps
+                if batch == recipe["batch_size"]:
+                    costs[b] = cost
+                line.append(f"batch {batch:4d} {1e3 * cost:6.2f} ms")
             print(f"#{r + 1} {b}: SAC gradient step " + ", ".join(line), flush=True)
+            print(f"   the SAC generalist recipe's {recipe['gradient_steps']} steps at batch {recipe['batch_size']} "
+                  f"per {recipe['train_freq']} steps of {recipe['n_envs']} cars: at most "
+                  f"{1.0 / (per_env_step * costs[b]):,.0f} env steps/s with everything but the updates "
+                  "taking no time", flush=True)
 
 
 # --------------------------------------------------------------------------------------------
