@@ -24,11 +24,6 @@ checkpoint they select: the lowest pooled Wh/km with every trace kept and the di
 0.5 %. That is the selection a practitioner would make on held-out data (RL Zoo's best model on its
 evaluation env), here on the energy the judge counts.
 
-``--average FROM`` also drives, per run, the uniform mean of the policy's weights over its
-checkpoints at ``FROM`` steps and after (stochastic weight averaging along one run: Izmailov et al.
-2018; Nikishin et al. 2018 for deep RL), with the last checkpoint's statistics, as the row ``mean >=
-FROM``: whether a policy that comes and goes along training is kept by averaging its weights.
-
 It answers whether a run passes through a policy that its final one is not (for the generalist: its
 speed output at both ends of the box, the speed rule of ``benchmarks/speed_rule.py``), and whether
 held-out data of the training distribution would select it.
@@ -78,31 +73,7 @@ def checkpoints(run: Path, every: int, at: set[int] | None = None) -> list[tuple
     return keep
 
 
-def averaged(run: Path, start: int, out: Path) -> tuple[int, Path]:
-    """The uniform mean of the policy weights (actor and critics) of ``run``'s checkpoints at
-    ``start`` steps and after, written to ``out`` as a model.zip of the run's algorithm (the last
-    checkpoint's, its weights replaced); returns how many were averaged and the last one's statistics."""
-    import torch
-    from stable_baselines3.common.save_util import load_from_zip_file
-
-    from agents.run_config import RunConfig, algorithm_class
-
-    ckpts = [c for c in checkpoints(run, 1) if c[0] >= start]
-    if not ckpts:
-        raise SystemExit(f"checkpoint_cycles: {run}/checkpoints has none at {start} steps or after; allowed: "
-                         f"--average up to {checkpoints(run, 1)[-1][0]}")
-    total: dict[str, torch.Tensor] = {}
-    for _, zp, _ in ckpts:
-        _, params, _ = load_from_zip_file(zp, device="cpu")
-        for k, v in params["policy"].items():
-            total[k] = total.get(k, 0) + v.double()
-    model = algorithm_class(RunConfig.load(run).algo).load(ckpts[-1][1], device="cpu")
-    model.policy.load_state_dict({k: (v / len(ckpts)).float() for k, v in total.items()})
-    model.save(out)
-    return len(ckpts), ckpts[-1][2]
-
-
-def one(run: str, steps: int | str, model: str, vecnorm: str, label: str, kwargs: dict, seed: int) -> dict:
+def one(run: str, steps: int, model: str, vecnorm: str, label: str, kwargs: dict, seed: int) -> dict:
     """One checkpoint on one episode of ``otd_gym/EVCycle-v0`` with ``kwargs`` from ``reset(seed)``
     (a temporary run folder: the run's config.json, the checkpoint as model.zip, the checkpoint's
     statistics as normalization.npz)."""
@@ -151,8 +122,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--validation-seed", type=int, default=10000, help="the first validation cycle's seed")
     p.add_argument("--every", type=int, default=200000, help="least steps between the checkpoints driven")
     p.add_argument("--at", default=None, help="comma-separated step counts: only the checkpoints there")
-    p.add_argument("--average", type=int, default=None, metavar="FROM",
-                   help="also the mean of the policy weights of the checkpoints at FROM steps and after")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--json", help="write every row to this file")
     args = p.parse_args(argv)
@@ -173,16 +142,9 @@ def main(argv: list[str] | None = None) -> int:
         at = {int(x) for x in args.at.split(",") if x} if args.at else None
     except ValueError:
         p.error(f"--at {args.at!r}: allowed: comma-separated step counts")
-    if args.average is not None and args.average < 0:
-        p.error(f"--average {args.average}: allowed: a step count >= 0")
     jobs = [(run, n, str(m), str(vn), *t) for run in args.runs
             for n, m, vn in checkpoints(Path(run), args.every, at) for t in tasks]
-    with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(args.jobs) as pool:
-        if args.average is not None:
-            for i, run in enumerate(args.runs):
-                count, vn = averaged(Path(run), args.average, Path(tmp) / f"mean{i}.zip")
-                label = f"mean >= {args.average} ({count} checkpoints)"
-                jobs += [(run, label, str(Path(tmp) / f"mean{i}.zip"), str(vn), *t) for t in tasks]
+    with ProcessPoolExecutor(args.jobs) as pool:
         rows = list(pool.map(one, *zip(*jobs)))
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
@@ -197,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
         print("|---|" + "---|" * len(head))
         mine = [r for r in rows if r["run"] == run]
         best = None
-        for n in sorted({r["steps"] for r in mine}, key=lambda n: (isinstance(n, str), str(n).zfill(12))):
+        for n in sorted({r["steps"] for r in mine}):
             cells = []
             for c in names:
                 r = next(x for x in mine if x["steps"] == n and x["task"] == c)
@@ -207,8 +169,7 @@ def main(argv: list[str] | None = None) -> int:
             if val:
                 v = pooled([x for x in mine if x["steps"] == n and x["task"] in val])
                 cells.append(f"{v['wh_per_km']:.2f} / {100 * v['distance']:+.2f} % / {'kept' if v['kept'] else 'lost'}")
-                if isinstance(n, int) and v["kept"] and abs(v["distance"]) <= DISTANCE_TOL and (
-                        best is None or v["wh_per_km"] < best[1]):
+                if v["kept"] and abs(v["distance"]) <= DISTANCE_TOL and (best is None or v["wh_per_km"] < best[1]):
                     best = (n, v["wh_per_km"])
             print(f"| {n} | " + " | ".join(cells) + " |")
         if val:
