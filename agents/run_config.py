@@ -62,7 +62,7 @@ CALLBACK_KWARGS = {CB_EVAL: ("eval_freq",)}
 RECIPE_KEYS = ("n_envs", "n_timesteps", "env_kwargs", "env_wrapper", "callback", "policy", "normalize")
 # --hyperparams keys that set a project setting rather than a yml key
 PROJECT_KEYS = ("residual", "residual_mode", "action_repeat", "distance_gain", "ke_shaping", "eval_freq",
-                "checkpoint_freq", "checkpoint_minutes", "residual_without", "paired_baseline")
+                "checkpoint_freq", "checkpoint_minutes", "residual_without")
 
 
 class RunFilesError(ValueError):
@@ -245,9 +245,6 @@ class RunConfig:
     residual_without: list[str] = field(default_factory=list)  # written to config.json only where not empty
     action_repeat: int = 1
     ke_shaping: bool = False  # the potential-based shaping gamma Phi(s') - Phi(s) (agents.sb3_vec)
-    # the twin's constant output: the reward less a twin's on the same task (agents.sb3_vec); written
-    # to config.json only where not empty
-    paired_baseline: list[float] = field(default_factory=list)
     eval_freq: int = 50000
     checkpoint_freq: int = 50000
     checkpoint_minutes: float = 2.0
@@ -294,9 +291,6 @@ class RunConfig:
         need("action_repeat", self.action_repeat == self.residual_hold,
              f"the residual's hold ({self.residual_hold}): one decision is held for action_repeat steps")
         need("ke_shaping", isinstance(self.ke_shaping, bool), "true or false")
-        need("paired_baseline", isinstance(self.paired_baseline, (list, tuple))
-             and all(is_num(v) for v in self.paired_baseline) and (not self.paired_baseline or self.residual > 0),
-             "a list of numbers, one per residual output (empty: no twin; a twin needs a residual)")
         need("eval_freq", is_int(self.eval_freq) and self.eval_freq >= 1, "an integer >= 1")
         need("checkpoint_freq", is_int(self.checkpoint_freq) and self.checkpoint_freq >= 1, "an integer >= 1")
         need("checkpoint_minutes", is_num(self.checkpoint_minutes) and self.checkpoint_minutes > 0, "a number > 0")
@@ -324,7 +318,7 @@ class RunConfig:
 
     RECIPE_FIELDS = ("algo", "env", "seed", "env_kwargs", "eval_env_kwargs", "n_envs", "policy", "hyperparams",
                      "normalize", "residual", "residual_mode", "residual_hold", "residual_distance_gain",
-                     "residual_without", "action_repeat", "ke_shaping", "paired_baseline", "backend")
+                     "residual_without", "action_repeat", "ke_shaping", "backend")
 
     def recipe_differences(self, other: RunConfig) -> list[str]:
         """The recipe fields in which ``other`` differs (``'name: a -> b'``)."""
@@ -342,8 +336,6 @@ class RunConfig:
             del data["backend"]
         if not data.get("residual_without"):  # the same for a residual with all its parts
             data.pop("residual_without", None)
-        if not data.get("paired_baseline"):  # and for a run without a twin
-            data.pop("paired_baseline", None)
         return data
 
     def save(self, run_dir: str | Path) -> Path:
@@ -472,14 +464,6 @@ class RunConfig:
             hold = repeat
         shaping = wrappers.get(W_SHAPING)
         ke = bool(project.get("ke_shaping", shaping is not None))
-        paired = project.get("paired_baseline", [])
-        if isinstance(paired, str):
-            try:
-                paired = [float(x) for x in paired.split(",") if x.strip()]
-            except ValueError:
-                raise RecipeError(f"paired_baseline = {paired!r}; allowed: comma-separated numbers, one per "
-                                  "residual output (e.g. 0,0)") from None
-        paired = [typed(v) for v in ([paired] if isinstance(paired, (int, float)) else list(paired))]
         if shaping is not None and "gamma" in shaping and float(shaping["gamma"]) != float(hp.get("gamma", 0.99)):
             raise RecipeError(f"{W_SHAPING}: gamma = {shaping['gamma']!r}; allowed: the algorithm's gamma "
                               f"({hp.get('gamma', 0.99)!r}), which the shaping's potential must use")
@@ -510,7 +494,7 @@ class RunConfig:
                    normalize={k: bool(v) for k, v in dict(normalize).items()},
                    residual=scale, residual_mode=mode if scale > 0 else None, residual_hold=hold,
                    residual_distance_gain=gain, residual_without=parts if scale > 0 else [], action_repeat=repeat,
-                   ke_shaping=ke, paired_baseline=paired, eval_freq=eval_freq,
+                   ke_shaping=ke, eval_freq=eval_freq,
                    checkpoint_freq=ckpt, checkpoint_minutes=ckpt_min, command=command)
 
 

@@ -14,16 +14,6 @@ energy term then prices losses and road load rather than the kinetic energy lent
 car and paid back later: a short-horizon learner is otherwise paid for slowing down now.
 Its per-step part ``(gamma - 1) Phi(s')`` is large against the energy term (about 10 per step
 at 25 m/s in ``EVMixture-v0``'s units, where the energy term is about 0.5).
-
-``paired_baseline`` (training only, with a residual): each car drives beside a twin on the
-same task (the same trace, road and mu, started together; the native vector env steps both
-in one call) whose policy output is held at this constant, and the car's reward is its own
-less its twin's. The twin's rewards do not depend on the car's actions, so over an episode
-the difference ranks policies as the reward does; what it removes is the part of every
-return that the task sets (the trace's own energy demand), which at a long horizon is most of
-the value the critic has to fit, beside the small part the policy's output moves. A twin that
-ends before its car (it lost the trace) adds nothing until the car's next episode, where both
-start again together.
 """
 
 from __future__ import annotations
@@ -43,18 +33,12 @@ class SB3VecEnv(VecEnv):
     def __init__(self, env_id: str, n_envs: int, env_kwargs: dict[str, Any] | None = None,
                  residual: float = 0.0, residual_mode: str = "speed", ke_shaping: bool = False,
                  gamma: float = 0.99, action_repeat: int = 1, distance_gain: float = 0.0,
-                 residual_without: tuple[str, ...] | list[str] = (),
-                 paired_baseline: list[float] | tuple[float, ...] | None = None) -> None:
+                 residual_without: tuple[str, ...] | list[str] = ()) -> None:
         self.env_id = env_id
         self.env_kwargs = dict(env_kwargs or {})
         self.env_seconds = 0.0  # [s] wall time spent stepping the env (training throughput)
         self.env_steps = 0  # env steps taken (control steps x cars)
-        self.twin = None if paired_baseline is None or not len(paired_baseline) else paired_baseline
-        if self.twin is not None and residual <= 0:
-            raise ValueError(f"paired_baseline = {paired_baseline!r} without a residual; allowed: a "
-                             "constant of a residual's outputs (its twin's policy output)")
-        cars = n_envs * (2 if self.twin is not None else 1)  # cars n_envs + k are the twins of cars k
-        self.venv = gym.make_vec(env_id, num_envs=cars, vectorization_mode="vector_entry_point",
+        self.venv = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
                                  autoreset_mode="SameStep", **self.env_kwargs)
         if not (isinstance(residual, (int, float)) and 0.0 <= residual <= 2.0):
             raise ValueError(f"residual = {residual!r}; allowed range [0, 2]")
@@ -66,11 +50,6 @@ class SB3VecEnv(VecEnv):
                             without_parts=residual_without) if residual > 0 else None
         obs_space = self.res.observation_space() if self.res else self.venv.single_observation_space
         act_space = self.res.action_space if self.res else self.venv.single_action_space
-        if self.twin is not None:
-            from agents.policy import check_constant
-
-            self.twin = np.asarray(check_constant(self.twin, act_space, "paired_baseline"), float)
-        self._twin_live = np.ones(n_envs, np.bool_)
         super().__init__(n_envs, obs_space, act_space)
         self._actions: np.ndarray | None = None
         self._obs: np.ndarray | None = None
@@ -84,18 +63,8 @@ class SB3VecEnv(VecEnv):
 
     # -- helpers --------------------------------------------------------------------------
     def _policy_obs(self, obs: np.ndarray) -> np.ndarray:
-        self._obs = obs  # every car's, the twins' included: the residual acts on them all
-        return obs if self.res is None else self.res.observe(obs)[: self.num_envs]
-
-    def _start_twins(self, rows: np.ndarray, obs: np.ndarray) -> None:
-        """The twins of cars ``rows`` start those cars' new episodes with them (their own
-        draw, if they just ended too, is replaced)."""
-        core, n = self.venv.unwrapped.core, self.num_envs
-        for k in rows:
-            core.copy_scenario(int(k), n + int(k))
-            core.reset_row(n + int(k))
-            obs[n + int(k)] = core.obs[n + int(k)]
-        self._twin_live[rows] = True
+        self._obs = obs
+        return obs if self.res is None else self.res.observe(obs)
 
     # -- VecEnv API -----------------------------------------------------------------------
     def reset(self):
@@ -103,8 +72,6 @@ class SB3VecEnv(VecEnv):
         obs, _ = self.venv.reset(seed=seed)
         self._reset_seeds()
         self._reset_options()
-        if self.twin is not None:
-            self._start_twins(np.arange(self.num_envs), obs)
         return self._policy_obs(obs)
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -125,26 +92,16 @@ class SB3VecEnv(VecEnv):
         total = np.zeros(n)
         done = np.zeros(n, np.bool_)
         infos: list[dict[str, Any]] = [{} for _ in range(n)]
-        u_before = self._obs[:n, 0].astype(float)
+        u_before = self._obs[:, 0].astype(float)
         u_after = u_before.copy()
         e_before = self.res.distance_error() if self.res is not None and self.res.extra_obs else None
-        outputs = self._actions if self.twin is None else np.concatenate(
-            [self._actions, np.broadcast_to(self.twin, self._actions.shape)])
         for _ in range(self.action_repeat):  # one decision, held (the residual holds it alike)
-            act = outputs if self.res is None else self.res.act(self._obs, outputs)
+            act = self._actions if self.res is None else self.res.act(self._obs, self._actions)
             obs, rew, term, trunc, info = self.venv.step(act)
-            if self.twin is not None:
-                ended_twin = (term[n:] | trunc[n:]) & ~(term[:n] | trunc[:n])
-                rew = rew[:n] - np.where(self._twin_live, rew[n:], 0.0)
-                self._twin_live &= ~ended_twin  # it drives another task until its car's next episode
-                starts = np.flatnonzero(term[:n] | trunc[:n])
-                term, trunc = term[:n], trunc[:n]
-                if starts.size:
-                    self._start_twins(starts, obs)
             live = ~done
             total[live] += rew[live]
             ended = (term | trunc) & live
-            u_after[live] = obs[:n][live, 0]
+            u_after[live] = obs[live, 0]
             if ended.any():
                 final_obs = info["final_obs"]
                 em = info["final_info"].get("episode_metrics", {})

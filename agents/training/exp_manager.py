@@ -247,8 +247,7 @@ class ExperimentManager:
         spec = c.residual_spec
         self.base = SB3VecEnv(c.env, c.n_envs, c.env_kwargs, residual=spec.scale, residual_mode=spec.mode,
                               ke_shaping=c.ke_shaping, gamma=c.gamma, action_repeat=c.action_repeat,
-                              distance_gain=spec.distance_gain, residual_without=spec.without,
-                              paired_baseline=c.paired_baseline or None)
+                              distance_gain=spec.distance_gain, residual_without=spec.without)
         self.base.seed(c.seed)
         venv = VecMonitor(self.base)
         if self.checkpoint is not None:

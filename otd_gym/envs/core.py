@@ -745,14 +745,6 @@ class EnvCore:
             object.__setattr__(self, "_bundles", b)  # not through __setattr__: that drops it
         return b
 
-    def copy_scenario(self, src: int, dst: int) -> None:
-        """Give car ``dst`` car ``src``'s scenario: its reference speed, steer, band, path and
-        road tables, mu and motor availability (what :meth:`load_profile` and a fault set);
-        :meth:`reset_row` then starts it from the scenario's beginning."""
-        for name in ("vref", "steer", "band_lo", "band_hi", "sm", "path", "road", "mu", "avail", "length"):
-            arr = getattr(self, name)
-            arr[dst] = arr[src]
-
     def reset_row(self, k: int) -> None:
         self.kidx[k] = 0
         self.v_offset[k] = 0.0
