@@ -377,7 +377,7 @@ def update_cost(rounds: int = 2, steps: int = 100) -> None:
     for r in range(rounds):
         for b, model in models.items():
             line = []
-            for batch in (16, 64, 256, 1024):
+            for batch in sorted({16, 64, 256, 1024, int(recipe["batch_size"])}):
                 model.train(gradient_steps=2, batch_size=batch)  # SBX compiles each batch size once
                 t0 = time.perf_counter()
                 for _ in range(steps // 2):
