@@ -109,6 +109,12 @@ def is_trace_row(row: str) -> bool:
     return row.startswith(TRACE_ROWS)
 
 
+def cell_kept(row: str, m: dict[str, Any], trace: bool = True) -> bool:
+    """Whether a cell kept control (not terminated) and, on a speed-trace row where the trace is
+    asked of it (``trace``; floor 1 asks it where ``otd`` keeps it), the trace."""
+    return not m.get("terminated") and (not trace or not is_trace_row(row) or m.get("trace_valid") is True)
+
+
 def _num(m: dict[str, Any] | None, key: str) -> float:
     v = (m or {}).get(key)
     return float("nan") if v is None else float(v)
@@ -345,10 +351,7 @@ def floors(res: dict[str, dict[str, dict[str, Any]]], policy: str, trace_km: dic
         otd, pol = runs["otd"], runs[policy]
         if otd.get("terminated"):
             continue
-        keeps = not pol.get("terminated")
-        if otd.get("trace_valid") is True and row.startswith(TRACE_ROWS):
-            keeps = keeps and pol.get("trace_valid") is True
-        add("1 control and trace", row, keeps,
+        add("1 control and trace", row, cell_kept(row, pol, trace=otd.get("trace_valid") is True),
             f"terminated {pol.get('terminated')}, trace_valid {pol.get('trace_valid')}")
     for row in CYCLE_FLOOR_ROWS:  # issue 24 item 4: Wh/km <= 0.97 x otd's, distance within 0.5 %
         if row not in res:

@@ -39,6 +39,8 @@ import re
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 FIGURES = [("nedc", "wh_per_km"), ("shared_wltc_3b", "wh_per_km"), ("lane_change_mu055", "energy_kJ_ke"),
            ("lane_change_mu055", "yaw_rate_rmse"), ("lane_change_mu055", "max_abs_sideslip_rad"),
            ("lane_change_mu055", "speed_rmse_kmh")] + [
@@ -64,18 +66,18 @@ def runs(spec: str) -> dict[str, dict[str, dict]]:
     return out
 
 
-def kept(m: dict) -> bool:
-    return not m.get("terminated") and m.get("trace_valid", True) is not False
-
-
 def verdict(cands: dict[str, dict], refs: dict[str, dict], alpha: float = 0.10) -> dict[str, list[str]]:
     """Each rule's failures (empty: it passes)."""
     from scipy.stats import ttest_ind
 
+    from agents.judge import cell_kept as kept
+
     rows = set.intersection(*(set(r) for r in (*cands.values(), *refs.values())))
-    lost = [f"{c} loses {row}" for row in sorted(rows) if all(kept(r[row]) for r in refs.values())
-            for c, cm in cands.items() if not kept(cm[row])]
-    out: dict[str, list[str]] = {"rows": lost, "max": [], "mean": [], "spread": []}
+    lost = [f"{c} loses {row}" for row in sorted(rows) if all(kept(row, r[row]) for r in refs.values())
+            for c, cm in cands.items() if not kept(row, cm[row])]
+    tested = len(cands) > 1 and len(refs) > 1
+    out: dict[str, list[str]] = {"rows": lost, "max": [], "mean": [],
+                                 "spread": [] if tested else ["needs 2 runs a side"]}
     for row, key in FIGURES:
         if row not in rows:
             raise SystemExit(f"learns_as_well: row {row!r} is not judged for every run; allowed: judge.json files "
@@ -88,13 +90,11 @@ def verdict(cands: dict[str, dict], refs: dict[str, dict], alpha: float = 0.10) 
         if mean > top:
             out["mean"].append(f"mean {row} {key} {mean:.6g} > {top:.6g}")
         ref = [r[row][key] for r in refs.values()]
-        if len(vals) > 1 and len(ref) > 1:
+        if tested:
             pv = float(ttest_ind(list(vals.values()), ref, equal_var=False, alternative="greater").pvalue)
             if pv < alpha / len(FIGURES):
                 out["spread"].append(f"{row} {key} mean {mean:.6g} against {sum(ref) / len(ref):.6g}, "
                                      f"p = {pv:.2g} < {alpha / len(FIGURES):.2g}")
-        elif not out["spread"] or out["spread"][-1] != "needs 2 runs a side":
-            out["spread"].append("needs 2 runs a side")
     return out
 
 
