@@ -264,9 +264,19 @@ def _worker(tree: Path, argv: list[str], threads: int, out_json: Path) -> None:
     out_json.write_text(json.dumps(rec))
 
 
+def _mixture_recipe() -> dict:
+    """The SAC generalist recipe's yml entry (``agents/hyperparams/sac.yml``, ``otd_gym/EVMixture-v0``)."""
+    from agents.run_config import parse_kwargs_string, read_zoo_yaml
+
+    recipe = dict(read_zoo_yaml(ROOT / "agents" / "hyperparams" / "sac.yml")["otd_gym/EVMixture-v0"])
+    recipe["policy_kwargs"] = parse_kwargs_string(recipe["policy_kwargs"])
+    return recipe
+
+
 def _toy_sac(backend: str = "sb3"):
-    """A SAC model of the generalist's size (its observation, two outputs, [128, 128], batch 256,
-    4 envs) on an env of random observations, its replay buffer filled: gradient steps alone."""
+    """A SAC model of the generalist's size (two outputs; the recipe's network, batch size, update
+    frequency and cars, :func:`_mixture_recipe`) on an env of random observations, its replay
+    buffer filled: gradient steps alone."""
     import gymnasium as gym
     import numpy as np
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -281,18 +291,20 @@ def _toy_sac(backend: str = "sb3"):
         def step(self, action):
             return self.observation_space.sample(), 0.0, False, False, {}
 
-    kw = dict(batch_size=256, learning_starts=0, seed=0, policy_kwargs={"net_arch": [128, 128]}, train_freq=8,
-              gradient_steps=2)
+    recipe = _mixture_recipe()
+    kw = dict(learning_starts=0, seed=0, policy_kwargs={"net_arch": recipe["policy_kwargs"]["net_arch"]},
+              **{k: recipe[k] for k in ("batch_size", "train_freq", "gradient_steps")})
+    cars = [Toy] * int(recipe["n_envs"])
     if backend == "sbx":
         from sbx import SAC as SBXSAC
 
-        model = SBXSAC("MlpPolicy", DummyVecEnv([Toy] * 4), **kw)
+        model = SBXSAC("MlpPolicy", DummyVecEnv(cars), **kw)
     else:
         from stable_baselines3 import SAC
 
         from agents import speedups
 
-        model = SAC("MlpPolicy", DummyVecEnv([Toy] * 4), device="cpu", **kw)
+        model = SAC("MlpPolicy", DummyVecEnv(cars), device="cpu", **kw)
         speedups.apply(model)
     model.learn(2000)
     return model
@@ -366,9 +378,7 @@ def update_cost(rounds: int = 2, steps: int = 100) -> None:
     torch.set_num_threads(1)
     backends = ["sb3"] + (["sbx"] if importlib.util.find_spec("sbx") else [])
     models = {b: _toy_sac(b) for b in backends}
-    from agents.run_config import read_zoo_yaml
-
-    recipe = read_zoo_yaml(ROOT / "agents" / "hyperparams" / "sac.yml")["otd_gym/EVMixture-v0"]
+    recipe = _mixture_recipe()
     per_env_step = recipe["gradient_steps"] / (recipe["train_freq"] * recipe["n_envs"])
     print(f"load: {uptime()}")
     if "sbx" not in backends:
